@@ -1,0 +1,145 @@
+//! Controllers of the paper's section IV-C: PD on the estimate, proportional
+//! ILC over the reference period (eq. 20 corrected), and the ILC gain search.
+
+/// PD on the estimate: `u = u_ff + K_p (r − θ̂) + K_d (ṙ − θ̂̇)`.
+///
+/// Units: `K_p` in V/rad, `K_d` in V·s/rad (the paper's 1200 and 0.15 read in
+/// these units give, on a 79 mdeg/V stage near 1.2 kHz, a closed-loop damping
+/// ratio near 0.5: the paper says PD "improves both the settling time and the
+/// damping ratio").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pd {
+    /// Proportional gain [V/rad].
+    pub kp_v_per_rad: f64,
+    /// Derivative gain [V·s/rad].
+    pub kd_v_s_per_rad: f64,
+}
+
+impl Pd {
+    /// The input [V].
+    #[inline]
+    pub fn input_v(
+        &self,
+        feedforward_v: f64,
+        reference_rad: f64,
+        reference_rate_rad_s: f64,
+        angle_est_rad: f64,
+        rate_est_rad_s: f64,
+    ) -> f64 {
+        feedforward_v
+            + self.kp_v_per_rad * (reference_rad - angle_est_rad)
+            + self.kd_v_s_per_rad * (reference_rate_rad_s - rate_est_rad_s)
+    }
+}
+
+/// Proportional ILC (eq. 20 corrected): `u_{j+1}(k) = u_j(k) + G (r(k+1) − x̂(k+1))`
+/// over a period of `N_s` slow samples, with `x̂` the a priori estimate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ilc {
+    /// Learning gain `G` [V/rad].
+    pub gain_v_per_rad: f64,
+    input_v: Vec<f64>,
+    error_rad: Vec<f64>,
+    iteration: u64,
+}
+
+impl Ilc {
+    /// ILC over `period_samples` samples, its input initiated at `initial_v`
+    /// (the paper initiates it at zero).
+    pub fn new(period_samples: usize, gain_v_per_rad: f64, initial_v: Vec<f64>) -> Option<Self> {
+        if period_samples == 0 || initial_v.len() != period_samples {
+            return None;
+        }
+        Some(Self {
+            gain_v_per_rad,
+            input_v: initial_v,
+            error_rad: vec![0.0; period_samples],
+            iteration: 0,
+        })
+    }
+
+    /// The input of this iteration at phase `k` [V].
+    #[inline]
+    pub fn input_v(&self, k: usize) -> f64 {
+        self.input_v[k % self.input_v.len()]
+    }
+
+    /// Record `r(k+1) − x̂(k+1)` for phase `k` of the current iteration.
+    #[inline]
+    pub fn record(&mut self, k: usize, reference_next_rad: f64, prior_next_rad: f64) {
+        let n = self.error_rad.len();
+        self.error_rad[k % n] = reference_next_rad - prior_next_rad;
+    }
+
+    /// End the iteration: `u_{j+1} = u_j + G e_j`.
+    pub fn end_iteration(&mut self) {
+        for (u, e) in self.input_v.iter_mut().zip(&self.error_rad) {
+            *u += self.gain_v_per_rad * e;
+        }
+        self.iteration += 1;
+    }
+
+    /// Completed iterations `j`.
+    pub fn iteration(&self) -> u64 {
+        self.iteration
+    }
+
+    /// The current input over the period [V].
+    pub fn inputs_v(&self) -> &[f64] {
+        &self.input_v
+    }
+}
+
+/// One evaluated gain of the search.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GainCost {
+    /// Gain [V/rad].
+    pub gain_v_per_rad: f64,
+    /// Steady-state tracking error (RMS, rad); infinite if the run diverged.
+    pub cost_rad: f64,
+}
+
+/// The result of the ILC gain search of section IV-C.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GainSearch {
+    /// The wide grid.
+    pub coarse: Vec<GainCost>,
+    /// The refined search inside the stable region.
+    pub fine: Vec<GainCost>,
+    /// The gain with the smallest steady-state tracking error of the fine search.
+    pub chosen_v_per_rad: f64,
+}
+
+/// Section IV-C: evaluate `cost` on a wide `coarse` grid, then on the `fine`
+/// grid (the paper: 10–200) and choose the gain with minimum steady-state
+/// tracking error. Non-finite costs (diverged runs) count as infinite.
+/// `None` when no fine gain gives a finite cost.
+pub fn search_ilc_gain<E>(
+    coarse: &[f64],
+    fine: &[f64],
+    mut cost: impl FnMut(f64) -> Result<f64, E>,
+) -> Result<Option<GainSearch>, E> {
+    let mut eval = |gs: &[f64]| -> Result<Vec<GainCost>, E> {
+        gs.iter()
+            .map(|&g| {
+                let c = cost(g)?;
+                Ok(GainCost {
+                    gain_v_per_rad: g,
+                    cost_rad: if c.is_finite() { c } else { f64::INFINITY },
+                })
+            })
+            .collect()
+    };
+    let coarse = eval(coarse)?;
+    let fine = eval(fine)?;
+    let best = fine
+        .iter()
+        .filter(|c| c.cost_rad.is_finite())
+        .min_by(|a, b| a.cost_rad.total_cmp(&b.cost_rad))
+        .map(|c| c.gain_v_per_rad);
+    Ok(best.map(|chosen_v_per_rad| GainSearch {
+        coarse,
+        fine,
+        chosen_v_per_rad,
+    }))
+}

@@ -1,0 +1,37 @@
+//! # twin-estimation
+//!
+//! Threshold-event Kalman filtering for a piezoelectric microstage, after
+//! Edamana et al., "Estimation With Threshold Sensing for Gyroscope Calibration
+//! Using a Piezoelectric Microstage", IEEE TCST 2015 (called "the paper" below).
+//!
+//! This crate depends on nalgebra alone: it knows nothing of the simulator, the
+//! sensors or the viewer, so a lab can run it on recorded data.
+//!
+//! ## Notation (the paper's, written once)
+//! * `x` state, `u` input, `y` measurement; `A B` the discrete transition and input
+//!   matrices over an interval, `Q` the discrete process-noise covariance over that
+//!   interval, `R` the measurement-noise variance.
+//! * `P` is an *a priori* covariance, `Z` an *a posteriori* one (eqs. 7–9).
+//! * `C_p` is the analog sensor's output row (eq. 3), `C_t` the threshold
+//!   sensor's (eq. 5), `y_t0` a threshold level.
+//! * Time is an integer count of fast-clock ticks `T_t = T_s / N` (eq. 4).
+//!
+//! The paper's printed equations have typos; the implemented forms are the
+//! corrected ones of `DESIGN.md` and are cited as "eq. N (corrected)".
+
+pub mod calibration;
+pub mod control;
+pub mod discretise;
+pub mod error;
+pub mod kalman;
+pub mod metrics;
+pub mod smoother;
+pub mod threshold;
+
+pub use discretise::{ContinuousModel, Discrete, TickCache};
+pub use error::EstimationError;
+pub use kalman::{Gaussian, Innovation};
+pub use threshold::{Node, NodeKind, ThresholdEvent, ThresholdKalman, ThresholdUpdate};
+
+/// Result alias of this crate.
+pub type Result<T> = std::result::Result<T, EstimationError>;

@@ -1,0 +1,74 @@
+//! Rauch–Tung–Striebel smoother over a stored run (strategy 3 of the paper,
+//! eqs. 17–18 corrected), with event nodes as ordinary nodes whose `A` is the
+//! `A⁻` or `A⁺` of their interval:
+//!
+//! `J(k) = Z(k) A' P(k+1)⁻¹`,
+//! `x̂_T(k) = x̂_c(k) + J(k) (x̂_T(k+1) − x̂_p(k+1))`,
+//! `P_T(k) = Z(k) + J(k) (P_T(k+1) − P(k+1)) J(k)'`.
+//!
+//! `P(k+1)⁻¹` is never formed: `J'` solves `P(k+1) J' = A Z(k)` by Cholesky;
+//! where `P(k+1)` is singular (two nodes at the same tick after a perfect
+//! update: `A = I`, `Q = 0`, `P(k+1) = Z(k)` singular along `C_t'`) the
+//! minimum-norm least-squares solution (SVD pseudo-inverse) is used, which is
+//! the correct limit: the smoother gain acts only in the range of `P(k+1)`.
+
+use nalgebra::SMatrix;
+
+use crate::discretise::TickCache;
+use crate::kalman::{Gaussian, check, symmetrise};
+use crate::threshold::Node;
+use crate::{EstimationError, Result};
+
+/// Smooth a run. `nodes[0]` must be the first node after the initial state; the
+/// result has one smoothed estimate per node.
+pub fn rts_smooth<const NX: usize, const NU: usize>(
+    nodes: &[Node<NX>],
+    cache: &TickCache<NX, NU>,
+) -> Result<Vec<Gaussian<NX>>> {
+    let Some(last) = nodes.last() else {
+        return Ok(Vec::new());
+    };
+    let mut out = vec![last.posterior; nodes.len()];
+    for k in (0..nodes.len() - 1).rev() {
+        let next = &nodes[k + 1];
+        let a = cache.get(next.interval_ticks)?.a;
+        let z = nodes[k].posterior.p;
+        let j = smoother_gain(&z, &a, &next.prior.p)?;
+        let later = out[k + 1];
+        let x = nodes[k].posterior.x + j * (later.x - next.prior.x);
+        let p = z + j * (later.p - next.prior.p) * j.transpose();
+        let g = Gaussian {
+            x,
+            p: symmetrise(&p),
+        };
+        check(&g, "RTS smoother (eqs. 17-18)")?;
+        out[k] = g;
+    }
+    Ok(out)
+}
+
+/// `J = Z A' P⁻¹` by solving `P J' = A Z` (never inverting blindly).
+#[inline]
+pub fn smoother_gain<const NX: usize>(
+    z: &SMatrix<f64, NX, NX>,
+    a: &SMatrix<f64, NX, NX>,
+    p_next: &SMatrix<f64, NX, NX>,
+) -> Result<SMatrix<f64, NX, NX>> {
+    let rhs = a * z;
+    if let Some(ch) = p_next.cholesky() {
+        let jt = ch.solve(&rhs);
+        if jt.iter().all(|v| v.is_finite()) {
+            return Ok(jt.transpose());
+        }
+    }
+    let eps = 1e-12 * p_next.amax().max(f64::MIN_POSITIVE);
+    // Singular P(k+1) is rare (coincident nodes): a dynamic SVD is fine here.
+    let pinv = nalgebra::DMatrix::from_column_slice(NX, NX, p_next.as_slice())
+        .svd(true, true)
+        .pseudo_inverse(eps)
+        .map_err(|_| EstimationError::NonFinite {
+            what: "smoother gain pseudo-inverse",
+        })?;
+    let pinv = SMatrix::<f64, NX, NX>::from_column_slice(pinv.as_slice());
+    Ok((pinv * rhs).transpose())
+}

@@ -1,0 +1,117 @@
+//! Quantities derived once per scene: the reference, its nominal-model
+//! feedforward, noise levels and the models the filter believes.
+
+use nalgebra::{Complex, SMatrix};
+use twin_estimation::discretise::discretise;
+use twin_estimation::{ContinuousModel, EstimationError};
+
+use crate::scene::Scene;
+
+/// Per-scene constants of a run.
+#[derive(Debug, Clone)]
+pub struct Derived {
+    /// `T_t` [s].
+    pub tick_s: f64,
+    /// `N`.
+    pub ticks_per_sample: u64,
+    /// `N_s`.
+    pub samples_per_cycle: usize,
+    /// Drive frequency `1 / (N_s T_s)` [Hz].
+    pub drive_freq_hz: f64,
+    /// Reference amplitude (half range) [rad].
+    pub amplitude_rad: f64,
+    /// `r(k)` at each sample of the period [rad].
+    pub reference_rad: Vec<f64>,
+    /// `ṙ(k)` [rad/s].
+    pub reference_rate_rad_s: Vec<f64>,
+    /// Nominal-model feedforward `u_ff(k)` whose sampled response is `r(k)` [V].
+    pub feedforward_v: Vec<f64>,
+    /// `max |u_ff|` [V]: the scale of "fraction of the input".
+    pub peak_input_v: f64,
+    /// Analog noise std [rad].
+    pub analog_noise_std_rad: f64,
+    /// True random-disturbance PSD [V²·s].
+    pub true_input_psd_v2_s: f64,
+    /// The model the filter believes (its `Q` from `filter.input_noise_fraction`).
+    pub filter_model: ContinuousModel<2, 1>,
+    /// Filter input-noise PSD [V²·s].
+    pub filter_input_psd_v2_s: f64,
+    /// Initial filter covariance.
+    pub initial_cov: SMatrix<f64, 2, 2>,
+    /// Peak reference rate [rad/s].
+    pub peak_rate_rad_s: f64,
+}
+
+impl Derived {
+    /// Derive from a validated scene.
+    pub fn new(s: &Scene) -> Result<Self, EstimationError> {
+        let ts = s.timing.sample_period_s;
+        let ns = s.reference.samples_per_cycle as usize;
+        let amp = 0.5 * (s.reference.max_rad - s.reference.min_rad);
+        let centre = 0.5 * (s.reference.max_rad + s.reference.min_rad);
+        let theta = 2.0 * std::f64::consts::PI / ns as f64;
+        let w_drive = theta / ts;
+        let reference_rad: Vec<f64> = (0..ns)
+            .map(|k| centre - amp * (theta * k as f64).cos())
+            .collect();
+        let reference_rate_rad_s: Vec<f64> = (0..ns)
+            .map(|k| amp * w_drive * (theta * k as f64).sin())
+            .collect();
+        let p = &s.plant;
+        let nominal = ContinuousModel::second_order(
+            p.natural_freq_hz,
+            p.damping_ratio,
+            p.gain_rad_per_v,
+            0.0,
+        )?;
+        let d = discretise(&nominal, ts)?;
+        // Sampled frequency response H(z) = C (zI − A)⁻¹ B with C = [1, 0].
+        let h = |z: Complex<f64>| {
+            let m11 = z - d.a[(0, 0)];
+            let m12 = Complex::from(-d.a[(0, 1)]);
+            let m21 = Complex::from(-d.a[(1, 0)]);
+            let m22 = z - d.a[(1, 1)];
+            let det = m11 * m22 - m12 * m21;
+            (m22 * d.b[(0, 0)] - m12 * d.b[(1, 0)]) / det
+        };
+        let dc = h(Complex::from(1.0)).re;
+        let z1 = Complex::from_polar(1.0, theta);
+        let u1 = Complex::from(-amp) / h(z1);
+        let feedforward_v: Vec<f64> = (0..ns)
+            .map(|k| centre / dc + (u1 * Complex::from_polar(1.0, theta * k as f64)).re)
+            .collect();
+        let peak_input_v = feedforward_v.iter().fold(0.0_f64, |m, u| m.max(u.abs()));
+        let true_psd = (s.disturbance.random_fraction * peak_input_v).powi(2) * ts;
+        let filter_psd = (s.filter.input_noise_fraction * peak_input_v).powi(2) * ts;
+        let filter_model = ContinuousModel::second_order(
+            p.natural_freq_hz,
+            p.damping_ratio,
+            p.gain_rad_per_v,
+            filter_psd,
+        )?;
+        let peak_rate = amp * w_drive;
+        let initial_cov = SMatrix::<f64, 2, 2>::new(
+            (s.filter.initial_angle_std_fraction * amp).powi(2),
+            0.0,
+            0.0,
+            (s.filter.initial_rate_std_fraction * peak_rate).powi(2),
+        );
+        Ok(Self {
+            tick_s: s.timing.tick_s(),
+            ticks_per_sample: u64::from(s.timing.ticks_per_sample),
+            samples_per_cycle: ns,
+            drive_freq_hz: 1.0 / (ns as f64 * ts),
+            amplitude_rad: amp,
+            reference_rad,
+            reference_rate_rad_s,
+            feedforward_v,
+            peak_input_v,
+            analog_noise_std_rad: s.analog.noise_fraction * amp,
+            true_input_psd_v2_s: true_psd,
+            filter_model,
+            filter_input_psd_v2_s: filter_psd,
+            initial_cov,
+            peak_rate_rad_s: peak_rate,
+        })
+    }
+}

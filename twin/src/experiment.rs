@@ -1,0 +1,461 @@
+//! A whole scene: every case × threshold update model × seed, run on a fixed
+//! number of threads with results gathered in job order (bit-identical output
+//! for any thread count), then reduced to the rows of Table I.
+
+use serde::Serialize;
+use twin_estimation::control::{GainSearch, search_ilc_gain};
+use twin_estimation::metrics::{PhaseKey, PhaseStat, Selection, best_two, evaluate, select_phases};
+
+use crate::derived::Derived;
+use crate::scene::{Case, ControlKind, Scene, UpdateModel};
+use crate::sim::{RunError, RunOutput, run_one};
+
+/// Run options that do not change results.
+#[derive(Debug, Clone, Copy)]
+pub struct RunOptions {
+    /// Worker threads (results do not depend on it).
+    pub threads: usize,
+    /// Override of the scene's seed count.
+    pub seeds: Option<u32>,
+}
+
+/// One row of the results table.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Case id.
+    pub case: String,
+    /// Case label.
+    pub label: String,
+    /// Threshold sensing used.
+    pub thresholds: bool,
+    /// "filter" or "smoother".
+    pub estimator: &'static str,
+    /// Threshold update model.
+    pub update: UpdateModel,
+    /// Mean over seeds of the per-seed best relative velocity error [ppm].
+    pub best_ppm: f64,
+    /// Mean over seeds of the per-seed second best [ppm].
+    pub second_ppm: f64,
+    /// Mean over seeds of the implied scale error (eq. 23) [ppm].
+    pub implied_scale_ppm: f64,
+    /// Selection-free best: phases chosen on the main seeds, error measured on
+    /// an independent set of as many seeds [ppm].
+    pub heldout_best_ppm: f64,
+    /// Selection-free second [ppm].
+    pub heldout_second_ppm: f64,
+    /// Selection-free implied scale error [ppm].
+    pub heldout_implied_scale_ppm: f64,
+    /// Standard deviation over seeds of the per-seed best [ppm].
+    pub best_std_ppm: f64,
+    /// Seeds for which no two eligible phases existed.
+    pub seeds_without_selection: u32,
+    /// The phases chosen on the main seeds.
+    pub selected_phases: Vec<String>,
+    /// Mean over seeds of the relative error at each threshold event phase [ppm].
+    pub threshold_phase_ppm: Vec<PhaseError>,
+    /// Mean RMS tracking error `θ − r` over the averaged cycles [rad].
+    pub tracking_rms_rad: f64,
+}
+
+/// The error at one named phase.
+#[derive(Debug, Clone, Serialize)]
+pub struct PhaseError {
+    /// Phase name.
+    pub phase: String,
+    /// Mean true rate there [rad/s].
+    pub rate_rad_s: f64,
+    /// Mean relative error [ppm].
+    pub error_ppm: f64,
+}
+
+/// The ILC gain search of one case.
+#[derive(Debug, Clone, Serialize)]
+pub struct IlcSearchReport {
+    /// Case id.
+    pub case: String,
+    /// `(gain [V/rad], steady-state RMS tracking error [rad])`, wide grid.
+    pub coarse: Vec<(f64, f64)>,
+    /// The same for the refined search.
+    pub fine: Vec<(f64, f64)>,
+    /// Chosen gain [V/rad].
+    pub chosen_v_per_rad: f64,
+}
+
+/// The whole result of a scene.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Scene name.
+    pub scene: String,
+    /// Seeds `S` in the main set (the held-out set has as many).
+    pub seeds: u32,
+    /// Rows of the table.
+    pub rows: Vec<Row>,
+    /// ILC gain searches.
+    pub ilc_search: Vec<IlcSearchReport>,
+    /// Selection rules used.
+    pub min_speed_fraction: f64,
+    /// Selection rules used.
+    pub min_separation_fraction: f64,
+    /// Drive frequency [Hz].
+    pub drive_freq_hz: f64,
+    /// Peak reference rate [rad/s].
+    pub peak_rate_rad_s: f64,
+}
+
+/// Per-phase mean profile of one (case, update, estimator) over the main seeds.
+#[derive(Debug, Clone)]
+pub struct Profile {
+    /// Case id.
+    pub case: String,
+    /// Update.
+    pub update: UpdateModel,
+    /// "filter" or "smoother".
+    pub estimator: &'static str,
+    /// `(phase, mean angle, mean rate, mean error, mean relative error)`.
+    pub phases: Vec<(PhaseKey, f64, f64, f64, f64)>,
+}
+
+/// Everything a scene run produces.
+#[derive(Debug)]
+pub struct SceneResult {
+    /// The summary.
+    pub summary: Summary,
+    /// First-seed runs with traces, per case and update.
+    pub traces: Vec<(usize, UpdateModel, RunOutput)>,
+    /// Per-phase profiles.
+    pub profiles: Vec<Profile>,
+    /// Chosen ILC gain per case index.
+    pub ilc_gains: Vec<Option<f64>>,
+}
+
+/// The update models a scene runs: without thresholds, then each listed update.
+pub fn variants(s: &Scene) -> Vec<UpdateModel> {
+    let mut v = vec![UpdateModel::None];
+    if !s.thresholds.levels_rad.is_empty() {
+        v.extend(
+            s.thresholds
+                .updates
+                .iter()
+                .copied()
+                .filter(|u| *u != UpdateModel::None),
+        );
+    }
+    v
+}
+
+/// A readable phase name.
+pub fn phase_name(k: &PhaseKey) -> String {
+    match k {
+        PhaseKey::Sample { index } => format!("sample {index}"),
+        PhaseKey::Event {
+            sensor,
+            direction,
+            occurrence,
+        } => format!(
+            "threshold {sensor} {}{}",
+            if *direction > 0 { "rising" } else { "falling" },
+            if *occurrence > 0 {
+                format!(" #{occurrence}")
+            } else {
+                String::new()
+            }
+        ),
+    }
+}
+
+fn search_seed() -> u64 {
+    1 << 40
+}
+
+/// ILC gain search of section IV-C for a case, on the nominal plant (its
+/// analog gain error removed) with the analog-only filter.
+pub fn ilc_search(s: &Scene, d: &Derived, case: &Case) -> Result<Option<GainSearch>, RunError> {
+    let nominal = Case {
+        analog_gain_error: 0.0,
+        ..case.clone()
+    };
+    search_ilc_gain(
+        &s.control.ilc.search_coarse,
+        &s.control.ilc.search_fine,
+        |g| match run_one(
+            s,
+            d,
+            &nominal,
+            UpdateModel::None,
+            search_seed(),
+            Some(g),
+            false,
+        ) {
+            Ok(r) => Ok(r.tracking_rms_rad),
+            Err(RunError::Diverged { .. } | RunError::Estimation { .. }) => Ok(f64::INFINITY),
+            Err(e) => Err(e),
+        },
+    )
+}
+
+/// Run a whole scene.
+pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> {
+    let d = Derived::new(s).map_err(|e| RunError::Setup {
+        case: String::new(),
+        message: e.to_string(),
+    })?;
+    let seeds = opts.seeds.unwrap_or(s.seeds).max(1);
+    let vars = variants(s);
+    let mut ilc_gains = Vec::new();
+    let mut ilc_reports = Vec::new();
+    for case in &s.cases {
+        let gain = match (case.control, s.control.ilc.gain_v_per_rad) {
+            (ControlKind::Ilc, Some(g)) => Some(g),
+            (ControlKind::Ilc, None) => {
+                let found = ilc_search(s, &d, case)?.ok_or_else(|| RunError::Setup {
+                    case: case.id.clone(),
+                    message: "ILC gain search: every gain of control.ilc.search_fine diverged"
+                        .into(),
+                })?;
+                ilc_reports.push(IlcSearchReport {
+                    case: case.id.clone(),
+                    coarse: found
+                        .coarse
+                        .iter()
+                        .map(|c| (c.gain_v_per_rad, c.cost_rad))
+                        .collect(),
+                    fine: found
+                        .fine
+                        .iter()
+                        .map(|c| (c.gain_v_per_rad, c.cost_rad))
+                        .collect(),
+                    chosen_v_per_rad: found.chosen_v_per_rad,
+                });
+                Some(found.chosen_v_per_rad)
+            }
+            _ => None,
+        };
+        ilc_gains.push(gain);
+    }
+    // Jobs: case × variant × seed (main seeds 0..S, held-out S..2S).
+    let mut jobs = Vec::new();
+    for ci in 0..s.cases.len() {
+        for (vi, _) in vars.iter().enumerate() {
+            for seed in 0..2 * u64::from(seeds) {
+                jobs.push((ci, vi, seed));
+            }
+        }
+    }
+    let threads = opts.threads.max(1).min(jobs.len().max(1));
+    let mut results: Vec<Option<Result<RunOutput, RunError>>> =
+        (0..jobs.len()).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let (jobs, d, vars, ilc_gains) = (&jobs, &d, &vars, &ilc_gains);
+                scope.spawn(move || {
+                    jobs.iter()
+                        .enumerate()
+                        .skip(t)
+                        .step_by(threads)
+                        .map(|(i, &(ci, vi, seed))| {
+                            let r = run_one(
+                                s,
+                                d,
+                                &s.cases[ci],
+                                vars[vi],
+                                seed,
+                                ilc_gains[ci],
+                                seed == 0,
+                            );
+                            (i, r)
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        for h in handles {
+            match h.join() {
+                Ok(v) => {
+                    for (i, r) in v {
+                        results[i] = Some(r);
+                    }
+                }
+                Err(p) => std::panic::resume_unwind(p),
+            }
+        }
+    });
+    let mut outputs = Vec::with_capacity(jobs.len());
+    for r in results {
+        match r {
+            Some(r) => outputs.push(r?),
+            None => {
+                return Err(RunError::Setup {
+                    case: String::new(),
+                    message: "a worker returned no result".into(),
+                });
+            }
+        }
+    }
+    let sel = Selection {
+        min_speed_fraction: s.metrics.min_speed_fraction,
+        min_separation_fraction: s.metrics.min_separation_fraction,
+    };
+    let per_seed = 2 * seeds as usize;
+    let mut rows = Vec::new();
+    let mut profiles = Vec::new();
+    let mut traces = Vec::new();
+    let mut outputs = outputs.into_iter();
+    for (ci, case) in s.cases.iter().enumerate() {
+        for &update in &vars {
+            let runs: Vec<RunOutput> = outputs.by_ref().take(per_seed).collect();
+            for estimator in ["filter", "smoother"] {
+                let stats: Vec<Vec<PhaseStat>> = runs
+                    .iter()
+                    .map(|r| {
+                        if estimator == "filter" {
+                            r.filter_phases.clone()
+                        } else {
+                            r.smoother_phases.clone()
+                        }
+                    })
+                    .collect();
+                let (main, held) = stats.split_at(seeds as usize);
+                rows.push(reduce(
+                    case,
+                    update,
+                    estimator,
+                    main,
+                    held,
+                    &runs[..seeds as usize],
+                    &sel,
+                ));
+                profiles.push(profile(case, update, estimator, main, &runs[0]));
+            }
+            let mut runs = runs;
+            traces.push((ci, update, runs.swap_remove(0)));
+        }
+    }
+    Ok(SceneResult {
+        summary: Summary {
+            scene: s.name.clone(),
+            seeds,
+            rows,
+            ilc_search: ilc_reports,
+            min_speed_fraction: sel.min_speed_fraction,
+            min_separation_fraction: sel.min_separation_fraction,
+            drive_freq_hz: d.drive_freq_hz,
+            peak_rate_rad_s: d.peak_rate_rad_s,
+        },
+        traces,
+        profiles,
+        ilc_gains,
+    })
+}
+
+fn mean(v: impl IntoIterator<Item = f64>) -> f64 {
+    let (s, n) = v
+        .into_iter()
+        .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 { f64::NAN } else { s / n as f64 }
+}
+
+fn reduce(
+    case: &Case,
+    update: UpdateModel,
+    estimator: &'static str,
+    main: &[Vec<PhaseStat>],
+    held: &[Vec<PhaseStat>],
+    main_runs: &[RunOutput],
+    sel: &Selection,
+) -> Row {
+    let per: Vec<_> = main.iter().filter_map(|st| best_two(st, sel)).collect();
+    let best: Vec<f64> = per.iter().map(|b| b.best.relative_error() * 1e6).collect();
+    let best_mean = mean(best.iter().copied());
+    let best_std = (mean(best.iter().map(|b| (b - best_mean).powi(2))) * best.len() as f64
+        / (best.len().max(2) - 1) as f64)
+        .sqrt();
+    let chosen = select_phases(main, sel);
+    let heldout: Vec<_> = chosen
+        .map(|(k1, k2)| held.iter().filter_map(|st| evaluate(st, k1, k2)).collect())
+        .unwrap_or_default();
+    let mut threshold_keys: Vec<PhaseKey> = main
+        .first()
+        .map(|st| {
+            st.iter()
+                .map(|p| p.key)
+                .filter(|k| matches!(k, PhaseKey::Event { occurrence: 0, .. }))
+                .collect()
+        })
+        .unwrap_or_default();
+    threshold_keys.sort();
+    let threshold_phase_ppm = threshold_keys
+        .iter()
+        .map(|k| {
+            let at: Vec<&PhaseStat> = main
+                .iter()
+                .filter_map(|st| st.iter().find(|p| p.key == *k))
+                .collect();
+            PhaseError {
+                phase: phase_name(k),
+                rate_rad_s: mean(at.iter().map(|p| p.mean_rate_rad_s)),
+                error_ppm: mean(at.iter().map(|p| p.relative_error() * 1e6)),
+            }
+        })
+        .collect();
+    Row {
+        case: case.id.clone(),
+        label: case.label.clone(),
+        thresholds: update != UpdateModel::None,
+        estimator,
+        update,
+        best_ppm: best_mean,
+        second_ppm: mean(per.iter().map(|b| b.second.relative_error() * 1e6)),
+        implied_scale_ppm: mean(per.iter().map(|b| b.implied_scale * 1e6)),
+        heldout_best_ppm: mean(heldout.iter().map(|b| b.best.relative_error() * 1e6)),
+        heldout_second_ppm: mean(heldout.iter().map(|b| b.second.relative_error() * 1e6)),
+        heldout_implied_scale_ppm: mean(heldout.iter().map(|b| b.implied_scale * 1e6)),
+        best_std_ppm: best_std,
+        seeds_without_selection: (main.len() - per.len()) as u32,
+        selected_phases: chosen
+            .map(|(a, b)| vec![phase_name(&a), phase_name(&b)])
+            .unwrap_or_default(),
+        threshold_phase_ppm,
+        tracking_rms_rad: mean(main_runs.iter().map(|r| r.tracking_rms_rad)),
+    }
+}
+
+fn profile(
+    case: &Case,
+    update: UpdateModel,
+    estimator: &'static str,
+    main: &[Vec<PhaseStat>],
+    first: &RunOutput,
+) -> Profile {
+    let phases = main
+        .first()
+        .map(|st| {
+            st.iter()
+                .map(|p| {
+                    let at: Vec<&PhaseStat> = main
+                        .iter()
+                        .filter_map(|s| s.iter().find(|q| q.key == p.key))
+                        .collect();
+                    let angle = first
+                        .phase_angles_rad
+                        .iter()
+                        .find(|(k, _)| *k == p.key)
+                        .map_or(f64::NAN, |(_, a)| *a);
+                    (
+                        p.key,
+                        angle,
+                        mean(at.iter().map(|q| q.mean_rate_rad_s)),
+                        mean(at.iter().map(|q| q.mean_error_rad_s)),
+                        mean(at.iter().map(|q| q.relative_error())),
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    Profile {
+        case: case.id.clone(),
+        update,
+        estimator,
+        phases,
+    }
+}

@@ -1,0 +1,12 @@
+//! # twin
+//!
+//! The application layer of the microstage twin: scene files, the run loop
+//! that couples plant, sensors and estimator tick by tick, the metrics of the
+//! paper's Table I, and the files a run writes.
+
+pub mod derived;
+pub mod experiment;
+pub mod output;
+pub mod scene;
+pub mod sim;
+pub mod validate;

@@ -1,0 +1,237 @@
+//! Files a run writes (`summary.json`, `<case>/trace*.csv`, `<case>/model.json`,
+//! `<case>/profile.csv`), each written atomically (temporary file, then
+//! rename), and the table printed on stdout.
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::Path;
+
+use serde_json::json;
+use twin_estimation::NodeKind;
+use twin_estimation::discretise::discretise;
+
+use crate::derived::Derived;
+use crate::experiment::{SceneResult, phase_name};
+use crate::scene::{Scene, UpdateModel};
+use crate::sim::{TraceRow, filter_config, initial_estimate};
+
+/// Write `contents` to `path` atomically: a temporary file in the same folder,
+/// flushed and renamed over the target, so a reader never sees half a file.
+pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
+    let dir = path.parent().unwrap_or_else(|| Path::new("."));
+    std::fs::create_dir_all(dir)?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(contents)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+fn update_name(u: UpdateModel) -> &'static str {
+    match u {
+        UpdateModel::None => "none",
+        UpdateModel::Perfect => "perfect",
+        UpdateModel::TimingAware => "timing_aware",
+    }
+}
+
+/// The trace CSV: one row per filter node. Floats are printed in Rust's
+/// shortest round-trip form, so they parse back to the same bits.
+pub fn trace_csv(rows: &[TraceRow], tick_s: f64) -> String {
+    let mut s = String::with_capacity(rows.len() * 200);
+    s.push_str("tick,time_s,kind,sensor,direction,y,x_true,v_true,x_prior,v_prior,x_est,v_est,x_smooth,v_smooth,p11,p12,p22,s11,s12,s22,innovation,innovation_var,u\n");
+    for r in rows {
+        let n = &r.node;
+        let (kind, sensor, dir) = match n.kind {
+            NodeKind::Sample => ("sample", String::new(), String::new()),
+            NodeKind::Event { sensor, direction } => {
+                ("event", sensor.to_string(), direction.to_string())
+            }
+        };
+        let _ = writeln!(
+            s,
+            "{},{},{kind},{sensor},{dir},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            n.tick,
+            n.tick as f64 * tick_s,
+            n.y,
+            r.truth[0],
+            r.truth[1],
+            n.prior.x[0],
+            n.prior.x[1],
+            n.posterior.x[0],
+            n.posterior.x[1],
+            r.smoothed.x[0],
+            r.smoothed.x[1],
+            n.posterior.p[(0, 0)],
+            n.posterior.p[(0, 1)],
+            n.posterior.p[(1, 1)],
+            r.smoothed.p[(0, 0)],
+            r.smoothed.p[(0, 1)],
+            r.smoothed.p[(1, 1)],
+            n.innovation.residual,
+            n.innovation.variance,
+            r.input_v,
+        );
+    }
+    s
+}
+
+fn mat(m: &nalgebra::SMatrix<f64, 2, 2>) -> serde_json::Value {
+    json!([[m[(0, 0)], m[(0, 1)]], [m[(1, 0)], m[(1, 1)]]])
+}
+
+/// `model.json`: everything needed to re-run the filter from a trace with
+/// another library.
+pub fn model_json(
+    s: &Scene,
+    d: &Derived,
+    case_index: usize,
+    ilc_gain: Option<f64>,
+) -> serde_json::Value {
+    let case = &s.cases[case_index];
+    let cfg = filter_config(s, d, UpdateModel::Perfect);
+    let qd = discretise(&cfg.model, s.timing.sample_period_s).map(|q| q.q);
+    let x0 = initial_estimate(d);
+    json!({
+        "case": case.id,
+        "label": case.label,
+        "state": ["angle_rad", "rate_rad_s"],
+        "input": "u_v",
+        "continuous": {
+            "a": mat(&cfg.model.a),
+            "b": [cfg.model.b[(0, 0)], cfg.model.b[(1, 0)]],
+            "q_psd_state": mat(&cfg.model.q_psd),
+            "input_noise_psd_v2_s": d.filter_input_psd_v2_s,
+            "natural_freq_hz": s.plant.natural_freq_hz,
+            "damping_ratio": s.plant.damping_ratio,
+            "gain_rad_per_v": s.plant.gain_rad_per_v,
+        },
+        "sample_period_s": s.timing.sample_period_s,
+        "ticks_per_sample": s.timing.ticks_per_sample,
+        "tick_s": d.tick_s,
+        "q_discrete_per_sample": qd.as_ref().map(mat).unwrap_or(serde_json::Value::Null),
+        "c_analog": [cfg.c_analog[(0, 0)], cfg.c_analog[(0, 1)]],
+        "r_analog_rad2": cfg.r_analog,
+        "c_threshold": [cfg.c_threshold[(0, 0)], cfg.c_threshold[(0, 1)]],
+        "threshold_levels_rad": s.thresholds.levels_rad,
+        "threshold_updates": s.thresholds.updates.iter().map(|u| update_name(*u)).collect::<Vec<_>>(),
+        "initial_state": [x0.x[0], x0.x[1]],
+        "initial_covariance": mat(&x0.p),
+        "true_analog_gain": 1.0 + case.analog_gain_error,
+        "control": case.control,
+        "ilc_gain_v_per_rad": ilc_gain,
+        "notes": "Discrete A, B, Q over any interval are the exact ZOH/Van Loan discretisation of `continuous` \
+                  (process noise: continuous white, PSD q_psd_state). Trace nodes: kind=sample at multiples of \
+                  ticks_per_sample (analog update, R = r_analog_rad2), kind=event at the recorded tick (threshold \
+                  update on c_threshold: perfect = R 0 at the tick; timing_aware = state at tick − tick_s/2, \
+                  R = (predicted crossing speed · tick_s)² / 12). u is held over each slow period.",
+    })
+}
+
+/// Write every output of a scene run under `dir`.
+pub fn write_all(dir: &Path, s: &Scene, d: &Derived, r: &SceneResult) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let json = serde_json::to_string_pretty(&r.summary).map_err(std::io::Error::other)?;
+    let primary = crate::experiment::variants(s)
+        .get(1)
+        .copied()
+        .unwrap_or(UpdateModel::None);
+    for (ci, update, run) in &r.traces {
+        let case_dir = dir.join(&s.cases[*ci].id);
+        if let Some(rows) = &run.trace {
+            let csv = trace_csv(rows, d.tick_s);
+            if *update == primary {
+                write_atomic(&case_dir.join("trace.csv"), csv.as_bytes())?;
+            }
+            write_atomic(
+                &case_dir.join(format!("trace_{}.csv", update_name(*update))),
+                csv.as_bytes(),
+            )?;
+        }
+    }
+    for (ci, _) in s.cases.iter().enumerate() {
+        let model = model_json(s, d, ci, r.ilc_gains[ci]);
+        let text = serde_json::to_string_pretty(&model).map_err(std::io::Error::other)?;
+        write_atomic(
+            &dir.join(&s.cases[ci].id).join("model.json"),
+            text.as_bytes(),
+        )?;
+    }
+    if s.profile {
+        for case in &s.cases {
+            let mut csv = String::from(
+                "update,estimator,phase,angle_rad,rate_rad_s,error_rad_s,relative_error\n",
+            );
+            for p in r.profiles.iter().filter(|p| p.case == case.id) {
+                for (k, angle, rate, err, rel) in &p.phases {
+                    let _ = writeln!(
+                        csv,
+                        "{},{},{},{angle},{rate},{err},{rel}",
+                        update_name(p.update),
+                        p.estimator,
+                        phase_name(k)
+                    );
+                }
+            }
+            write_atomic(&dir.join(&case.id).join("profile.csv"), csv.as_bytes())?;
+        }
+    }
+    write_atomic(&dir.join("summary.json"), json.as_bytes())
+}
+
+/// The table in the shape of Table I.
+pub fn table(r: &SceneResult) -> String {
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "{:<4} {:<28} {:<13} {:<8} | {:>9} {:>9} {:>9} | {:>9} {:>9}",
+        "case", "label", "thresholds", "estim.", "best", "2nd", "implied", "ho-best", "ho-impl"
+    );
+    let _ = writeln!(
+        t,
+        "{:<65} | {:>29} | {:>19}",
+        "", "(ppm, mean over seeds)", "(held-out seeds)"
+    );
+    for row in &r.summary.rows {
+        let label: String = row.label.chars().take(28).collect();
+        let _ = writeln!(
+            t,
+            "{:<4} {:<28} {:<13} {:<8} | {:>9.0} {:>9.0} {:>9.0} | {:>9.0} {:>9.0}",
+            row.case,
+            label,
+            update_name(row.update),
+            row.estimator,
+            row.best_ppm,
+            row.second_ppm,
+            row.implied_scale_ppm,
+            row.heldout_best_ppm,
+            row.heldout_implied_scale_ppm
+        );
+    }
+    for s in &r.summary.ilc_search {
+        let _ = writeln!(
+            t,
+            "ILC gain (case {}): {} V/rad, chosen by steady-state tracking error",
+            s.case, s.chosen_v_per_rad
+        );
+    }
+    let _ = writeln!(
+        t,
+        "phases eligible above {:.0} % of the peak speed {:.2} rad/s; the two chosen differ by >= {:.0} % of it; drive {:.1} Hz",
+        100.0 * r.summary.min_speed_fraction,
+        r.summary.peak_rate_rad_s,
+        100.0 * r.summary.min_separation_fraction,
+        r.summary.drive_freq_hz
+    );
+    t
+}

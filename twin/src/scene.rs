@@ -1,0 +1,426 @@
+//! Scene files: TOML descriptions of an experiment (plant, timing, sensors,
+//! disturbances, control cases, metrics). Every key has a documented default;
+//! unknown keys, wrong types and out-of-range values are errors naming the
+//! file, the key and, where known, its line.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// A scene-file error: file, key, line (where known) and what is allowed.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The file cannot be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// The scene file.
+        file: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// TOML syntax, an unknown key or a wrong type (the parser's message names
+    /// the key, line and column).
+    #[error("{file}: {message}")]
+    Parse {
+        /// The scene file.
+        file: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// A value out of its allowed range.
+    #[error("{file}{}: key `{key}`: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
+    Invalid {
+        /// The scene file.
+        file: PathBuf,
+        /// Dotted key path, e.g. `plant.damping_ratio` or `case[2].control`.
+        key: String,
+        /// 1-based line of the key, where the file has it.
+        line: Option<usize>,
+        /// What is wrong and what is allowed.
+        message: String,
+    },
+}
+
+/// A whole scene.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Scene name (used for the default output folder).
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// Number of Monte-Carlo seeds `S` (the paper's Fig. 5 averages 15). The
+    /// selection-free figures use a second, independent set of `S` seeds.
+    #[serde(default = "default_seeds")]
+    pub seeds: u32,
+    /// Base seed of all random streams.
+    #[serde(default = "default_base_seed")]
+    pub base_seed: u64,
+    /// Time base.
+    #[serde(default)]
+    pub timing: Timing,
+    /// The modal axis.
+    #[serde(default)]
+    pub plant: PlantParams,
+    /// The periodic reference.
+    #[serde(default)]
+    pub reference: Reference,
+    /// Disturbances acting on the plant input.
+    #[serde(default)]
+    pub disturbance: Disturbance,
+    /// The analog sensor.
+    #[serde(default)]
+    pub analog: Analog,
+    /// Threshold sensors.
+    #[serde(default)]
+    pub thresholds: Thresholds,
+    /// What the filter believes.
+    #[serde(default)]
+    pub filter: FilterParams,
+    /// Controllers.
+    #[serde(default)]
+    pub control: Control,
+    /// Accuracy metrics.
+    #[serde(default)]
+    pub metrics: Metrics,
+    /// Per-phase error profiles written as CSV (Fig. 4).
+    #[serde(default)]
+    pub profile: bool,
+    /// The cases (rows of Table I).
+    #[serde(rename = "case")]
+    pub cases: Vec<Case>,
+}
+
+fn default_seeds() -> u32 {
+    15
+}
+fn default_base_seed() -> u64 {
+    2015
+}
+
+/// The time base (eq. 4): `T_t = T_s / N`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Timing {
+    /// Slow (analog, control) sample period `T_s` [s]. Default 50 µs: 20 kHz,
+    /// the piezo-sensing rate of the paper's experiment; the paper does not
+    /// state the simulation's.
+    pub sample_period_s: f64,
+    /// Fast-clock ticks per slow sample `N`. Default 50 (a 1 MHz threshold
+    /// clock): the paper gives no value; Fig. 5 sweeps it.
+    pub ticks_per_sample: u32,
+}
+
+impl Default for Timing {
+    fn default() -> Self {
+        Self {
+            sample_period_s: 50e-6,
+            ticks_per_sample: 50,
+        }
+    }
+}
+
+impl Timing {
+    /// `T_t` [s].
+    pub fn tick_s(&self) -> f64 {
+        self.sample_period_s / f64::from(self.ticks_per_sample)
+    }
+}
+
+/// The second-order axis of section II.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantParams {
+    /// Natural frequency [Hz]. Default 1200 (paper, section IV).
+    pub natural_freq_hz: f64,
+    /// Damping ratio. Default 0.05 (paper, section IV).
+    pub damping_ratio: f64,
+    /// Static gain [rad/V]. Default 1.3788e-3 (79 mdeg/V, the prototype of
+    /// section V; the simulation's gain is not given).
+    pub gain_rad_per_v: f64,
+    /// Input hysteresis offset `δu` of eq. 2 as a fraction of the peak
+    /// feedforward input. Default 0.01 ("mild").
+    pub hysteresis_fraction: f64,
+}
+
+impl Default for PlantParams {
+    fn default() -> Self {
+        Self {
+            natural_freq_hz: 1200.0,
+            damping_ratio: 0.05,
+            gain_rad_per_v: 79e-3_f64.to_radians(),
+            hysteresis_fraction: 0.01,
+        }
+    }
+}
+
+/// A raised-cosine reference `r = c − a cos(2π k / N_s)` between `min_rad`
+/// and `max_rad` (the paper's motion between 0 and 1°).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Reference {
+    /// Lowest angle [rad]. Default 0.
+    pub min_rad: f64,
+    /// Highest angle [rad]. Default 1° = 0.01745 rad.
+    pub max_rad: f64,
+    /// Slow samples per period `N_s` (eq. 19). Default 20: a 1 kHz drive at
+    /// T_s = 50 µs, 0.83 of f_n ("near resonance", section IV-B).
+    pub samples_per_cycle: u32,
+}
+
+impl Default for Reference {
+    fn default() -> Self {
+        Self {
+            min_rad: 0.0,
+            max_rad: 1.0_f64.to_radians(),
+            samples_per_cycle: 20,
+        }
+    }
+}
+
+/// Disturbances on the input (eq. 1, `B_w = B_p`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Disturbance {
+    /// Random disturbance `w`: continuous white noise whose RMS, held over one
+    /// slow sample, is this fraction of the peak input (PSD `(f·u_peak)² T_s`).
+    /// Default 0.01.
+    pub random_fraction: f64,
+    /// Periodic disturbance `d`: a sum of tones whose amplitudes add up to this
+    /// fraction of the peak input. Default 0.05 (paper: up to 5 %).
+    pub periodic_fraction: f64,
+    /// Number of tones of `d`. Default 3.
+    pub periodic_tones: u32,
+    /// Band of the tones [Hz], log-uniform. Default [5, 5000] (paper).
+    pub periodic_band_hz: [f64; 2],
+}
+
+impl Default for Disturbance {
+    fn default() -> Self {
+        Self {
+            random_fraction: 0.01,
+            periodic_fraction: 0.05,
+            periodic_tones: 3,
+            periodic_band_hz: [5.0, 5000.0],
+        }
+    }
+}
+
+/// The analog sensor (eq. 3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Analog {
+    /// Noise standard deviation as a fraction of the signal amplitude (half
+    /// the reference range). Default 0.17 (paper, section IV).
+    pub noise_fraction: f64,
+}
+
+impl Default for Analog {
+    fn default() -> Self {
+        Self {
+            noise_fraction: 0.17,
+        }
+    }
+}
+
+/// Threshold update model, as named in scenes and outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UpdateModel {
+    /// No threshold sensing.
+    None,
+    /// The paper's `R = 0` update at the recorded tick.
+    Perfect,
+    /// Clock-resolution-aware update (mid-tick, `R_t = ẏ² T_t²/12`).
+    TimingAware,
+}
+
+/// Threshold sensors (eqs. 5–6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Thresholds {
+    /// Levels `y_t0` [rad]. Default 0.2° and 0.65° (paper, Fig. 4).
+    pub levels_rad: Vec<f64>,
+    /// Update models to run with thresholds. Default both.
+    pub updates: Vec<UpdateModel>,
+}
+
+impl Default for Thresholds {
+    fn default() -> Self {
+        Self {
+            levels_rad: vec![0.2_f64.to_radians(), 0.65_f64.to_radians()],
+            updates: vec![UpdateModel::Perfect, UpdateModel::TimingAware],
+        }
+    }
+}
+
+/// The filter's beliefs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FilterParams {
+    /// Input-referred white noise the filter assumes, RMS over one slow sample
+    /// as a fraction of the peak input (its `Q`). Default 0.02: above the true
+    /// random disturbance, to cover part of the unmodelled periodic one.
+    pub input_noise_fraction: f64,
+    /// Initial angle standard deviation as a fraction of the amplitude. Default 1.
+    pub initial_angle_std_fraction: f64,
+    /// Initial rate standard deviation as a fraction of the peak reference rate. Default 1.
+    pub initial_rate_std_fraction: f64,
+}
+
+impl Default for FilterParams {
+    fn default() -> Self {
+        Self {
+            input_noise_fraction: 0.02,
+            initial_angle_std_fraction: 1.0,
+            initial_rate_std_fraction: 1.0,
+        }
+    }
+}
+
+/// Controller parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Control {
+    /// PD (section IV-C).
+    pub pd: PdParams,
+    /// ILC (eq. 20, section IV-C).
+    pub ilc: IlcParams,
+}
+
+impl Default for Control {
+    fn default() -> Self {
+        Self {
+            pd: PdParams::default(),
+            ilc: IlcParams::default(),
+        }
+    }
+}
+
+/// PD gains: `u = u_ff + K_p (r − θ̂) + K_d (ṙ − θ̂̇)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PdParams {
+    /// `K_p` [V/rad]. Default 1200 (paper).
+    pub kp_v_per_rad: f64,
+    /// `K_d` [V·s/rad]. Default 0.15 (paper).
+    pub kd_v_s_per_rad: f64,
+    /// Add the nominal-model feedforward to the PD input. Default true.
+    pub feedforward: bool,
+}
+
+impl Default for PdParams {
+    fn default() -> Self {
+        Self {
+            kp_v_per_rad: 1200.0,
+            kd_v_s_per_rad: 0.15,
+            feedforward: true,
+        }
+    }
+}
+
+/// ILC parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IlcParams {
+    /// Fixed learning gain `G` [V/rad]; when absent, the gain is searched
+    /// (section IV-C) on the nominal plant.
+    pub gain_v_per_rad: Option<f64>,
+    /// The wide grid of the search [V/rad]. Default 1, 3, 10, …, 3000.
+    pub search_coarse: Vec<f64>,
+    /// The refined search [V/rad]. Default 10, 20, …, 200 (paper).
+    pub search_fine: Vec<f64>,
+    /// Start ILC from the nominal feedforward instead of zero. Default false
+    /// (the paper starts at zero).
+    pub start_from_feedforward: bool,
+}
+
+impl Default for IlcParams {
+    fn default() -> Self {
+        Self {
+            gain_v_per_rad: None,
+            search_coarse: vec![1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0],
+            search_fine: (1..=20).map(|i| 10.0 * f64::from(i)).collect(),
+            start_from_feedforward: false,
+        }
+    }
+}
+
+/// Metrics of section IV-A.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Metrics {
+    /// Cycles simulated `M`. Default 100 (paper).
+    pub cycles: u32,
+    /// Last cycles averaged `L`. Default 20 (paper).
+    pub averaged_cycles: u32,
+    /// Eligible phases move at least this fraction of the peak speed. Default 0.1.
+    pub min_speed_fraction: f64,
+    /// The two chosen phases differ in rate by at least this fraction of the
+    /// peak speed. Default 0.1.
+    pub min_separation_fraction: f64,
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Self {
+            cycles: 100,
+            averaged_cycles: 20,
+            min_speed_fraction: 0.1,
+            min_separation_fraction: 0.1,
+        }
+    }
+}
+
+/// Control law of a case.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControlKind {
+    /// Open loop: the nominal-model feedforward.
+    None,
+    /// PD on the estimate.
+    Pd,
+    /// Proportional ILC.
+    Ilc,
+}
+
+/// One case (a row group of Table I).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Case {
+    /// Identifier, e.g. "1" (also the output folder name).
+    pub id: String,
+    /// Human label.
+    pub label: String,
+    /// Control law.
+    pub control: ControlKind,
+    /// Relative error of the true analog gain, unknown to the filter (case 2:
+    /// perturbed `C_p`). Default 0.
+    #[serde(default)]
+    pub analog_gain_error: f64,
+}
+
+/// Parse and validate a scene file.
+pub fn load(path: &Path) -> Result<Scene, SceneError> {
+    let src = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+        file: path.to_owned(),
+        source,
+    })?;
+    parse(path, &src)
+}
+
+/// Parse and validate scene text; `path` names it in errors.
+pub fn parse(path: &Path, src: &str) -> Result<Scene, SceneError> {
+    let scene: Scene = toml::from_str(src).map_err(|e| SceneError::Parse {
+        file: path.to_owned(),
+        message: e.to_string().trim_end().to_owned(),
+    })?;
+    crate::validate::validate(&scene).map_err(|(key, message)| SceneError::Invalid {
+        file: path.to_owned(),
+        line: crate::validate::locate(src, &key),
+        key,
+        message,
+    })?;
+    Ok(scene)
+}

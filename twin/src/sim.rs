@@ -1,0 +1,376 @@
+//! One simulated run: a case of a scene, one threshold update model, one seed.
+//!
+//! Per slow period (DESIGN.md, "One slow period, as data flows"): the
+//! controller computes the input from the last posterior; the plant advances
+//! `N` ticks with it held while the threshold detector watches every tick; the
+//! analog sensor samples at the period's end; the filter takes the period's
+//! events in time order and then the analog sample.
+
+use nalgebra::{SVector, Vector2};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use twin_estimation::control::{Ilc, Pd};
+use twin_estimation::kalman::{Gaussian, Row};
+use twin_estimation::metrics::{PhaseAccumulator, PhaseClock, PhaseKey, PhaseStat};
+use twin_estimation::smoother::rts_smooth;
+use twin_estimation::threshold::AxisFilterConfig;
+use twin_estimation::{
+    EstimationError, Node, NodeKind, ThresholdEvent, ThresholdKalman, ThresholdUpdate,
+};
+use twin_mechanics::{ModalAxis, ModalPlant, ModalPlantConfig, PeriodicDisturbance, Plant};
+use twin_sensors::{AnalogSensor, Crossing, Direction, ThresholdDetector};
+
+use crate::derived::Derived;
+use crate::scene::{Case, ControlKind, Scene, UpdateModel};
+
+/// A failure of one run.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The estimator failed numerically.
+    #[error("case {case}, seed {seed}: estimation: {source}")]
+    Estimation {
+        /// Case id.
+        case: String,
+        /// Seed index.
+        seed: u64,
+        /// Cause.
+        source: EstimationError,
+    },
+    /// The plant or a sensor could not be built.
+    #[error("case {case}: setup: {message}")]
+    Setup {
+        /// Case id.
+        case: String,
+        /// Cause.
+        message: String,
+    },
+    /// The closed loop diverged (e.g. an unstable ILC gain).
+    #[error(
+        "case {case}, seed {seed}: the closed loop diverged (|θ| > {limit_rad} rad at tick {tick})"
+    )]
+    Diverged {
+        /// Case id.
+        case: String,
+        /// Seed index.
+        seed: u64,
+        /// Where.
+        tick: u64,
+        /// Limit [rad].
+        limit_rad: f64,
+    },
+}
+
+/// One row of a run's trace: a filter node with its truth and input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TraceRow {
+    /// The filter node.
+    pub node: Node<2>,
+    /// True `[θ, θ̇]` at the node.
+    pub truth: [f64; 2],
+    /// Smoothed estimate.
+    pub smoothed: Gaussian<2>,
+    /// Nominal input held over the node's period [V].
+    pub input_v: f64,
+}
+
+/// What a run yields.
+#[derive(Debug, Clone)]
+pub struct RunOutput {
+    /// Per-phase errors of the filter's a posteriori rate.
+    pub filter_phases: Vec<PhaseStat>,
+    /// Per-phase errors of the smoothed rate.
+    pub smoother_phases: Vec<PhaseStat>,
+    /// RMS of `θ − r` over the slow samples of the averaged cycles [rad].
+    pub tracking_rms_rad: f64,
+    /// Mean true angle at each phase of the averaged cycles [rad] (Fig. 4's abscissa).
+    pub phase_angles_rad: Vec<(PhaseKey, f64)>,
+    /// The full trace, when asked for.
+    pub trace: Option<Vec<TraceRow>>,
+}
+
+/// Random streams of a run. They depend only on the base seed and the seed
+/// index, so every case and update model of a seed sees the same noise.
+struct Streams {
+    plant: ChaCha8Rng,
+    analog: ChaCha8Rng,
+    disturbance: ChaCha8Rng,
+}
+
+/// SplitMix64 finaliser: decorrelates seeds built from small integers.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl Streams {
+    fn new(base_seed: u64, seed_index: u64) -> Self {
+        let s = mix(base_seed ^ mix(seed_index));
+        Self {
+            plant: ChaCha8Rng::seed_from_u64(mix(s ^ 1)),
+            analog: ChaCha8Rng::seed_from_u64(mix(s ^ 2)),
+            disturbance: ChaCha8Rng::seed_from_u64(mix(s ^ 3)),
+        }
+    }
+}
+
+/// The estimation crate's update model for a scene's.
+pub fn threshold_update(u: UpdateModel) -> ThresholdUpdate {
+    match u {
+        UpdateModel::None => ThresholdUpdate::None,
+        UpdateModel::Perfect => ThresholdUpdate::Perfect,
+        UpdateModel::TimingAware => ThresholdUpdate::TimingAware,
+    }
+}
+
+/// The filter configuration of a scene.
+pub fn filter_config(s: &Scene, d: &Derived, update: UpdateModel) -> AxisFilterConfig<2, 1> {
+    AxisFilterConfig {
+        model: d.filter_model,
+        tick_s: d.tick_s,
+        ticks_per_sample: s.timing.ticks_per_sample,
+        c_analog: Row::<2>::new(1.0, 0.0),
+        r_analog: d.analog_noise_std_rad.powi(2),
+        c_threshold: Row::<2>::new(1.0, 0.0),
+        update: threshold_update(update),
+    }
+}
+
+/// The filter's initial state: at the reference's start, at rest.
+pub fn initial_estimate(d: &Derived) -> Gaussian<2> {
+    Gaussian {
+        x: Vector2::new(d.reference_rad[0], 0.0),
+        p: d.initial_cov,
+    }
+}
+
+/// Run one case with one update model and one seed.
+pub fn run_one(
+    s: &Scene,
+    d: &Derived,
+    case: &Case,
+    update: UpdateModel,
+    seed_index: u64,
+    ilc_gain_v_per_rad: Option<f64>,
+    keep_trace: bool,
+) -> Result<RunOutput, RunError> {
+    let setup = |message: String| RunError::Setup {
+        case: case.id.clone(),
+        message,
+    };
+    let est = |source: EstimationError| RunError::Estimation {
+        case: case.id.clone(),
+        seed: seed_index,
+        source,
+    };
+    let mut rng = Streams::new(s.base_seed, seed_index);
+    let axis = ModalAxis {
+        natural_freq_hz: s.plant.natural_freq_hz,
+        damping_ratio: s.plant.damping_ratio,
+        gain_rad_per_v: s.plant.gain_rad_per_v,
+    };
+    let periodic = PeriodicDisturbance::random(
+        &mut rng.disturbance,
+        s.disturbance.periodic_tones as usize,
+        (
+            s.disturbance.periodic_band_hz[0],
+            s.disturbance.periodic_band_hz[1],
+        ),
+        s.disturbance.periodic_fraction * d.peak_input_v,
+    )
+    .map_err(|e| setup(e.to_string()))?;
+    let mut plant = ModalPlant::new(ModalPlantConfig {
+        axis,
+        tick_s: d.tick_s,
+        random_psd_v2_s: d.true_input_psd_v2_s,
+        hysteresis_v: s.plant.hysteresis_fraction * d.peak_input_v,
+        periodic,
+        initial_angle_rad: d.reference_rad[0],
+        initial_rate_rad_s: 0.0,
+    })
+    .map_err(|e| setup(e.to_string()))?;
+    let analog = AnalogSensor::new(1.0 + case.analog_gain_error, d.analog_noise_std_rad)
+        .map_err(|e| setup(e.to_string()))?;
+    let with_thresholds = update != UpdateModel::None;
+    let levels = if with_thresholds {
+        s.thresholds.levels_rad.clone()
+    } else {
+        Vec::new()
+    };
+    let mut detector = ThresholdDetector::new(levels).map_err(|e| setup(e.to_string()))?;
+    let mut filter =
+        ThresholdKalman::new(filter_config(s, d, update), initial_estimate(d), 0).map_err(est)?;
+
+    let n = d.ticks_per_sample;
+    let ns = d.samples_per_cycle;
+    let cycles = u64::from(s.metrics.cycles);
+    let first_kept = cycles - u64::from(s.metrics.averaged_cycles);
+    let clock = PhaseClock {
+        ticks_per_sample: n,
+        samples_per_cycle: ns as u64,
+    };
+    let pd = Pd {
+        kp_v_per_rad: s.control.pd.kp_v_per_rad,
+        kd_v_s_per_rad: s.control.pd.kd_v_s_per_rad,
+    };
+    let ff_pd = if s.control.pd.feedforward { 1.0 } else { 0.0 };
+    let mut ilc = match case.control {
+        ControlKind::Ilc => {
+            let init = if s.control.ilc.start_from_feedforward {
+                d.feedforward_v.clone()
+            } else {
+                vec![0.0; ns]
+            };
+            let gain = ilc_gain_v_per_rad.unwrap_or(0.0);
+            Some(Ilc::new(ns, gain, init).ok_or_else(|| setup("empty ILC period".into()))?)
+        }
+        _ => None,
+    };
+    let divergence_limit_rad = 1e3 * d.amplitude_rad.max(s.reference.max_rad.abs());
+
+    let total_samples = cycles * ns as u64;
+    let mut nodes: Vec<Node<2>> = Vec::with_capacity(total_samples as usize + 8 * cycles as usize);
+    let mut truth: Vec<[f64; 2]> = Vec::with_capacity(nodes.capacity());
+    let mut inputs: Vec<f64> = Vec::with_capacity(nodes.capacity());
+    let mut crossings: Vec<Crossing> = Vec::new();
+    let mut events: Vec<ThresholdEvent> = Vec::new();
+    let mut event_truth: Vec<[f64; 2]> = Vec::new();
+    let mut tracking_sq = 0.0;
+    let mut tracking_n = 0u64;
+    detector.observe(0, plant.angle_rad(), &mut crossings);
+
+    for m in 0..total_samples {
+        let k = (m % ns as u64) as usize;
+        let (post, _) = filter.posterior();
+        let (x_hat, v_hat) = (post.x[0], post.x[1]);
+        let u_nom = match case.control {
+            ControlKind::None => d.feedforward_v[k],
+            ControlKind::Pd => pd.input_v(
+                ff_pd * d.feedforward_v[k],
+                d.reference_rad[k],
+                d.reference_rate_rad_s[k],
+                x_hat,
+                v_hat,
+            ),
+            ControlKind::Ilc => ilc.as_ref().map_or(0.0, |c| c.input_v(k)),
+        };
+        let u_act = plant.apply_hysteresis(u_nom);
+        events.clear();
+        event_truth.clear();
+        for _ in 0..n {
+            plant.advance_tick(u_act, &mut rng.plant);
+            crossings.clear();
+            detector.observe(plant.tick(), plant.angle_rad(), &mut crossings);
+            for c in &crossings {
+                events.push(ThresholdEvent {
+                    tick: c.tick,
+                    sensor: c.sensor as u32,
+                    level: c.level_rad,
+                    direction: match c.direction {
+                        Direction::Rising => 1,
+                        Direction::Falling => -1,
+                    },
+                });
+                event_truth.push([plant.angle_rad(), plant.rate_rad_s()]);
+            }
+        }
+        let angle = plant.angle_rad();
+        if !angle.is_finite() || angle.abs() > divergence_limit_rad {
+            return Err(RunError::Diverged {
+                case: case.id.clone(),
+                seed: seed_index,
+                tick: plant.tick(),
+                limit_rad: divergence_limit_rad,
+            });
+        }
+        let y = analog.sample(angle, &mut rng.analog);
+        let before = nodes.len();
+        filter
+            .step(&SVector::<f64, 1>::new(u_nom), &events, y, &mut nodes)
+            .map_err(est)?;
+        truth.extend_from_slice(&event_truth);
+        truth.push([angle, plant.rate_rad_s()]);
+        inputs.resize(nodes.len(), u_nom);
+        debug_assert_eq!(nodes.len() - before, events.len() + 1);
+        if let Some(c) = ilc.as_mut() {
+            let next = (k + 1) % ns;
+            if let Some(last) = nodes.last() {
+                c.record(k, d.reference_rad[next], last.prior.x[0]);
+            }
+            if next == 0 {
+                c.end_iteration();
+            }
+        }
+        let sample_cycle = clock.cycle(plant.tick());
+        if sample_cycle >= first_kept && sample_cycle < cycles {
+            let r = d.reference_rad[((m + 1) % ns as u64) as usize];
+            tracking_sq += (angle - r).powi(2);
+            tracking_n += 1;
+        }
+    }
+
+    let smoothed = rts_smooth(&nodes, filter.cache()).map_err(est)?;
+    let mut acc_f = PhaseAccumulator::default();
+    let mut acc_s = PhaseAccumulator::default();
+    let mut occurrence: Vec<(u64, u32, i8, u32)> = Vec::new();
+    let mut angles: std::collections::BTreeMap<PhaseKey, (f64, u32)> = Default::default();
+    for (i, node) in nodes.iter().enumerate() {
+        let cycle = clock.cycle(node.tick);
+        if cycle < first_kept || cycle >= cycles {
+            continue;
+        }
+        let key = match node.kind {
+            NodeKind::Sample => clock.sample_phase(node.tick),
+            NodeKind::Event { sensor, direction } => {
+                let count = match occurrence
+                    .iter_mut()
+                    .find(|o| o.0 == cycle && o.1 == sensor && o.2 == direction)
+                {
+                    Some(o) => {
+                        o.3 += 1;
+                        o.3
+                    }
+                    None => {
+                        occurrence.push((cycle, sensor, direction, 0));
+                        0
+                    }
+                };
+                PhaseKey::Event {
+                    sensor,
+                    direction,
+                    occurrence: count,
+                }
+            }
+        };
+        let a = angles.entry(key).or_insert((0.0, 0));
+        a.0 += truth[i][0];
+        a.1 += 1;
+        acc_f.add(key, node.posterior.x[1], truth[i][1]);
+        acc_s.add(key, smoothed[i].x[1], truth[i][1]);
+    }
+    let trace = keep_trace.then(|| {
+        nodes
+            .iter()
+            .zip(&truth)
+            .zip(&smoothed)
+            .zip(&inputs)
+            .map(|(((node, t), sm), u)| TraceRow {
+                node: *node,
+                truth: *t,
+                smoothed: *sm,
+                input_v: *u,
+            })
+            .collect()
+    });
+    Ok(RunOutput {
+        filter_phases: acc_f.finish(),
+        smoother_phases: acc_s.finish(),
+        tracking_rms_rad: (tracking_sq / tracking_n.max(1) as f64).sqrt(),
+        phase_angles_rad: angles
+            .into_iter()
+            .map(|(k, (sum, n))| (k, sum / f64::from(n)))
+            .collect(),
+        trace,
+    })
+}

@@ -1,0 +1,268 @@
+//! Range checks of a parsed scene, and locating a key's line in the source.
+
+use std::collections::BTreeSet;
+
+use crate::scene::{ControlKind, Scene};
+
+/// `(dotted key, message)` of the first invalid value.
+pub type Invalid = (String, String);
+
+fn check(ok: bool, key: &str, message: impl FnOnce() -> String) -> Result<(), Invalid> {
+    if ok {
+        Ok(())
+    } else {
+        Err((key.to_owned(), message()))
+    }
+}
+
+fn positive(v: f64, key: &str) -> Result<(), Invalid> {
+    check(v.is_finite() && v > 0.0, key, || {
+        format!("must be a finite number > 0 (got {v})")
+    })
+}
+
+fn non_negative(v: f64, key: &str) -> Result<(), Invalid> {
+    check(v.is_finite() && v >= 0.0, key, || {
+        format!("must be a finite number >= 0 (got {v})")
+    })
+}
+
+fn fraction(v: f64, key: &str) -> Result<(), Invalid> {
+    check(v.is_finite() && (0.0..1.0).contains(&v), key, || {
+        format!("must be in [0, 1) (got {v})")
+    })
+}
+
+/// Check every value of a scene against its allowed range.
+pub fn validate(s: &Scene) -> Result<(), Invalid> {
+    check(!s.name.trim().is_empty(), "name", || {
+        "must not be empty".into()
+    })?;
+    check(s.seeds >= 1, "seeds", || "must be >= 1".into())?;
+    let t = &s.timing;
+    positive(t.sample_period_s, "timing.sample_period_s")?;
+    check(
+        (1..=100_000).contains(&t.ticks_per_sample),
+        "timing.ticks_per_sample",
+        || {
+            format!(
+                "must be an integer in 1..=100000 (got {})",
+                t.ticks_per_sample
+            )
+        },
+    )?;
+    let p = &s.plant;
+    positive(p.natural_freq_hz, "plant.natural_freq_hz")?;
+    check(
+        p.damping_ratio.is_finite() && p.damping_ratio > 0.0 && p.damping_ratio < 1.0,
+        "plant.damping_ratio",
+        || {
+            format!(
+                "must be in (0, 1): the axis is underdamped (got {})",
+                p.damping_ratio
+            )
+        },
+    )?;
+    check(
+        p.gain_rad_per_v.is_finite() && p.gain_rad_per_v != 0.0,
+        "plant.gain_rad_per_v",
+        || format!("must be finite and non-zero (got {})", p.gain_rad_per_v),
+    )?;
+    fraction(p.hysteresis_fraction, "plant.hysteresis_fraction")?;
+    let nyquist_hz = 0.5 / t.sample_period_s;
+    check(
+        p.natural_freq_hz < nyquist_hz,
+        "plant.natural_freq_hz",
+        || {
+            format!(
+                "must be below the slow Nyquist frequency {nyquist_hz} Hz (got {})",
+                p.natural_freq_hz
+            )
+        },
+    )?;
+    let r = &s.reference;
+    check(r.min_rad.is_finite(), "reference.min_rad", || {
+        "must be finite".into()
+    })?;
+    check(
+        r.max_rad.is_finite() && r.max_rad > r.min_rad,
+        "reference.max_rad",
+        || {
+            format!(
+                "must be finite and > reference.min_rad = {} (got {})",
+                r.min_rad, r.max_rad
+            )
+        },
+    )?;
+    check(
+        (4..=100_000).contains(&r.samples_per_cycle),
+        "reference.samples_per_cycle",
+        || {
+            format!(
+                "must be an integer in 4..=100000 (got {})",
+                r.samples_per_cycle
+            )
+        },
+    )?;
+    let d = &s.disturbance;
+    fraction(d.random_fraction, "disturbance.random_fraction")?;
+    fraction(d.periodic_fraction, "disturbance.periodic_fraction")?;
+    check(
+        d.periodic_tones >= 1 || d.periodic_fraction == 0.0,
+        "disturbance.periodic_tones",
+        || "must be >= 1 when disturbance.periodic_fraction > 0".into(),
+    )?;
+    let [lo, hi] = d.periodic_band_hz;
+    check(
+        lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo,
+        "disturbance.periodic_band_hz",
+        || format!("must be [low, high] with 0 < low < high (got [{lo}, {hi}])"),
+    )?;
+    non_negative(s.analog.noise_fraction, "analog.noise_fraction")?;
+    check(
+        s.analog.noise_fraction > 0.0,
+        "analog.noise_fraction",
+        || "must be > 0: the Kalman filter needs R > 0".into(),
+    )?;
+    let th = &s.thresholds;
+    let mut seen = BTreeSet::new();
+    for (i, &y0) in th.levels_rad.iter().enumerate() {
+        check(
+            y0.is_finite() && y0 > r.min_rad && y0 < r.max_rad,
+            "thresholds.levels_rad",
+            || {
+                format!(
+                    "level {i} = {y0} rad is outside the motion range ({}, {}) rad of the reference: it would never be crossed",
+                    r.min_rad, r.max_rad
+                )
+            },
+        )?;
+        check(seen.insert(y0.to_bits()), "thresholds.levels_rad", || {
+            format!("level {y0} rad is repeated")
+        })?;
+    }
+    check(
+        !th.updates.is_empty() || th.levels_rad.is_empty(),
+        "thresholds.updates",
+        || "must list at least one of \"perfect\", \"timing_aware\" when levels are given".into(),
+    )?;
+    let f = &s.filter;
+    positive(f.input_noise_fraction, "filter.input_noise_fraction")?;
+    positive(
+        f.initial_angle_std_fraction,
+        "filter.initial_angle_std_fraction",
+    )?;
+    positive(
+        f.initial_rate_std_fraction,
+        "filter.initial_rate_std_fraction",
+    )?;
+    let pd = &s.control.pd;
+    check(
+        pd.kp_v_per_rad.is_finite(),
+        "control.pd.kp_v_per_rad",
+        || "must be finite".into(),
+    )?;
+    check(
+        pd.kd_v_s_per_rad.is_finite(),
+        "control.pd.kd_v_s_per_rad",
+        || "must be finite".into(),
+    )?;
+    let ilc = &s.control.ilc;
+    if let Some(g) = ilc.gain_v_per_rad {
+        positive(g, "control.ilc.gain_v_per_rad")?;
+    }
+    for (key, grid) in [
+        ("control.ilc.search_coarse", &ilc.search_coarse),
+        ("control.ilc.search_fine", &ilc.search_fine),
+    ] {
+        check(grid.iter().all(|g| g.is_finite() && *g > 0.0), key, || {
+            "gains must be finite and > 0".into()
+        })?;
+    }
+    check(
+        ilc.gain_v_per_rad.is_some() || !ilc.search_fine.is_empty(),
+        "control.ilc.search_fine",
+        || "must not be empty when control.ilc.gain_v_per_rad is not set".into(),
+    )?;
+    let m = &s.metrics;
+    check(m.cycles >= 1, "metrics.cycles", || "must be >= 1".into())?;
+    check(
+        m.averaged_cycles >= 1 && m.averaged_cycles <= m.cycles,
+        "metrics.averaged_cycles",
+        || {
+            format!(
+                "must be in 1..=metrics.cycles = {} (got {})",
+                m.cycles, m.averaged_cycles
+            )
+        },
+    )?;
+    fraction(m.min_speed_fraction, "metrics.min_speed_fraction")?;
+    fraction(m.min_separation_fraction, "metrics.min_separation_fraction")?;
+    check(!s.cases.is_empty(), "case", || {
+        "at least one [[case]] is required".into()
+    })?;
+    let mut ids = BTreeSet::new();
+    for (i, c) in s.cases.iter().enumerate() {
+        let key = |k: &str| format!("case[{i}].{k}");
+        check(
+            !c.id.is_empty()
+                && c.id
+                    .chars()
+                    .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_'),
+            &key("id"),
+            || {
+                format!(
+                    "must be non-empty and use only A-Z a-z 0-9 - _ (it names a folder; got {:?})",
+                    c.id
+                )
+            },
+        )?;
+        check(ids.insert(c.id.clone()), &key("id"), || {
+            format!("case id {:?} is repeated", c.id)
+        })?;
+        check(
+            c.analog_gain_error.is_finite() && c.analog_gain_error > -1.0,
+            &key("analog_gain_error"),
+            || format!("must be finite and > -1 (got {})", c.analog_gain_error),
+        )?;
+        if c.control == ControlKind::Ilc {
+            check(
+                ilc.gain_v_per_rad.is_some() || !ilc.search_fine.is_empty(),
+                &key("control"),
+                || "ILC needs control.ilc.gain_v_per_rad or a search grid".into(),
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// The 1-based line of a dotted key such as `plant.damping_ratio` or
+/// `case[2].control` in TOML source, if the file spells it out.
+pub fn locate(src: &str, key: &str) -> Option<usize> {
+    use toml::de::{DeTable, DeValue};
+    let root = DeTable::parse(src).ok()?;
+    let mut table = root.get_ref();
+    let mut span = None;
+    let parts: Vec<&str> = key.split('.').collect();
+    for (n, part) in parts.iter().enumerate() {
+        let (name, index) = match part.split_once('[') {
+            Some((name, rest)) => (name, rest.trim_end_matches(']').parse::<usize>().ok()),
+            None => (*part, None),
+        };
+        let value = table.get(name)?;
+        span = Some(value.span());
+        let mut v = value.get_ref();
+        if let (Some(i), DeValue::Array(items)) = (index, v) {
+            let item = items.get(i)?;
+            span = Some(item.span());
+            v = item.get_ref();
+        }
+        match v {
+            DeValue::Table(t) => table = t,
+            _ if n + 1 == parts.len() => {}
+            _ => return None,
+        }
+    }
+    let start = span?.start;
+    Some(src.get(..start)?.matches('\n').count() + 1)
+}
