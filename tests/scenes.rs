@@ -1,1 +1,608 @@
+//! Scene files: bad values are rejected with the file, key and line; the
+//! binary reports them without panicking or writing anything; a scene's
+//! outputs do not depend on the thread count; the paper scene parses to the
+//! paper's parameters.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use twin::experiment::{RunOptions, run_scene};
+use twin::scene::{ControlKind, Scene, SceneError, UpdateModel, load, parse};
+
+const TABLE1: &str = include_str!("../scenes/paper/table1.toml");
+
+/// Marks an edited line, so the test finds it in the text on its own.
+const MARK: &str = "# <edited>";
+
+fn bad() -> &'static Path {
+    Path::new("bad.toml")
+}
+
+/// The 1-based number of the unique line of `text` containing `needle`.
+fn line_of(text: &str, needle: &str) -> usize {
+    let hits: Vec<usize> = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| l.contains(needle))
+        .map(|(i, _)| i + 1)
+        .collect();
+    assert_eq!(hits.len(), 1, "{needle:?} is not on exactly one line");
+    hits[0]
+}
+
+/// The index of the unique line of table1 that starts (after indentation)
+/// with `prefix`.
+fn find_line(lines: &[&str], prefix: &str) -> usize {
+    let hits: Vec<usize> = lines
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| l.trim_start().starts_with(prefix))
+        .map(|(i, _)| i)
+        .collect();
+    assert_eq!(
+        hits.len(),
+        1,
+        "{prefix:?} does not start exactly one line of table1.toml"
+    );
+    hits[0]
+}
+
+/// Table1 with the line starting with `prefix` replaced by `new_line`
+/// (marked), and the 1-based number of that line, found by searching.
+fn replace(prefix: &str, new_line: &str) -> (String, usize) {
+    let mut lines: Vec<&str> = TABLE1.lines().collect();
+    let i = find_line(&lines, prefix);
+    let edited = format!("{new_line}   {MARK}");
+    lines[i] = &edited;
+    let text = lines.join("\n") + "\n";
+    let line = line_of(&text, MARK);
+    assert_eq!(line, i + 1);
+    (text, line)
+}
+
+/// Table1 with `new_line` (marked) inserted after the line starting with
+/// `prefix`, and the 1-based number of the new line.
+fn insert_after(prefix: &str, new_line: &str) -> (String, usize) {
+    insert_after_in(TABLE1, prefix, new_line)
+}
+
+fn insert_after_in(src: &str, prefix: &str, new_line: &str) -> (String, usize) {
+    let mut lines: Vec<&str> = src.lines().collect();
+    let i = find_line(&lines, prefix);
+    let edited = format!("{new_line}   {MARK}");
+    lines.insert(i + 1, &edited);
+    let text = lines.join("\n") + "\n";
+    let line = line_of(&text, MARK);
+    assert_eq!(line, i + 2);
+    (text, line)
+}
+
+/// Table1 without its `[[case]]` tables.
+fn without_cases() -> String {
+    let at = TABLE1.find("[[case]]").expect("table1 has cases");
+    TABLE1[..at].to_owned()
+}
+
+/// Parse must fail with a range error on `key` at `line`.
+fn expect_invalid(text: &str, key: &str, line: usize) -> String {
+    let err = parse(bad(), text).expect_err("the bad scene was accepted");
+    let shown = err.to_string();
+    match &err {
+        SceneError::Invalid {
+            file,
+            key: k,
+            line: l,
+            ..
+        } => {
+            assert_eq!(file, bad(), "{shown}");
+            assert_eq!(k, key, "{shown}");
+            assert_eq!(*l, Some(line), "wrong line in: {shown}");
+        }
+        other => panic!("expected SceneError::Invalid for {key}, got {other:?}"),
+    }
+    assert!(
+        shown.starts_with(&format!("bad.toml:{line}: ")),
+        "file and line missing from: {shown}"
+    );
+    let leaf = key.rsplit('.').next().unwrap();
+    assert!(shown.contains(key) && shown.contains(leaf), "{shown}");
+    shown
+}
+
+/// Parse must fail with a parse error (syntax, unknown key, wrong type) whose
+/// message names the file, `needle` (the key) and the line.
+fn expect_parse_error(text: &str, needle: &str, line: Option<usize>) -> String {
+    let err = parse(bad(), text).expect_err("the bad scene was accepted");
+    let shown = err.to_string();
+    assert!(
+        matches!(err, SceneError::Parse { .. }),
+        "expected SceneError::Parse, got {err:?}"
+    );
+    assert!(shown.starts_with("bad.toml: "), "{shown}");
+    assert!(shown.contains(needle), "{needle:?} missing from: {shown}");
+    if let Some(line) = line {
+        assert!(
+            shown.contains(&format!("line {line}")),
+            "line {line} missing from: {shown}"
+        );
+    }
+    shown
+}
+
+// ---------------------------------------------------------------- parse errors
+
+#[test]
+fn unknown_top_level_key() {
+    let (text, line) = insert_after("base_seed =", "sedes = 3");
+    let shown = expect_parse_error(&text, "sedes", Some(line));
+    assert!(shown.contains("unknown field"), "{shown}");
+}
+
+#[test]
+fn unknown_key_in_plant() {
+    let (text, line) = replace("damping_ratio =", "dampnig_ratio = 0.05");
+    let shown = expect_parse_error(&text, "dampnig_ratio", Some(line));
+    assert!(shown.contains("unknown field"), "{shown}");
+}
+
+#[test]
+fn string_for_a_float() {
+    let (text, line) = replace("damping_ratio =", "damping_ratio = \"0.05\"");
+    let shown = expect_parse_error(&text, "damping_ratio", Some(line));
+    assert!(shown.contains("invalid type"), "{shown}");
+}
+
+#[test]
+fn negative_ticks_per_sample() {
+    let (text, line) = replace("ticks_per_sample =", "ticks_per_sample = -5");
+    expect_parse_error(&text, "ticks_per_sample", Some(line));
+}
+
+#[test]
+fn unknown_control_kind() {
+    let (text, line) = replace("control = \"pd\"", "control = \"lqr\"");
+    let shown = expect_parse_error(&text, "control", Some(line));
+    assert!(shown.contains("lqr"), "{shown}");
+}
+
+#[test]
+fn unknown_update_model() {
+    let (text, line) = replace("updates =", "updates = [\"perfect\", \"psychic\"]");
+    let shown = expect_parse_error(&text, "updates", Some(line));
+    assert!(shown.contains("psychic"), "{shown}");
+}
+
+#[test]
+fn toml_syntax_error() {
+    let (text, line) = replace("damping_ratio =", "damping_ratio = = 0.05");
+    expect_parse_error(&text, "damping_ratio", Some(line));
+}
+
+#[test]
+fn no_case_tables() {
+    let shown = expect_parse_error(&without_cases(), "case", None);
+    assert!(shown.contains("missing field"), "{shown}");
+}
+
+// ---------------------------------------------------------------- range errors
+
+#[test]
+fn negative_damping() {
+    let (text, line) = replace("damping_ratio =", "damping_ratio = -0.05");
+    expect_invalid(&text, "plant.damping_ratio", line);
+}
+
+#[test]
+fn damping_at_or_above_one() {
+    for v in ["1.0", "1.5"] {
+        let (text, line) = replace("damping_ratio =", &format!("damping_ratio = {v}"));
+        expect_invalid(&text, "plant.damping_ratio", line);
+    }
+}
+
+#[test]
+fn non_finite_damping() {
+    for v in ["nan", "inf"] {
+        let (text, line) = replace("damping_ratio =", &format!("damping_ratio = {v}"));
+        expect_invalid(&text, "plant.damping_ratio", line);
+    }
+}
+
+#[test]
+fn zero_ticks_per_sample() {
+    let (text, line) = replace("ticks_per_sample =", "ticks_per_sample = 0");
+    expect_invalid(&text, "timing.ticks_per_sample", line);
+}
+
+#[test]
+fn negative_sample_period() {
+    let (text, line) = replace("sample_period_s =", "sample_period_s = -50.0e-6");
+    expect_invalid(&text, "timing.sample_period_s", line);
+}
+
+#[test]
+fn natural_frequency_above_nyquist() {
+    // T_s = 50 µs: the slow Nyquist frequency is 10 kHz.
+    let (text, line) = replace("natural_freq_hz =", "natural_freq_hz = 15000.0");
+    let shown = expect_invalid(&text, "plant.natural_freq_hz", line);
+    assert!(shown.contains("Nyquist"), "{shown}");
+}
+
+#[test]
+fn threshold_outside_motion_range() {
+    for levels in ["[0.003490658503988659, 0.02]", "[-0.001]", "[0.0]"] {
+        let (text, line) = replace("levels_rad =", &format!("levels_rad = {levels}"));
+        let shown = expect_invalid(&text, "thresholds.levels_rad", line);
+        assert!(shown.contains("outside the motion range"), "{shown}");
+    }
+}
+
+#[test]
+fn repeated_threshold_level() {
+    let (text, line) = replace(
+        "levels_rad =",
+        "levels_rad = [0.003490658503988659, 0.003490658503988659]",
+    );
+    let shown = expect_invalid(&text, "thresholds.levels_rad", line);
+    assert!(shown.contains("repeated"), "{shown}");
+}
+
+#[test]
+fn no_threshold_update_listed() {
+    for updates in ["[]", "[\"none\"]", "[\"none\", \"perfect\"]"] {
+        let (text, line) = replace("updates =", &format!("updates = {updates}"));
+        expect_invalid(&text, "thresholds.updates", line);
+    }
+}
+
+#[test]
+fn repeated_threshold_update() {
+    let (text, line) = replace("updates =", "updates = [\"perfect\", \"perfect\"]");
+    let shown = expect_invalid(&text, "thresholds.updates", line);
+    assert!(shown.contains("repeated"), "{shown}");
+}
+
+#[test]
+fn averaged_cycles_above_cycles() {
+    let (text, line) = replace("averaged_cycles =", "averaged_cycles = 200");
+    expect_invalid(&text, "metrics.averaged_cycles", line);
+}
+
+#[test]
+fn zero_averaged_cycles() {
+    let (text, line) = replace("averaged_cycles =", "averaged_cycles = 0");
+    expect_invalid(&text, "metrics.averaged_cycles", line);
+}
+
+#[test]
+fn zero_seeds() {
+    let (text, line) = replace("seeds =", "seeds = 0");
+    expect_invalid(&text, "seeds", line);
+}
+
+#[test]
+fn max_rad_not_above_min_rad() {
+    for v in ["0.0", "-0.01"] {
+        let (text, line) = replace("max_rad =", &format!("max_rad = {v}"));
+        expect_invalid(&text, "reference.max_rad", line);
+    }
+}
+
+#[test]
+fn duplicate_case_id() {
+    let (text, line) = replace("id = \"5\"", "id = \"3\"");
+    let shown = expect_invalid(&text, "case[3].id", line);
+    assert!(shown.contains("repeated"), "{shown}");
+}
+
+#[test]
+fn empty_case_list() {
+    let (text, line) = insert_after_in(&without_cases(), "base_seed =", "case = []");
+    let shown = expect_invalid(&text, "case", line);
+    assert!(shown.contains("[[case]]"), "{shown}");
+}
+
+#[test]
+fn zero_noise_fraction() {
+    let (text, line) = replace("noise_fraction =", "noise_fraction = 0.0");
+    expect_invalid(&text, "analog.noise_fraction", line);
+}
+
+#[test]
+fn non_positive_ilc_gain() {
+    let (text, line) = insert_after("[control.ilc]", "gain_v_per_rad = 0.0");
+    expect_invalid(&text, "control.ilc.gain_v_per_rad", line);
+}
+
+#[test]
+fn missing_file_names_the_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("no_such_scene.toml");
+    let err = load(&path).expect_err("a missing file was loaded");
+    assert!(matches!(err, SceneError::Io { .. }), "{err:?}");
+    let shown = err.to_string();
+    assert!(
+        shown.contains(&path.display().to_string()),
+        "path missing from: {shown}"
+    );
+}
+
+// ---------------------------------------------------------------- the binary
+
+fn twin_bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_twin"))
+}
+
+#[test]
+fn binary_rejects_a_bad_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let (text, line) = replace("damping_ratio =", "damping_ratio = 1.5");
+    std::fs::write(dir.path().join("bad.toml"), &text).unwrap();
+    let out = twin_bin()
+        .current_dir(dir.path())
+        .args(["run", "bad.toml", "--threads", "1"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "accepted: {stderr}");
+    assert!(
+        stderr.contains(&format!("bad.toml:{line}")),
+        "file and line missing from: {stderr}"
+    );
+    assert!(stderr.contains("plant.damping_ratio"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(
+        out.stdout.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    // Nothing but the scene file: no default `out/` folder.
+    let entries: Vec<PathBuf> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(entries, vec![dir.path().join("bad.toml")]);
+}
+
+#[test]
+fn binary_rejects_a_bad_scene_with_out_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let (text, _) = replace("ticks_per_sample =", "ticks_per_sample = 0");
+    let scene = dir.path().join("bad.toml");
+    std::fs::write(&scene, &text).unwrap();
+    let out_dir = dir.path().join("results");
+    let out = twin_bin()
+        .arg("run")
+        .arg(&scene)
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "accepted: {stderr}");
+    assert!(stderr.contains("bad.toml"), "{stderr}");
+    assert!(stderr.contains("ticks_per_sample"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!out_dir.exists(), "an output folder was created");
+}
+
+#[test]
+fn binary_rejects_a_syntax_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let (text, _) = replace("levels_rad =", "levels_rad = [0.0035,");
+    std::fs::write(dir.path().join("bad.toml"), &text).unwrap();
+    let out = twin_bin()
+        .current_dir(dir.path())
+        .args(["run", "bad.toml"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "accepted: {stderr}");
+    assert!(stderr.contains("bad.toml"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!dir.path().join("out").exists());
+}
+
+#[test]
+fn binary_rejects_a_missing_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = twin_bin()
+        .current_dir(dir.path())
+        .args(["run", "nowhere.toml"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "accepted: {stderr}");
+    assert!(stderr.contains("nowhere.toml"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!dir.path().join("out").exists());
+}
+
+#[test]
+fn binary_rejects_zero_seeds_and_threads() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper/table1.toml");
+    for flag in ["--seeds", "--threads"] {
+        let out = twin_bin()
+            .current_dir(dir.path())
+            .arg("run")
+            .arg(&scene)
+            .args([flag, "0"])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        // clap's usage error exit code.
+        assert_eq!(out.status.code(), Some(2), "{flag} 0: {stderr}");
+        assert!(
+            stderr.contains("invalid value '0'") && stderr.contains(flag),
+            "{flag} 0: {stderr}"
+        );
+        assert!(stderr.contains("is not in 1..="), "{flag} 0: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(!dir.path().join("out").exists());
+    }
+}
+
+// ---------------------------------------------------------------- determinism
+
+/// Table1 cut down: 2 seeds, 30 cycles (10 averaged), a fixed ILC gain.
+fn reduced_table1() -> Scene {
+    let mut text = String::new();
+    for line in TABLE1.lines() {
+        let t = line.trim_start();
+        let line = if t.starts_with("seeds =") {
+            "seeds = 2"
+        } else if t.starts_with("cycles =") {
+            "cycles = 30"
+        } else if t.starts_with("averaged_cycles =") {
+            "averaged_cycles = 10"
+        } else {
+            line
+        };
+        text.push_str(line);
+        text.push('\n');
+        if t.starts_with("[control.ilc]") {
+            text.push_str("gain_v_per_rad = 40.0\n");
+        }
+    }
+    let s = parse(Path::new("reduced.toml"), &text).unwrap();
+    assert_eq!(s.seeds, 2);
+    assert_eq!((s.metrics.cycles, s.metrics.averaged_cycles), (30, 10));
+    assert_eq!(s.control.ilc.gain_v_per_rad, Some(40.0));
+    s
+}
+
+/// Every file under `dir`, by relative path.
+fn files(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                let rel = p.strip_prefix(root).unwrap().to_owned();
+                out.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+#[test]
+fn outputs_do_not_depend_on_threads() {
+    let s = reduced_table1();
+    let d = twin::derived::Derived::new(&s).unwrap();
+    let mut runs = Vec::new();
+    for threads in [1, 2, 3] {
+        let r = run_scene(
+            &s,
+            &RunOptions {
+                threads,
+                seeds: None,
+            },
+        )
+        .unwrap();
+        assert_eq!(r.summary.seeds, 2);
+        assert!(r.summary.ilc_search.is_empty(), "the ILC gain was searched");
+        let dir = tempfile::tempdir().unwrap();
+        twin::output::write_all(dir.path(), &s, &d, &r).unwrap();
+        runs.push((threads, files(dir.path()), dir));
+    }
+    let (_, first, _) = &runs[0];
+    let summary = &first[Path::new("summary.json")];
+    let json: serde_json::Value = serde_json::from_slice(summary).unwrap();
+    // 4 cases × (none, perfect, timing_aware) × (filter, smoother).
+    assert_eq!(json["rows"].as_array().unwrap().len(), 24);
+    for case in ["1", "2", "3", "5"] {
+        for name in ["trace.csv", "trace_none.csv", "model.json"] {
+            let p = Path::new(case).join(name);
+            assert!(first.contains_key(&p), "{} missing", p.display());
+        }
+    }
+    for (threads, other, _) in &runs[1..] {
+        assert_eq!(
+            other[Path::new("summary.json")],
+            *summary,
+            "summary.json differs with {threads} threads"
+        );
+        assert_eq!(
+            first.keys().collect::<Vec<_>>(),
+            other.keys().collect::<Vec<_>>(),
+            "{threads} threads wrote other files"
+        );
+        for (path, bytes) in first {
+            assert!(
+                other[path] == *bytes,
+                "{} differs with {threads} threads",
+                path.display()
+            );
+        }
+    }
+}
+
+// ---------------------------------------------------------------- good scene
+
+#[test]
+fn table1_has_the_papers_parameters() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper/table1.toml");
+    let s = load(&path).unwrap();
+    assert_eq!(s, parse(Path::new("table1.toml"), TABLE1).unwrap());
+    assert_eq!(s.name, "table1");
+    assert_eq!(s.seeds, 15);
+    assert_eq!(s.plant.natural_freq_hz, 1200.0);
+    assert_eq!(s.plant.damping_ratio, 0.05);
+    assert_eq!(s.analog.noise_fraction, 0.17);
+    let levels = &s.thresholds.levels_rad;
+    assert_eq!(levels.len(), 2);
+    assert!(
+        (levels[0] - 0.2_f64.to_radians()).abs() < 1e-15,
+        "{levels:?}"
+    );
+    assert!(
+        (levels[1] - 0.65_f64.to_radians()).abs() < 1e-15,
+        "{levels:?}"
+    );
+    assert_eq!(
+        s.thresholds.updates,
+        vec![UpdateModel::Perfect, UpdateModel::TimingAware]
+    );
+    assert_eq!(s.reference.min_rad, 0.0);
+    assert!((s.reference.max_rad - 1.0_f64.to_radians()).abs() < 1e-15);
+    assert_eq!(s.metrics.cycles, 100);
+    assert_eq!(s.metrics.averaged_cycles, 20);
+    assert_eq!(s.control.pd.kp_v_per_rad, 1200.0);
+    assert_eq!(s.control.pd.kd_v_s_per_rad, 0.15);
+    assert!(s.control.pd.feedforward);
+    assert_eq!(s.control.ilc.gain_v_per_rad, None);
+    assert_eq!(
+        s.control.ilc.search_fine,
+        (1..=20).map(|i| 10.0 * f64::from(i)).collect::<Vec<_>>()
+    );
+    let cases: Vec<(&str, ControlKind, f64)> = s
+        .cases
+        .iter()
+        .map(|c| (c.id.as_str(), c.control, c.analog_gain_error))
+        .collect();
+    assert_eq!(
+        cases,
+        vec![
+            ("1", ControlKind::None, 0.0),
+            ("2", ControlKind::None, 0.01),
+            ("3", ControlKind::Pd, 0.01),
+            ("5", ControlKind::Ilc, 0.01),
+        ]
+    );
+}
+
+#[test]
+fn table1_round_trips_through_toml() {
+    let s = parse(Path::new("table1.toml"), TABLE1).unwrap();
+    let text = toml::to_string(&s).unwrap();
+    let back = parse(Path::new("round_trip.toml"), &text).unwrap();
+    assert_eq!(back, s);
+}

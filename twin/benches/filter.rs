@@ -1,1 +1,343 @@
-fn main() {}
+//! Filter, smoother and whole-scene benchmarks.
+//!
+//! Run with `cargo bench --bench filter -- --warm-up-time 1 --measurement-time 3`.
+//!
+//! Every per-step benchmark feeds a rolling, precomputed sequence of inputs and
+//! measurements (from a simulated driven axis with analog noise), indexed
+//! cyclically, and passes everything through `black_box`, so nothing can be
+//! constant-folded.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    missing_debug_implementations
+)]
+
+use std::hint::black_box;
+use std::path::Path;
+use std::time::Duration;
+
+use adskalman::{
+    KalmanFilterNoControl, ObservationModel, StateAndCovariance, TransitionModelLinearNoControl,
+};
+use criterion::{Criterion, SamplingMode, Throughput, criterion_group, criterion_main};
+use nalgebra::{Matrix1, Matrix1x2, Matrix2, Matrix2x1, SMatrix, SVector, U1, U2, Vector1};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use twin::experiment::{RunOptions, run_scene};
+use twin_estimation::discretise::{ContinuousModel, Discrete, discretise};
+use twin_estimation::kalman::{self, Gaussian, Row};
+use twin_estimation::smoother::{rts_smooth, smoother_gain};
+use twin_estimation::threshold::{
+    AxisFilterConfig, Node, ThresholdEvent, ThresholdKalman, ThresholdUpdate,
+};
+
+/// Plant of the paper's Table I (section IV).
+const FN_HZ: f64 = 1200.0;
+const ZETA: f64 = 0.05;
+const GAIN_RAD_PER_V: f64 = 1.3788e-3;
+/// Slow sample period `T_s` and ticks per sample `N`.
+const TS: f64 = 50e-6;
+const N_TICKS: u32 = 50;
+/// Drive: 1 kHz sine around an offset, so `θ` spans about 0..1 degree.
+const DRIVE_HZ: f64 = 1000.0;
+const U_OFFSET_V: f64 = 6.33;
+const U_AMP_V: f64 = 2.0;
+/// Filter's input-noise PSD [V²·s]: 2 % of the peak input, RMS per sample.
+const PSD_V2_S: f64 = (0.02 * (U_OFFSET_V + U_AMP_V)) * (0.02 * (U_OFFSET_V + U_AMP_V)) * TS;
+/// Analog noise: 17 % of the 0.5 degree amplitude.
+const SIGMA_Y_RAD: f64 = 0.17 * 0.5 * std::f64::consts::PI / 180.0;
+/// Periods in the rolling sequence (and nodes in the stored smoother run).
+const PERIODS: usize = 2000;
+
+/// One precomputed slow period: input held over it, the true `θ` at mid-period
+/// (a perfect threshold level consistent with the state) and the noisy analog
+/// sample at its end.
+#[derive(Clone, Copy)]
+struct Period {
+    u: SVector<f64, 1>,
+    theta_mid: f64,
+    y: f64,
+}
+
+fn model() -> ContinuousModel<2, 1> {
+    ContinuousModel::second_order(FN_HZ, ZETA, GAIN_RAD_PER_V, PSD_V2_S).expect("plant model")
+}
+
+/// Simulate the true axis tick by tick (ZOH input per period) and record each
+/// period's input, mid-period `θ` and noisy end-of-period sample.
+fn periods() -> Vec<Period> {
+    let m = model();
+    let tick: Discrete<2, 1> = discretise(&m, TS / f64::from(N_TICKS)).expect("tick model");
+    let mut rng = ChaCha8Rng::seed_from_u64(2015);
+    let noise = Normal::new(0.0, SIGMA_Y_RAD).expect("noise");
+    let mut x = SVector::<f64, 2>::new(U_OFFSET_V * GAIN_RAD_PER_V, 0.0);
+    (0..PERIODS)
+        .map(|k| {
+            let t = k as f64 * TS;
+            let u = SVector::<f64, 1>::new(
+                U_OFFSET_V + U_AMP_V * (2.0 * std::f64::consts::PI * DRIVE_HZ * t).sin(),
+            );
+            let mut theta_mid = 0.0;
+            for n in 1..=N_TICKS {
+                x = tick.a * x + tick.b * u;
+                if n == N_TICKS / 2 {
+                    theta_mid = x[0];
+                }
+            }
+            Period {
+                u,
+                theta_mid,
+                y: x[0] + noise.sample(&mut rng),
+            }
+        })
+        .collect()
+}
+
+fn initial() -> Gaussian<2> {
+    let sd_theta = 0.01;
+    let sd_rate = 60.0;
+    Gaussian {
+        x: SVector::<f64, 2>::new(U_OFFSET_V * GAIN_RAD_PER_V, 0.0),
+        p: SMatrix::<f64, 2, 2>::new(sd_theta * sd_theta, 0.0, 0.0, sd_rate * sd_rate),
+    }
+}
+
+fn c_row() -> Row<2> {
+    Row::<2>::new(1.0, 0.0)
+}
+
+fn r_analog() -> f64 {
+    SIGMA_Y_RAD * SIGMA_Y_RAD
+}
+
+fn axis_filter() -> ThresholdKalman<2, 1> {
+    let cfg = AxisFilterConfig {
+        model: model(),
+        tick_s: TS / f64::from(N_TICKS),
+        ticks_per_sample: N_TICKS,
+        c_analog: c_row(),
+        r_analog: r_analog(),
+        c_threshold: c_row(),
+        update: ThresholdUpdate::Perfect,
+    };
+    ThresholdKalman::new(cfg, initial(), 0).expect("threshold filter")
+}
+
+/// Run the threshold filter over the whole sequence without events: the stored
+/// run the smoother benchmarks use (one sample node per period).
+fn stored_run(seq: &[Period]) -> (ThresholdKalman<2, 1>, Vec<Node<2>>) {
+    let mut f = axis_filter();
+    let mut nodes = Vec::with_capacity(seq.len());
+    for p in seq {
+        f.step(&p.u, &[], p.y, &mut nodes).expect("filter run");
+    }
+    (f, nodes)
+}
+
+// adskalman: the same 2-state problem (same A, Q, C, R). adskalman has no
+// control input, so its prediction is `x⁺ = A x` where ours is `A x + B u`:
+// ours does a 2×1 multiply-add more per step.
+
+struct Transition {
+    a: Matrix2<f64>,
+    at: Matrix2<f64>,
+    q: Matrix2<f64>,
+}
+
+impl TransitionModelLinearNoControl<f64, U2> for Transition {
+    fn F(&self) -> &Matrix2<f64> {
+        &self.a
+    }
+    fn FT(&self) -> &Matrix2<f64> {
+        &self.at
+    }
+    fn Q(&self) -> &Matrix2<f64> {
+        &self.q
+    }
+}
+
+struct Observation {
+    h: Matrix1x2<f64>,
+    ht: Matrix2x1<f64>,
+    r: Matrix1<f64>,
+}
+
+impl ObservationModel<f64, U2, U1> for Observation {
+    fn H(&self) -> &Matrix1x2<f64> {
+        &self.h
+    }
+    fn HT(&self) -> &Matrix2x1<f64> {
+        &self.ht
+    }
+    fn R(&self) -> &Matrix1<f64> {
+        &self.r
+    }
+}
+
+fn benches(c: &mut Criterion) {
+    let seq = periods();
+    let d: Discrete<2, 1> = discretise(&model(), TS).expect("slow-period model");
+    let cr = c_row();
+    let r = r_analog();
+
+    // Warm start: the posterior after a full run, so the timed steps are at
+    // the filter's steady state.
+    let (warm_filter, nodes) = stored_run(&seq);
+    let warm = *warm_filter.posterior().0;
+
+    let mut g = c.benchmark_group("filter_step");
+    g.throughput(Throughput::Elements(1));
+
+    // 1. One slow step of the plain filter: predict over T_s, analog update.
+    {
+        let mut state = warm;
+        let mut i = 0usize;
+        g.bench_function("no_event", |b| {
+            b.iter(|| {
+                let p = &seq[i];
+                i = (i + 1) % seq.len();
+                let prior = kalman::predict(black_box(&state), black_box(&d), black_box(&p.u));
+                let (post, innov) = kalman::update(
+                    &prior,
+                    black_box(&cr),
+                    black_box(p.y),
+                    black_box(r),
+                    "bench",
+                )
+                .expect("update");
+                state = post;
+                black_box(innov)
+            });
+        });
+    }
+
+    // 2. One period of the threshold filter (N = 50 ticks), without and with a
+    // mid-period perfect threshold event whose level is the true θ there. The
+    // sequence restarts (posterior restored) when it wraps, so the filter
+    // never drifts from the states the levels belong to.
+    for (name, with_event) in [
+        ("threshold_kalman_no_event", false),
+        ("threshold_kalman_with_event", true),
+    ] {
+        let mut f = axis_filter();
+        let start = initial();
+        let mut out: Vec<Node<2>> = Vec::with_capacity(8);
+        let mut i = 0usize;
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                if i == 0 {
+                    f.restore(start, 0);
+                }
+                let p = &seq[i];
+                i = (i + 1) % seq.len();
+                out.clear();
+                let (_, tick) = f.posterior();
+                let ev = [ThresholdEvent {
+                    tick: tick + u64::from(N_TICKS / 2),
+                    sensor: 0,
+                    level: p.theta_mid,
+                    direction: 1,
+                }];
+                let events: &[ThresholdEvent] = if with_event { &ev } else { &[] };
+                f.step(
+                    black_box(&p.u),
+                    black_box(events),
+                    black_box(p.y),
+                    black_box(&mut out),
+                )
+                .expect("threshold step");
+                black_box(out.last().map(|n| n.posterior.x[0]))
+            });
+        });
+    }
+    g.finish();
+
+    // 3. The RTS smoother over a stored run, per node, and its gain alone.
+    let mut g = c.benchmark_group("smoother_step");
+    g.throughput(Throughput::Elements(nodes.len() as u64));
+    g.bench_function(format!("rts_{}_nodes", nodes.len()), |b| {
+        b.iter(|| rts_smooth(black_box(&nodes), black_box(warm_filter.cache())).expect("smoother"));
+    });
+    g.throughput(Throughput::Elements(1));
+    {
+        let a = warm_filter
+            .cache()
+            .get(u64::from(N_TICKS))
+            .expect("cached A")
+            .a;
+        let mut k = 0usize;
+        g.bench_function("gain", |b| {
+            b.iter(|| {
+                let z = &nodes[k].posterior.p;
+                let p_next = &nodes[k + 1].prior.p;
+                k = (k + 1) % (nodes.len() - 1);
+                smoother_gain(black_box(z), black_box(&a), black_box(p_next)).expect("gain")
+            });
+        });
+    }
+    g.finish();
+
+    // 4. adskalman on the same problem and measurement sequence.
+    let mut g = c.benchmark_group("adskalman");
+    g.throughput(Throughput::Elements(1));
+    {
+        let tm = Transition {
+            a: d.a,
+            at: d.a.transpose(),
+            q: d.q,
+        };
+        let om = Observation {
+            h: cr,
+            ht: cr.transpose(),
+            r: Matrix1::new(r),
+        };
+        let kf = KalmanFilterNoControl::new(&tm, &om);
+        let ys: Vec<Vector1<f64>> = seq.iter().map(|p| Vector1::new(p.y)).collect();
+        let mut state = StateAndCovariance::new(warm.x, warm.p);
+        let mut i = 0usize;
+        g.bench_function("step", |b| {
+            b.iter(|| {
+                let y = &ys[i];
+                i = (i + 1) % ys.len();
+                state = kf
+                    .step(black_box(&state), black_box(y))
+                    .expect("adskalman step");
+                black_box(state.state()[0])
+            });
+        });
+    }
+    g.finish();
+
+    // 5. The whole Table I scene.
+    let scene = twin::scene::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenes/paper/table1.toml"
+    )))
+    .expect("table1 scene");
+    let mut g = c.benchmark_group("scene");
+    g.sample_size(10)
+        .sampling_mode(SamplingMode::Flat)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(1));
+    for (name, threads) in [("table1", 2), ("table1_1thread", 1)] {
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                run_scene(
+                    black_box(&scene),
+                    &RunOptions {
+                        threads,
+                        seeds: None,
+                    },
+                )
+                .expect("table1 run")
+            });
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(filter, benches);
+criterion_main!(filter);

@@ -38,6 +38,11 @@ pub struct Row {
     pub second_ppm: f64,
     /// Mean over seeds of the implied scale error (eq. 23) [ppm].
     pub implied_scale_ppm: f64,
+    /// Mean over seeds of `√(best² + second²)` of the relative errors [ppm]:
+    /// every "implied scale error" of the paper's Table I equals this
+    /// combination of its two columns (e.g. √(326² + 681²) = 755), not eq. 23
+    /// evaluated with absolute errors; reported for comparison.
+    pub quadrature_ppm: f64,
     /// Selection-free best: phases chosen on the main seeds, error measured on
     /// an independent set of as many seeds [ppm].
     pub heldout_best_ppm: f64,
@@ -407,6 +412,10 @@ fn reduce(
         best_ppm: best_mean,
         second_ppm: mean(per.iter().map(|b| b.second.relative_error() * 1e6)),
         implied_scale_ppm: mean(per.iter().map(|b| b.implied_scale * 1e6)),
+        quadrature_ppm: mean(
+            per.iter()
+                .map(|b| b.best.relative_error().hypot(b.second.relative_error()) * 1e6),
+        ),
         heldout_best_ppm: mean(heldout.iter().map(|b| b.best.relative_error() * 1e6)),
         heldout_second_ppm: mean(heldout.iter().map(|b| b.second.relative_error() * 1e6)),
         heldout_implied_scale_ppm: mean(heldout.iter().map(|b| b.implied_scale * 1e6)),

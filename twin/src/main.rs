@@ -30,6 +30,9 @@ enum Command {
         /// Worker threads (results are identical for any value).
         #[arg(long, default_value_t = default_threads(), value_parser = clap::value_parser!(u32).range(1..=1024))]
         threads: u32,
+        /// Override a scene key, e.g. `--set timing.ticks_per_sample=100` (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
     },
 }
 
@@ -37,7 +40,15 @@ fn default_threads() -> u32 {
     std::thread::available_parallelism().map_or(1, |n| n.get() as u32)
 }
 
-#[allow(clippy::print_stdout)]
+/// Write to stdout; a closed pipe (`twin run … | head`) is not an error.
+fn print_stdout(text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
@@ -46,8 +57,9 @@ fn main() -> anyhow::Result<()> {
             out,
             seeds,
             threads,
+            overrides,
         } => {
-            let s = twin::scene::load(&scene)?;
+            let s = twin::scene::load_with_overrides(&scene, &overrides)?;
             let d = twin::derived::Derived::new(&s)
                 .with_context(|| format!("{}: deriving the model", scene.display()))?;
             let start = std::time::Instant::now();
@@ -63,14 +75,15 @@ fn main() -> anyhow::Result<()> {
             let dir = out.unwrap_or_else(|| PathBuf::from("out").join(&s.name));
             twin::output::write_all(&dir, &s, &d, &result)
                 .with_context(|| format!("writing results to {}", dir.display()))?;
-            print!("{}", twin::output::table(&result));
-            println!(
-                "{} seeds (+{} held-out) in {:.3} s on {threads} thread(s); results in {}",
+            let text = format!(
+                "{}{} seeds (+{} held-out) in {:.3} s on {threads} thread(s); results in {}\n",
+                twin::output::table(&result),
                 result.summary.seeds,
                 result.summary.seeds,
                 elapsed.as_secs_f64(),
                 dir.display()
             );
+            print_stdout(&text)?;
         }
     }
     Ok(())

@@ -280,22 +280,13 @@ impl Default for FilterParams {
 }
 
 /// Controller parameters.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Control {
     /// PD (section IV-C).
     pub pd: PdParams,
     /// ILC (eq. 20, section IV-C).
     pub ilc: IlcParams,
-}
-
-impl Default for Control {
-    fn default() -> Self {
-        Self {
-            pd: PdParams::default(),
-            ilc: IlcParams::default(),
-        }
-    }
 }
 
 /// PD gains: `u = u_ff + K_p (r − θ̂) + K_d (ṙ − θ̂̇)`.
@@ -408,6 +399,64 @@ pub fn load(path: &Path) -> Result<Scene, SceneError> {
         source,
     })?;
     parse(path, &src)
+}
+
+/// Parse and validate a scene file with `key=value` overrides (dotted keys,
+/// TOML values), e.g. `timing.ticks_per_sample=100`.
+pub fn load_with_overrides(path: &Path, overrides: &[String]) -> Result<Scene, SceneError> {
+    if overrides.is_empty() {
+        return load(path);
+    }
+    let src = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+        file: path.to_owned(),
+        source,
+    })?;
+    let mut doc: toml::Table = toml::from_str(&src).map_err(|e| SceneError::Parse {
+        file: path.to_owned(),
+        message: e.to_string().trim_end().to_owned(),
+    })?;
+    for o in overrides {
+        let bad = |message: String| SceneError::Invalid {
+            file: path.to_owned(),
+            key: o.clone(),
+            line: None,
+            message,
+        };
+        let (key, value) = o.split_once('=').ok_or_else(|| {
+            bad("an override is KEY=VALUE, e.g. timing.ticks_per_sample=100".into())
+        })?;
+        let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(value.to_owned()));
+        let parts: Vec<&str> = key.trim().split('.').collect();
+        let (last, tables) = parts.split_last().ok_or_else(|| bad("empty key".into()))?;
+        let mut t = &mut doc;
+        for part in tables {
+            t = t
+                .entry((*part).to_owned())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+                .ok_or_else(|| bad(format!("`{part}` is not a table")))?;
+        }
+        t.insert((*last).to_owned(), value);
+    }
+    let text = toml::to_string(&doc).map_err(|e| SceneError::Parse {
+        file: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    // Lines must point into the user's file, not into the rebuilt text.
+    parse(path, &text).map_err(|e| match e {
+        SceneError::Invalid {
+            file, key, message, ..
+        } => SceneError::Invalid {
+            line: crate::validate::locate(&src, &key),
+            file,
+            key,
+            message,
+        },
+        other => other,
+    })
 }
 
 /// Parse and validate scene text; `path` names it in errors.

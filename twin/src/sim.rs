@@ -259,7 +259,7 @@ pub fn run_one(
         events.clear();
         event_truth.clear();
         for _ in 0..n {
-            plant.advance_tick(u_act, &mut rng.plant);
+            plant.advance_tick_with(u_act, &mut rng.plant);
             crossings.clear();
             detector.observe(plant.tick(), plant.angle_rad(), &mut crossings);
             for c in &crossings {

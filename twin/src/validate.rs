@@ -2,7 +2,7 @@
 
 use std::collections::BTreeSet;
 
-use crate::scene::{ControlKind, Scene};
+use crate::scene::{ControlKind, Scene, UpdateModel};
 
 /// `(dotted key, message)` of the first invalid value.
 pub type Invalid = (String, String);
@@ -95,6 +95,11 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
         },
     )?;
     check(
+        (r.max_rad - r.min_rad).is_finite(),
+        "reference.max_rad",
+        || "the range max_rad - min_rad must be finite".into(),
+    )?;
+    check(
         (4..=100_000).contains(&r.samples_per_cycle),
         "reference.samples_per_cycle",
         || {
@@ -146,6 +151,15 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
         "thresholds.updates",
         || "must list at least one of \"perfect\", \"timing_aware\" when levels are given".into(),
     )?;
+    let mut seen_updates = BTreeSet::new();
+    for u in &th.updates {
+        check(*u != UpdateModel::None, "thresholds.updates", || {
+            "\"none\" is not a threshold update: list \"perfect\" and/or \"timing_aware\" (the run without thresholds is always included)".into()
+        })?;
+        check(seen_updates.insert(*u), "thresholds.updates", || {
+            format!("update {u:?} is repeated")
+        })?;
+    }
     let f = &s.filter;
     positive(f.input_noise_fraction, "filter.input_noise_fraction")?;
     positive(

@@ -146,9 +146,11 @@ fn pick(
     cands.retain(|c| c.1.is_finite() && c.2.abs() >= sel.min_speed_fraction * peak);
     cands.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
     let best = *cands.first()?;
-    let second = cands
-        .iter()
-        .find(|c| (c.2 - best.2).abs() >= sel.min_separation_fraction * peak)?;
+    // A distinct speed: never the best phase itself, even with a zero separation.
+    let second = cands.iter().find(|c| {
+        let d = (c.2 - best.2).abs();
+        d > 0.0 && d >= sel.min_separation_fraction * peak
+    })?;
     Some((best.0, second.0))
 }
 

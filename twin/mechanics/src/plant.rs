@@ -63,6 +63,7 @@ pub struct ModalPlant {
     gamma: [f64; 2],
     noise_chol: Mat2,
     hysteresis: Hysteresis,
+    tones: ToneBank,
     state: [f64; 2],
     tick: u64,
 }
@@ -107,7 +108,9 @@ impl ModalPlant {
             .process_noise_cov(config.tick_s, config.random_psd_v2_s);
         let noise_chol = psd_cholesky_2x2(&q);
         let state = [config.initial_angle_rad, config.initial_rate_rad_s];
+        let tones = ToneBank::new(&config.periodic, config.tick_s);
         Ok(Self {
+            tones,
             config,
             phi,
             gamma,
@@ -175,9 +178,68 @@ impl ModalPlant {
     }
 }
 
-impl Plant for ModalPlant {
-    fn advance_tick(&mut self, input_v: f64, rng: &mut dyn RngCore) {
-        let u = input_v + self.disturbance_v(self.tick);
+/// Ticks between exact re-anchorings of the tone phasors: the recurrence's
+/// rounding error grows like `RESYNC_TICKS · ε`, about 1e-14 relative here.
+const RESYNC_TICKS: u64 = 64;
+
+/// The periodic disturbance evaluated tick by tick without a `sin` per tone
+/// per tick: each tone's phasor `e^{jθ}` is rotated by `e^{jωT_t}` and
+/// re-anchored from the exact angle (derived from the integer tick) every
+/// [`RESYNC_TICKS`] ticks or whenever the ticks are not consecutive.
+#[derive(Debug, Clone)]
+struct ToneBank {
+    /// `(amplitude, ω T_t, φ, cos ωT_t, sin ωT_t)` per tone.
+    tones: Vec<(f64, f64, f64, f64, f64)>,
+    /// Current phasors `(cos θ, sin θ)`.
+    phasors: Vec<(f64, f64)>,
+    /// The tick the phasors are valid for, if any.
+    valid_for: Option<u64>,
+}
+
+impl ToneBank {
+    fn new(periodic: &PeriodicDisturbance, tick_s: f64) -> Self {
+        let tones: Vec<_> = periodic
+            .tones
+            .iter()
+            .map(|t| {
+                let step = std::f64::consts::TAU * t.freq_hz * tick_s;
+                (t.amplitude_v, step, t.phase_rad, step.cos(), step.sin())
+            })
+            .collect();
+        let phasors = vec![(1.0, 0.0); tones.len()];
+        Self {
+            tones,
+            phasors,
+            valid_for: None,
+        }
+    }
+
+    /// `d(tick · T_t)` [V]; advances the phasors to `tick + 1`.
+    #[inline]
+    fn value_v(&mut self, tick: u64) -> f64 {
+        if self.valid_for != Some(tick) || tick.is_multiple_of(RESYNC_TICKS) {
+            for (z, t) in self.phasors.iter_mut().zip(&self.tones) {
+                // θ = 2π f · (tick · T_t) + φ, from the integer tick.
+                let theta = t.1 * tick as f64 + t.2;
+                *z = (theta.cos(), theta.sin());
+            }
+        }
+        let mut d = 0.0;
+        for (z, t) in self.phasors.iter_mut().zip(&self.tones) {
+            d += t.0 * z.1;
+            *z = (z.0 * t.3 - z.1 * t.4, z.1 * t.3 + z.0 * t.4);
+        }
+        self.valid_for = Some(tick + 1);
+        d
+    }
+}
+
+impl ModalPlant {
+    /// [`Plant::advance_tick`] with a concretely typed generator (no dynamic
+    /// dispatch per normal draw; the same stream of draws).
+    #[inline]
+    pub fn advance_tick_with<R: rand::Rng + ?Sized>(&mut self, input_v: f64, rng: &mut R) {
+        let u = input_v + self.tones.value_v(self.tick);
         // Always draw both normals, in this order, regardless of the PSD.
         let n0: f64 = StandardNormal.sample(rng);
         let n1: f64 = StandardNormal.sample(rng);
@@ -188,6 +250,12 @@ impl Plant for ModalPlant {
             free[1] + self.gamma[1] * u + noise[1],
         ];
         self.tick += 1;
+    }
+}
+
+impl Plant for ModalPlant {
+    fn advance_tick(&mut self, input_v: f64, rng: &mut dyn RngCore) {
+        self.advance_tick_with(input_v, rng);
     }
 
     fn angle_rad(&self) -> f64 {
@@ -346,7 +414,17 @@ mod tests {
             x = [f[0] + gamma[0] * u, f[1] + gamma[1] * u];
             plant.advance_tick(0.1, &mut rng);
         }
-        assert_eq!(plant.state(), x);
+        // The plant evaluates the tones by a phasor recurrence re-anchored
+        // every 64 ticks: agreement to ~1e-13 of the response scale, not bits.
+        let scale = x[0].abs().max(1e-300);
+        assert!(
+            (plant.state()[0] - x[0]).abs() <= 1e-12 * scale,
+            "angle {} vs {}: the tone recurrence should match sin() to 1e-12",
+            plant.state()[0],
+            x[0]
+        );
+        let vscale = x[1].abs().max(1e-300);
+        assert!((plant.state()[1] - x[1]).abs() <= 1e-12 * vscale);
     }
 
     #[test]

@@ -91,7 +91,7 @@ pub fn config(
 /// roughly between 0 and 1° and crosses both [`LEVELS`].
 pub fn drive_v(period: usize) -> f64 {
     let t = period as f64 * TS;
-    0.63 + 0.7 * (2.0 * std::f64::consts::PI * 1100.0 * t).sin()
+    6.3 + 1.1 * (2.0 * std::f64::consts::PI * 1100.0 * t).sin()
 }
 
 /// One simulated slow period.

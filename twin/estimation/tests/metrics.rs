@@ -1,0 +1,292 @@
+//! Calibration (eqs. 21–23) against closed forms and a Monte-Carlo, and the
+//! section IV-A metrics on synthetic per-phase statistics whose answers are
+//! worked out by hand below.
+#![allow(clippy::unwrap_used)]
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use twin_estimation::calibration::{LinearGyro, implied_scale_error, two_point};
+use twin_estimation::metrics::{
+    PhaseAccumulator, PhaseClock, PhaseKey, PhaseStat, Selection, best_two, evaluate, select_phases,
+};
+
+// ---------------------------------------------------------------- calibration
+
+#[test]
+fn two_point_recovers_gain_and_bias_from_exact_rates() {
+    // Eq. 21 written out: V = 0.091 ω + 1.35 (ISZ-505).
+    let (k, vb) = (0.091, 1.35);
+    assert_eq!(LinearGyro::ISZ_505.gain_v_per_rad_s, k);
+    assert_eq!(LinearGyro::ISZ_505.bias_v, vb);
+    let mut rng = ChaCha8Rng::seed_from_u64(61);
+    for _ in 0..1000 {
+        let w1: f64 = rng.random_range(-200.0..200.0);
+        let w2: f64 = rng.random_range(-200.0..200.0);
+        if (w1 - w2).abs() < 1.0 {
+            continue;
+        }
+        let (v1, v2) = (k * w1 + vb, k * w2 + vb);
+        assert!((LinearGyro::ISZ_505.output_v(w1) - v1).abs() <= 1e-15 * v1.abs().max(1.0));
+        let g = two_point(v1, v2, w1, w2).unwrap();
+        // (v1 − v2) carries ~1e-16·|v| rounding over |v1 − v2| ≥ 0.091 V.
+        assert!(
+            (g.gain_v_per_rad_s / k - 1.0).abs() <= 1e-12,
+            "exact rates {w1}, {w2}: K̂ must be 0.091 to 1e-12 relative (rounding): {}",
+            g.gain_v_per_rad_s
+        );
+        // V̂_b = V₁ − K̂ ω₁: the gain's rounding times |ω₁| ≤ 200.
+        assert!(
+            (g.bias_v / vb - 1.0).abs() <= 1e-11,
+            "exact rates {w1}, {w2}: V̂_b must be 1.35 V to 1e-11 relative (rounding × |ω|): {}",
+            g.bias_v
+        );
+    }
+    assert_eq!(
+        two_point(1.0, 2.0, 3.0, 3.0),
+        None,
+        "coincident rates give no calibration"
+    );
+    assert_eq!(
+        two_point(1.0, 2.0, f64::NAN, 3.0),
+        None,
+        "a NaN rate gives no calibration"
+    );
+}
+
+#[test]
+fn implied_scale_error_matches_a_monte_carlo_of_two_point_calibration() {
+    const TRIALS: usize = 20_000;
+    let gyro = LinearGyro::ISZ_505;
+    let mut rng = ChaCha8Rng::seed_from_u64(62);
+    for (w1, w2, e1, e2) in [(80.0, -30.0, 0.01, 0.01), (120.0, 40.0, 0.005, 0.02)] {
+        let (v1, v2) = (gyro.output_v(w1), gyro.output_v(w2));
+        let mut sq = 0.0;
+        for _ in 0..TRIALS {
+            let n1: f64 = rng.sample(StandardNormal);
+            let n2: f64 = rng.sample(StandardNormal);
+            let g = two_point(v1, v2, w1 + e1 * n1, w2 + e2 * n2).unwrap();
+            let rel = (g.gain_v_per_rad_s - gyro.gain_v_per_rad_s) / gyro.gain_v_per_rad_s;
+            sq += rel * rel;
+        }
+        let rms = (sq / TRIALS as f64).sqrt();
+        let predicted = implied_scale_error(e1, e2, w1, w2);
+        // Sampling: the RMS of n Gaussian draws has relative sd 1/√(2n) ≈ 0.5 %;
+        // the linearisation of eq. 23 is off by O(e/|Δω|) ≈ 1e-4.
+        assert!(
+            (rms / predicted - 1.0).abs() <= 0.03,
+            "ω = {w1}, {w2}, e = {e1}, {e2}: Monte-Carlo RMS gain error {rms:e} must match \
+             eq. 23 √(e₁²+e₂²)/|ω₁−ω₂| = {predicted:e} within 3 % (6 sampling sd)"
+        );
+    }
+    // Eq. 23 closed form on a 3-4-5 triangle.
+    assert!((implied_scale_error(3.0, -4.0, 2.0, 7.0) - 1.0).abs() <= 1e-15);
+}
+
+// -------------------------------------------------------------------- metrics
+
+fn sample(index: u32) -> PhaseKey {
+    PhaseKey::Sample { index }
+}
+
+fn stat(key: PhaseKey, rate: f64, rel: f64, cycles: u32) -> PhaseStat {
+    PhaseStat {
+        key,
+        mean_error_rad_s: rel * rate,
+        mean_rate_rad_s: rate,
+        cycles,
+    }
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-12 * b.abs().max(1e-300)
+}
+
+#[test]
+fn phase_accumulator_averages_per_phase() {
+    let ev = PhaseKey::Event {
+        sensor: 1,
+        direction: -1,
+        occurrence: 0,
+    };
+    let mut acc = PhaseAccumulator::default();
+    // Added out of order: the result comes in phase order (samples, then events).
+    acc.add(ev, 5.02, 5.0);
+    acc.add(sample(3), -2.97, -3.0);
+    acc.add(sample(0), 10.1, 10.0);
+    acc.add(sample(3), -3.03, -3.1);
+    acc.add(sample(0), 9.8, 10.0);
+    acc.add(sample(3), -2.9, -2.9);
+    let st = acc.finish();
+    let keys: Vec<PhaseKey> = st.iter().map(|s| s.key).collect();
+    assert_eq!(keys, vec![sample(0), sample(3), ev], "phase order");
+    // By hand: sample 0: errors +0.1, −0.2 → −0.05; rates 10, 10.
+    // sample 3: errors +0.03, +0.07, 0 → 0.1/3; rates −3, −3.1, −2.9 → −3.
+    // event: error 0.02, rate 5.
+    let expect = [(-0.05, 10.0, 2), (0.1 / 3.0, -3.0, 3), (0.02, 5.0, 1)];
+    for (s, (e, r, n)) in st.iter().zip(expect) {
+        assert!(
+            (s.mean_error_rad_s - e).abs() <= 1e-14 && close(s.mean_rate_rad_s, r) && s.cycles == n,
+            "{:?}: expected mean error {e}, mean rate {r}, {n} cycles (to rounding), got {s:?}",
+            s.key
+        );
+    }
+    assert!(
+        close(st[1].relative_error(), (0.1 / 3.0) / 3.0),
+        "relative error = |ē|/|ω̄|"
+    );
+}
+
+#[test]
+fn phase_clock_maps_ticks_to_cycles_and_samples() {
+    let c = PhaseClock {
+        ticks_per_sample: 10,
+        samples_per_cycle: 18,
+    };
+    assert_eq!(c.ticks_per_cycle(), 180);
+    assert_eq!((c.cycle(179), c.cycle(180), c.cycle(365)), (0, 1, 2));
+    assert_eq!(
+        c.sample_phase(190),
+        sample(1),
+        "tick 190 = sample 19 = phase 1 of cycle 1"
+    );
+    assert_eq!(c.sample_phase(170), sample(17));
+}
+
+/// Peak speed 120, so with the selection below phases under 24 rad/s are not
+/// eligible and the two chosen ones must differ in rate by ≥ 12 rad/s.
+const SEL: Selection = Selection {
+    min_speed_fraction: 0.2,
+    min_separation_fraction: 0.1,
+};
+
+fn ev0() -> PhaseKey {
+    PhaseKey::Event {
+        sensor: 0,
+        direction: 1,
+        occurrence: 0,
+    }
+}
+
+fn run_a() -> Vec<PhaseStat> {
+    vec![
+        stat(sample(0), 100.0, 2e-6, 20), // best
+        stat(sample(1), 102.0, 3e-6, 20), // 2nd smallest, but only 2 rad/s from the best
+        stat(sample(2), -50.0, 4e-6, 20), // best at a distinct speed
+        stat(sample(3), 1.0, 1e-7, 20),   // smallest, but slower than 0.2 · peak
+        stat(sample(4), 120.0, 1e-5, 20), // the peak
+        stat(ev0(), 60.0, 1e-7, 19),      // smallest eligible by speed, but missed a cycle
+        PhaseStat {
+            // A phase at rest: 0/0 relative error, never eligible.
+            key: sample(5),
+            mean_error_rad_s: 0.0,
+            mean_rate_rad_s: 0.0,
+            cycles: 20,
+        },
+    ]
+}
+
+#[test]
+fn best_two_applies_speed_separation_and_completeness_rules() {
+    let stats = run_a();
+    let b = best_two(&stats, &SEL).unwrap();
+    assert_eq!(
+        b.best.key,
+        sample(0),
+        "best: smallest relative error among eligible phases"
+    );
+    assert_eq!(
+        b.second.key,
+        sample(2),
+        "second: the next at a rate ≥ 12 rad/s away"
+    );
+    // Eq. 23 by hand: errors 2e-4 and −2e-4, rates 100 and −50.
+    let expected = (2e-4f64.powi(2) + 2e-4f64.powi(2)).sqrt() / 150.0;
+    assert!(
+        close(b.implied_scale, expected),
+        "implied scale {} vs {expected}",
+        b.implied_scale
+    );
+
+    // Without a distinct-speed phase there is no pair.
+    let two = vec![
+        stat(sample(0), 100.0, 2e-6, 20),
+        stat(sample(1), 102.0, 3e-6, 20),
+    ];
+    assert_eq!(
+        best_two(&two, &SEL),
+        None,
+        "no phase at a distinct speed: no pair"
+    );
+    assert_eq!(best_two(&[], &SEL), None);
+
+    // A looser speed rule admits sample 3 (rate 1 ≥ 0.005 · 120): it becomes
+    // the best; the next by score, sample 0, is 99 rad/s away: the second.
+    let loose = Selection {
+        min_speed_fraction: 0.005,
+        min_separation_fraction: 0.1,
+    };
+    let b = best_two(&stats, &loose).unwrap();
+    assert_eq!((b.best.key, b.second.key), (sample(3), sample(0)));
+    // With no speed or separation rule at all (both are valid scene values:
+    // fractions in [0, 1)), the phase at rest (NaN score) is still skipped and
+    // the second is still a distinct phase at a distinct speed, so eq. 23 is
+    // finite: sample 3 (1e-7), then sample 0 (2e-6, rate 100 ≠ 1).
+    let none = Selection {
+        min_speed_fraction: 0.0,
+        min_separation_fraction: 0.0,
+    };
+    let b = best_two(&stats, &none).unwrap();
+    assert_eq!((b.best.key, b.second.key), (sample(3), sample(0)));
+    assert!(
+        b.implied_scale.is_finite(),
+        "eq. 23 must be finite: {}",
+        b.implied_scale
+    );
+    // Two phases at exactly the same speed are not a pair either.
+    let same = vec![
+        stat(sample(0), 100.0, 2e-6, 20),
+        stat(sample(1), 100.0, 3e-6, 20),
+    ];
+    assert_eq!(
+        best_two(&same, &none),
+        None,
+        "equal speeds give no eq. 23 pair"
+    );
+}
+
+#[test]
+fn select_phases_ranks_by_mean_over_runs_and_needs_every_run() {
+    let a = run_a();
+    // Run B: sample 0 missed a cycle (not eligible any more); sample 2 worse,
+    // sample 4 better.
+    let b = vec![
+        stat(sample(0), 100.0, 1e-7, 19),
+        stat(sample(1), 102.0, 3e-6, 20),
+        stat(sample(2), -50.0, 8e-6, 20),
+        stat(sample(3), 1.0, 1e-7, 20),
+        stat(sample(4), 120.0, 1e-6, 20),
+        stat(ev0(), 60.0, 1e-7, 20),
+        stat(sample(5), 0.0, 0.0, 20),
+    ];
+    // Means over the runs, eligible ones: s1 3e-6 (102), s4 5.5e-6 (120),
+    // s2 6e-6 (−50). Best s1; s4 is 18 ≥ 12 rad/s away: second.
+    let (k1, k2) = select_phases(&[a.clone(), b.clone()], &SEL).unwrap();
+    assert_eq!((k1, k2), (sample(1), sample(4)));
+
+    // Evaluated on run A at those phases, by hand.
+    let e = evaluate(&a, k1, k2).unwrap();
+    let expected = ((3e-6f64 * 102.0).powi(2) + (1e-5f64 * 120.0).powi(2)).sqrt() / 18.0;
+    assert!(
+        close(e.implied_scale, expected),
+        "implied scale {} vs {expected}",
+        e.implied_scale
+    );
+    assert_eq!((e.best.key, e.second.key), (sample(1), sample(4)));
+    assert_eq!(
+        evaluate(&a, sample(1), sample(9)),
+        None,
+        "a phase the run lacks"
+    );
+    assert_eq!(select_phases(&[], &SEL), None);
+}
