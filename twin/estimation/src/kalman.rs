@@ -45,11 +45,31 @@ pub fn predict<const NX: usize, const NU: usize>(
     u: &SVector<f64, NU>,
 ) -> Gaussian<NX> {
     let x = d.a * g.x + d.b * u;
-    let p = d.a * g.p * d.a.transpose() + d.q;
-    Gaussian {
-        x,
-        p: symmetrise(&p),
+    let mut p = congruence(&d.a, &g.p);
+    p += d.q;
+    Gaussian { x, p }
+}
+
+/// `M P M'` for a symmetric `P`, computed on the lower triangle and mirrored,
+/// so the result is exactly symmetric without a separate symmetrisation.
+#[inline]
+pub fn congruence<const NX: usize>(
+    m: &SMatrix<f64, NX, NX>,
+    p: &SMatrix<f64, NX, NX>,
+) -> SMatrix<f64, NX, NX> {
+    let t = m * p;
+    let mut out = SMatrix::<f64, NX, NX>::zeros();
+    for i in 0..NX {
+        for j in 0..=i {
+            let mut acc = 0.0;
+            for k in 0..NX {
+                acc += t[(i, k)] * m[(j, k)];
+            }
+            out[(i, j)] = acc;
+            out[(j, i)] = acc;
+        }
     }
+    out
 }
 
 /// Scalar measurement update `y = C x + v`, `var(v) = R` (eq. 9 corrected:
@@ -73,11 +93,12 @@ pub fn update<const NX: usize>(
     let k = pct / s;
     let x = g.x + k * residual;
     let i_kc = SMatrix::<f64, NX, NX>::identity() - k * c;
-    let p = i_kc * g.p * i_kc.transpose() + k * k.transpose() * r;
-    let out = Gaussian {
-        x,
-        p: symmetrise(&p),
-    };
+    // Joseph form: (I − KC) P (I − KC)' + K R K'.
+    let mut p = congruence(&i_kc, &g.p);
+    if r != 0.0 {
+        p += k * k.transpose() * r;
+    }
+    let out = Gaussian { x, p };
     check(&out, what)?;
     Ok((
         out,
@@ -97,18 +118,21 @@ pub fn symmetrise<const NX: usize>(p: &SMatrix<f64, NX, NX>) -> SMatrix<f64, NX,
 /// Cheap per-step sanity: finite, non-negative variances, and every 2×2
 /// principal minor non-negative (`P_ij² ≤ P_ii P_jj`, with a rounding margin).
 pub fn check<const NX: usize>(g: &Gaussian<NX>, what: &'static str) -> Result<()> {
-    if g.x.iter().chain(g.p.iter()).any(|v| !v.is_finite()) {
+    // A NaN or ±inf anywhere makes the sum non-finite (inf − inf = NaN).
+    if !(g.x.sum() + g.p.sum()).is_finite() {
         return Err(EstimationError::NonFinite { what });
     }
+    let scale = g.p.trace().abs();
+    let tiny = 1e-30 * scale * scale;
     for i in 0..NX {
         let pii = g.p[(i, i)];
-        if pii < -1e-12 * g.p.amax() {
+        if pii < -1e-12 * scale {
             return Err(EstimationError::NotPositiveSemiDefinite { what });
         }
         for j in 0..i {
             let pij = g.p[(i, j)];
             let pjj = g.p[(j, j)];
-            if pij * pij > pii.max(0.0) * pjj.max(0.0) * (1.0 + 1e-6) + 1e-30 * g.p.amax().powi(2) {
+            if pij * pij > pii.max(0.0) * pjj.max(0.0) * (1.0 + 1e-6) + tiny {
                 return Err(EstimationError::NotPositiveSemiDefinite { what });
             }
         }
