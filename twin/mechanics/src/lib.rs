@@ -17,6 +17,7 @@
 pub mod disturbance;
 pub mod modal;
 pub mod plant;
+pub mod stage;
 
 #[cfg(test)]
 pub(crate) mod test_rng;
@@ -51,6 +52,26 @@ pub enum MechanicsError {
     NoTones {
         /// The requested total amplitude \[V\].
         total_amplitude_v: f64,
+    },
+    /// A matrix that must be invertible is singular.
+    #[error("singular {what}")]
+    Singular {
+        /// Which matrix.
+        what: &'static str,
+    },
+    /// A matrix that must be symmetric positive definite is not.
+    #[error("{what} is not positive definite")]
+    NotPositiveDefinite {
+        /// Which matrix.
+        what: &'static str,
+    },
+    /// An iteration or fit did not reach its tolerance.
+    #[error("{what} did not converge (residual {residual})")]
+    NotConverged {
+        /// What was iterated.
+        what: &'static str,
+        /// The last residual (NaN if not applicable).
+        residual: f64,
     },
 }
 
