@@ -10,7 +10,7 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use crate::discretise::{ContinuousModel, TickCache, discretise};
+use crate::discretise::{ContinuousModel, Discrete, TickCache, discretise};
 use crate::kalman::{Gaussian, Innovation, Row, predict, update};
 use crate::{EstimationError, Result};
 
@@ -240,6 +240,102 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
         self.posterior = post;
         self.tick = end;
         Ok(())
+    }
+
+    /// Process one interval of arbitrary length ending at `end_tick` (a lab
+    /// recording whose ADC jitters): like [`step`](Self::step), but the period
+    /// is `(k⁻, end_tick]` with `k⁻` the current posterior's tick, not `N` ticks.
+    /// Every prediction is the exact discretisation over the true number of
+    /// ticks. The cache grows lazily (by at least half its size, so a jittery
+    /// recording triggers a few rebuilds, not one per row) up to
+    /// `max(64 N, 4096)` ticks; a longer interval (a gap in the recording) is
+    /// discretised on the spot without caching. Results are bit-identical to
+    /// [`step`](Self::step) when `end_tick − k⁻ = N`.
+    pub fn step_interval(
+        &mut self,
+        u: &SVector<f64, NU>,
+        events: &[ThresholdEvent],
+        y_analog: f64,
+        end_tick: u64,
+        nodes: &mut Vec<Node<NX>>,
+    ) -> Result<()> {
+        let start = self.tick;
+        if end_tick <= start {
+            return Err(EstimationError::InvalidRun {
+                reason: format!("sample tick {end_tick} is not after the posterior's tick {start}"),
+            });
+        }
+        let mut cur = start;
+        let mut g = self.posterior;
+        if self.cfg.update != ThresholdUpdate::None {
+            for e in events {
+                if e.tick <= start || e.tick > end_tick || e.tick < cur {
+                    return Err(EstimationError::EventOutOfPeriod {
+                        tick: e.tick,
+                        start,
+                        end: end_tick,
+                    });
+                }
+                let interval = e.tick - cur;
+                let d = self.discrete_over(interval)?;
+                let prior = predict(&g, &d, u);
+                let (post, innovation) = self.threshold_update(&prior, e, u)?;
+                nodes.push(Node {
+                    tick: e.tick,
+                    kind: NodeKind::Event {
+                        sensor: e.sensor,
+                        direction: e.direction,
+                    },
+                    interval_ticks: interval,
+                    y: e.level,
+                    prior,
+                    posterior: post,
+                    innovation,
+                });
+                g = post;
+                cur = e.tick;
+            }
+        }
+        let interval = end_tick - cur;
+        let d = self.discrete_over(interval)?;
+        let prior = predict(&g, &d, u);
+        let (post, innovation) = update(
+            &prior,
+            &self.cfg.c_analog,
+            y_analog,
+            self.cfg.r_analog,
+            "analog update (eq. 9)",
+        )?;
+        nodes.push(Node {
+            tick: end_tick,
+            kind: NodeKind::Sample,
+            interval_ticks: interval,
+            y: y_analog,
+            prior,
+            posterior: post,
+            innovation,
+        });
+        self.posterior = post;
+        self.tick = end_tick;
+        Ok(())
+    }
+
+    /// `A, B, Q` over `ticks` ticks: from the cache, growing it when needed
+    /// (see [`step_interval`](Self::step_interval)). The cached entry for `n`
+    /// ticks is `discretise(model, n T_t)` whatever the cache size, so growing
+    /// never changes a result.
+    pub fn discrete_over(&mut self, ticks: u64) -> Result<Discrete<NX, NU>> {
+        let max = self.cache.max_ticks() as u64;
+        if ticks <= max {
+            return self.cache.get(ticks).copied();
+        }
+        let cap = (64 * u64::from(self.cfg.ticks_per_sample)).max(4096);
+        if ticks > cap {
+            return discretise(&self.cfg.model, ticks as f64 * self.cfg.tick_s);
+        }
+        let new_max = ticks.max(max + max / 2).min(cap);
+        self.cache = TickCache::new(&self.cfg.model, self.cfg.tick_s, new_max as usize)?;
+        self.cache.get(ticks).copied()
     }
 
     /// The threshold update of one event (eqs. 13–14 corrected, or timing-aware).

@@ -1,0 +1,474 @@
+//! The lab-data path: `twin estimate` on a scene's exported recording gives
+//! the scene's own estimates bit for bit; every kind of bad data is an error
+//! naming the file and line, with nothing written; irregular sample times and
+//! times in seconds are handled; `twin identify` recovers a known axis.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+
+use twin::experiment::{RunOptions, run_scene};
+use twin::lab::estimate::estimate;
+
+/// Table I with 1 seed and 30 cycles (the round trip needs a run, not statistics).
+fn export_table1(dir: &Path) -> PathBuf {
+    let scene = twin::scene::load_with_overrides(
+        Path::new("scenes/paper/table1.toml"),
+        &[
+            "metrics.cycles=30".to_owned(),
+            "metrics.averaged_cycles=10".to_owned(),
+        ],
+    )
+    .unwrap();
+    let d = twin::derived::Derived::new(&scene).unwrap();
+    let result = run_scene(
+        &scene,
+        &RunOptions {
+            threads: 2,
+            seeds: Some(1),
+            record_seed: None,
+        },
+    )
+    .unwrap();
+    let run_dir = dir.join("run");
+    twin::output::write_all(&run_dir, &scene, &d, &result).unwrap();
+    let export = dir.join("export");
+    twin::lab::export::export_recording(&export, &scene, &d, &result).unwrap();
+    run_dir
+}
+
+/// Columns of `trace.csv` by name.
+fn columns(text: &str, names: &[&str]) -> Vec<Vec<String>> {
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let idx: Vec<usize> = names
+        .iter()
+        .map(|n| header.iter().position(|h| h == n).unwrap())
+        .collect();
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            idx.iter().map(|&i| f[i].to_owned()).collect()
+        })
+        .collect()
+}
+
+#[test]
+fn export_then_estimate_reproduces_the_scene_bit_for_bit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run_dir = export_table1(tmp.path());
+    let export = tmp.path().join("export");
+    // Every estimate column and the node structure; floats are printed in
+    // shortest round-trip form, so string equality is bit equality.
+    let names = [
+        "tick",
+        "kind",
+        "sensor",
+        "direction",
+        "y",
+        "x_prior",
+        "v_prior",
+        "x_est",
+        "v_est",
+        "x_smooth",
+        "v_smooth",
+        "p11",
+        "p12",
+        "p22",
+        "s11",
+        "s12",
+        "s22",
+        "innovation",
+        "innovation_var",
+        "u",
+    ];
+    let mut compared = 0;
+    for case in ["1", "2", "3", "5"] {
+        for update in ["none", "perfect", "timing_aware"] {
+            let rec = export.join(case).join(update);
+            let out = tmp.path().join("est").join(case).join(update);
+            let r = estimate(
+                &rec.join("analog.csv"),
+                &rec.join("events.csv"),
+                &rec.join("model.toml"),
+                &out,
+            )
+            .unwrap();
+            let ours = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+            let theirs =
+                std::fs::read_to_string(run_dir.join(case).join(format!("trace_{update}.csv")))
+                    .unwrap();
+            let (a, b) = (columns(&ours, &names), columns(&theirs, &names));
+            assert_eq!(a.len(), b.len(), "case {case} {update}: node count");
+            assert_eq!(
+                r.nodes as usize,
+                b.len(),
+                "case {case} {update}: reported nodes"
+            );
+            for (i, (ra, rb)) in a.iter().zip(&b).enumerate() {
+                assert_eq!(
+                    ra,
+                    rb,
+                    "case {case} {update}: row {} differs (columns {names:?})",
+                    i + 2
+                );
+            }
+            if update != "none" {
+                assert!(
+                    a.iter().any(|r| r[1] == "event"),
+                    "case {case} {update}: the export must contain threshold events"
+                );
+            }
+            compared += 1;
+        }
+    }
+    assert_eq!(compared, 12);
+}
+
+/// A small valid recording: 3 samples, one event, in ticks.
+struct Fixture {
+    dir: tempfile::TempDir,
+}
+
+const MODEL: &str = "natural_freq_hz = 1200.0\ndamping_ratio = 0.05\ngain_rad_per_v = 0.01\n\
+sample_period_s = 1e-4\nticks_per_sample = 50\nanalog_noise_std_rad = 1e-4\n\
+input_noise_psd_v2_s = 1e-6\nupdate = \"perfect\"\n\n[thresholds]\nlevels_rad = [0.0035, 0.0113]\n\n\
+[initial]\nstate = [0.0, 0.0]\ncovariance = [[1e-6, 0.0], [0.0, 1e-2]]\n";
+
+impl Fixture {
+    fn new(analog: &str, events: &str) -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("analog.csv"), analog).unwrap();
+        std::fs::write(dir.path().join("events.csv"), events).unwrap();
+        std::fs::write(dir.path().join("model.toml"), MODEL).unwrap();
+        Self { dir }
+    }
+    fn run(&self) -> Result<twin::lab::estimate::EstimateReport, twin::lab::LabError> {
+        let p = self.dir.path();
+        estimate(
+            &p.join("analog.csv"),
+            &p.join("events.csv"),
+            &p.join("model.toml"),
+            &p.join("out"),
+        )
+    }
+}
+
+const ANALOG_OK: &str = "tick,y_rad,u_v\n0,0,0.5\n50,0.001,0.5\n100,0.004,0.5\n150,0.008,0.5\n";
+const EVENTS_OK: &str = "tick,sensor,level_rad,direction\n97,0,0.0035,1\n";
+
+#[test]
+fn the_fixture_is_valid() {
+    let f = Fixture::new(ANALOG_OK, EVENTS_OK);
+    let r = f.run().unwrap();
+    assert_eq!(
+        (r.analog_rows, r.event_rows, r.nodes),
+        (4, 1, 4),
+        "3 samples + 1 event"
+    );
+    let out = f.dir.path().join("out");
+    for name in ["trace.csv", "rates.csv", "summary.json"] {
+        assert!(out.join(name).exists(), "{name} written");
+    }
+    let leftovers: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(
+        leftovers.is_empty(),
+        "no temporary files left: {leftovers:?}"
+    );
+}
+
+/// Each bad input: which file, which line, and a fragment of what is allowed.
+#[test]
+fn bad_data_is_an_error_with_file_and_line_and_nothing_is_written() {
+    let cases: &[(&str, &str, &str, &str, &str)] = &[
+        // (what, analog, events, file:line expected, message fragment)
+        (
+            "missing column",
+            "tick,y_rad,u_v\n0,0,0.5\n50,0.001\n",
+            EVENTS_OK,
+            "analog.csv:3:",
+            "2 column(s), expected 3",
+        ),
+        (
+            "extra column",
+            "tick,y_rad,u_v\n0,0,0.5\n50,0.001,0.5,7\n",
+            EVENTS_OK,
+            "analog.csv:3:",
+            "4 column(s), expected 3",
+        ),
+        (
+            "missing header",
+            "0,0,0.5\n50,0.001,0.5\n",
+            EVENTS_OK,
+            "analog.csv:1:",
+            "a header line is required",
+        ),
+        (
+            "non-monotonic analog",
+            "tick,y_rad,u_v\n0,0,0.5\n100,0.001,0.5\n50,0.004,0.5\n",
+            EVENTS_OK,
+            "analog.csv:4:",
+            "strictly increasing",
+        ),
+        (
+            "repeated analog time",
+            "tick,y_rad,u_v\n0,0,0.5\n50,0.001,0.5\n50,0.004,0.5\n",
+            EVENTS_OK,
+            "analog.csv:4:",
+            "strictly increasing",
+        ),
+        (
+            "NaN",
+            "tick,y_rad,u_v\n0,0,0.5\n50,NaN,0.5\n100,0.004,0.5\n",
+            EVENTS_OK,
+            "analog.csv:3:",
+            "column 2 `y_rad`: must be a finite number",
+        ),
+        (
+            "not a number",
+            "tick,y_rad,u_v\n0,0,0.5\n50,0.001,volts\n100,0.004,0.5\n",
+            EVENTS_OK,
+            "analog.csv:3:",
+            "column 3 `u_v`",
+        ),
+        (
+            "fractional tick",
+            "tick,y_rad,u_v\n0,0,0.5\n50.5,0.001,0.5\n",
+            EVENTS_OK,
+            "analog.csv:3:",
+            "integer tick",
+        ),
+        (
+            "event before the recording",
+            ANALOG_OK,
+            "tick,sensor,level_rad,direction\n0,0,0.0035,1\n",
+            "events.csv:2:",
+            "outside the recording",
+        ),
+        (
+            "event after the recording",
+            ANALOG_OK,
+            "tick,sensor,level_rad,direction\n97,0,0.0035,1\n151,1,0.0113,1\n",
+            "events.csv:3:",
+            "outside the recording",
+        ),
+        (
+            "unknown sensor",
+            ANALOG_OK,
+            "tick,sensor,level_rad,direction\n97,2,0.0035,1\n",
+            "events.csv:2:",
+            "unknown sensor id 2",
+        ),
+        (
+            "wrong level",
+            ANALOG_OK,
+            "tick,sensor,level_rad,direction\n97,0,0.004,1\n",
+            "events.csv:2:",
+            "must equal the model's level",
+        ),
+        (
+            "bad direction",
+            ANALOG_OK,
+            "tick,sensor,level_rad,direction\n97,0,0.0035,0\n",
+            "events.csv:2:",
+            "must be 1 (rising) or -1 (falling)",
+        ),
+        (
+            "non-monotonic events",
+            ANALOG_OK,
+            "tick,sensor,level_rad,direction\n120,1,0.0113,1\n97,0,0.0035,1\n",
+            "events.csv:3:",
+            "non-decreasing",
+        ),
+        (
+            "event NaN level",
+            ANALOG_OK,
+            "tick,sensor,level_rad,direction\n97,0,nan,1\n",
+            "events.csv:2:",
+            "finite",
+        ),
+        (
+            "event extra column",
+            ANALOG_OK,
+            "tick,sensor,level_rad,direction\n97,0,0.0035,1,x\n",
+            "events.csv:2:",
+            "expected 4",
+        ),
+    ];
+    for (what, analog, events, at, fragment) in cases {
+        let f = Fixture::new(analog, events);
+        let err = f.run().expect_err(what).to_string();
+        assert!(err.contains(at), "{what}: error must name {at}: {err}");
+        assert!(
+            err.contains(fragment),
+            "{what}: error must say `{fragment}`: {err}"
+        );
+        let out = f.dir.path().join("out");
+        let written: Vec<_> = std::fs::read_dir(&out)
+            .map(|d| d.filter_map(|e| e.ok()).map(|e| e.file_name()).collect())
+            .unwrap_or_default();
+        assert!(
+            written.is_empty(),
+            "{what}: nothing may be written, found {written:?}"
+        );
+    }
+}
+
+#[test]
+fn bad_model_is_an_error_with_key_and_line() {
+    let f = Fixture::new(ANALOG_OK, EVENTS_OK);
+    let p = f.dir.path().join("model.toml");
+    std::fs::write(
+        &p,
+        MODEL.replace("damping_ratio = 0.05", "damping_ratio = -0.1"),
+    )
+    .unwrap();
+    let err = f.run().unwrap_err().to_string();
+    assert!(
+        err.contains("model.toml:2: key `damping_ratio`: must be in (0, 1)"),
+        "{err}"
+    );
+    std::fs::write(
+        &p,
+        MODEL.replace("update = \"perfect\"", "update = \"ideal\""),
+    )
+    .unwrap();
+    let err = f.run().unwrap_err().to_string();
+    assert!(
+        err.contains("key `update`") && err.contains("timing_aware"),
+        "{err}"
+    );
+    std::fs::write(&p, format!("{MODEL}\nunknown_key = 1\n")).unwrap();
+    let err = f.run().unwrap_err().to_string();
+    assert!(err.contains("unknown_key"), "{err}");
+}
+
+/// Irregular sample times: the same data in seconds and in ticks give the
+/// same trace, and a jittered recording is propagated over each true
+/// interval: its priors equal an independent exact discretisation over that
+/// interval.
+#[test]
+fn seconds_and_jittered_intervals_are_handled() {
+    let tick_s = 1e-4 / 50.0;
+    let ticks = [0u64, 50, 97, 151, 200, 262, 300];
+    let ys = [0.0, 0.0011, 0.0042, 0.0081, 0.0102, 0.0095, 0.007];
+    let mut by_tick = String::from("tick,y_rad,u_v\n");
+    let mut by_time = String::from("time_s,y_rad,u_v\n");
+    for (t, y) in ticks.iter().zip(ys) {
+        by_tick.push_str(&format!("{t},{y},0.5\n"));
+        by_time.push_str(&format!("{},{y},0.5\n", *t as f64 * tick_s));
+    }
+    let events_t = "tick,sensor,level_rad,direction\n97,0,0.0035,1\n";
+    let events_s = format!(
+        "time_s,sensor,level_rad,direction\n{},0,0.0035,1\n",
+        97.0 * tick_s
+    );
+    let a = Fixture::new(&by_tick, events_t);
+    let b = Fixture::new(&by_time, &events_s);
+    a.run().unwrap();
+    b.run().unwrap();
+    let ta = std::fs::read_to_string(a.dir.path().join("out/trace.csv")).unwrap();
+    let tb = std::fs::read_to_string(b.dir.path().join("out/trace.csv")).unwrap();
+    assert_eq!(ta, tb, "seconds convert to the same ticks");
+    // Independent check of the propagation over the jittered 62-tick interval
+    // (200 → 262): prior = e^{A_c τ} x̂ + ∫ e^{A_c σ} dσ B_c u with τ = 62 T_t,
+    // the matrix exponential by a 40-term Taylor series (independent of the
+    // crate's Van Loan/Padé path).
+    let rows = columns(&ta, &["tick", "x_est", "v_est", "x_prior", "v_prior"]);
+    let i = rows.iter().position(|r| r[0] == "262").unwrap();
+    let prev: Vec<f64> = rows[i - 1][1..3]
+        .iter()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let prior: Vec<f64> = rows[i][3..5].iter().map(|v| v.parse().unwrap()).collect();
+    let w = 2.0 * std::f64::consts::PI * 1200.0;
+    let (a21, a22, b2) = (-w * w, -2.0 * 0.05 * w, 0.01 * w * w);
+    let tau = 62.0 * tick_s;
+    // Augmented [[A, B u], [0, 0]] so one exponential gives A_d x + B_d u.
+    let m = [[0.0, 1.0, 0.0], [a21, a22, b2 * 0.5], [0.0, 0.0, 0.0]];
+    let mut term = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let mut e = term;
+    for k in 1..40 {
+        let mut next = [[0.0; 3]; 3];
+        for r in 0..3 {
+            for c in 0..3 {
+                for j in 0..3 {
+                    next[r][c] += term[r][j] * m[j][c] * tau / k as f64;
+                }
+            }
+        }
+        term = next;
+        for r in 0..3 {
+            for c in 0..3 {
+                e[r][c] += term[r][c];
+            }
+        }
+    }
+    let x = [prev[0], prev[1], 1.0];
+    for s in 0..2 {
+        let want: f64 = (0..3).map(|j| e[s][j] * x[j]).sum();
+        // Two exact methods of the same exponential: agreement to ~1e-12
+        // relative of the state's scale (|ωτ| ≈ 0.9, no cancellation).
+        let scale = if s == 0 { 1e-2 } else { 1e-2 * w };
+        assert!(
+            (prior[s] - want).abs() < 1e-10 * scale,
+            "state {s}: prior {} vs Taylor {want} over the jittered interval",
+            prior[s]
+        );
+    }
+}
+
+#[test]
+fn identify_recovers_a_synthetic_sweep_from_a_file() {
+    let (f_n, zeta, gain) = (1200.0_f64, 0.05_f64, 0.0174_f64);
+    let wn = 2.0 * std::f64::consts::PI * f_n;
+    let mut csv = String::from("freq_hz,h_re_rad_per_v,h_im_rad_per_v\n");
+    // Deterministic "noise": a fixed pseudo-random sequence of 0.5 % of the peak.
+    let peak = gain / (2.0 * zeta);
+    let mut state = 12345u64;
+    let mut noise = || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * 0.005 * peak * 3f64.sqrt()
+    };
+    for i in 0..=300 {
+        let f = 900.0 + 2.0 * i as f64;
+        let h =
+            twin_estimation::identify::receptance(wn, zeta, gain, 2.0 * std::f64::consts::PI * f);
+        csv.push_str(&format!("{f},{},{}\n", h.re + noise(), h.im + noise()));
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("sweep.csv");
+    std::fs::write(&p, csv).unwrap();
+    let ids = twin::lab::identify::identify(&p).unwrap();
+    assert_eq!(ids.len(), 2, "circle fit and least squares");
+    for id in &ids {
+        let g = id.gain_rad_per_v.unwrap();
+        for (what, est, std, truth) in [
+            ("f_n", id.natural_freq_hz.value, id.natural_freq_hz.std, f_n),
+            ("zeta", id.damping_ratio.value, id.damping_ratio.std, zeta),
+            ("gain", g.value, g.std, gain),
+        ] {
+            // 4σ: a single record; the stated σ is the jackknife's.
+            assert!(
+                (est - truth).abs() < 4.0 * std,
+                "{}: {what} {est} ± {std} vs {truth}",
+                id.method
+            );
+        }
+    }
+    std::fs::write(
+        &p,
+        "freq_hz,h_re_rad_per_v,h_im_rad_per_v\n1000,1,2\n990,1,2\n",
+    )
+    .unwrap();
+    let err = twin::lab::identify::identify(&p).unwrap_err().to_string();
+    assert!(
+        err.contains("sweep.csv:3:") && err.contains("strictly increasing"),
+        "{err}"
+    );
+}

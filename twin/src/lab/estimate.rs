@@ -1,0 +1,570 @@
+//! `twin estimate`: the threshold Kalman filter and the RTS smoother on a
+//! recording, streamed.
+//!
+//! Three passes, memory bounded by a chunk of [`CHUNK`] nodes whatever the
+//! recording's length:
+//! 1. *forward*: the analog and event files are read row by row and merged in
+//!    time; each analog row closes an interval `(previous sample, this sample]`
+//!    that the filter processes over its true tick count
+//!    ([`ThresholdKalman::step_interval`]: irregular sample times are propagated,
+//!    not assumed away). Every node goes to a binary node log on disk
+//!    (fixed-size records, exact bits), not to memory.
+//! 2. *backward*: the RTS smoother (eqs. 17–18 corrected) runs over the node
+//!    log chunk by chunk from the end, with the same arithmetic as
+//!    [`twin_estimation::smoother::rts_smooth`] (so the result is bit-identical
+//!    to smoothing the whole run in memory), writing the smoothed estimates
+//!    to a second log at their node's position.
+//! 3. *output*: both logs are read forward and formatted, chunk by chunk on
+//!    several threads (joined in order, so the bytes do not depend on the
+//!    thread count), into `trace.csv` (the columns of `twin run`'s, truth
+//!    columns empty) and `rates.csv` (the rate at every analog sample).
+//!
+//! Nothing half-written: outputs are streamed to temporary names and renamed
+//! only when every pass has succeeded (`summary.json`, small, through
+//! [`crate::output::write_atomic`]); the node logs live in a temporary folder
+//! removed on success and on failure. A bad row is found in pass 1, before
+//! any output exists.
+
+use std::fmt::Write as _;
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use nalgebra::{SMatrix, SVector, Vector2};
+use serde_json::json;
+use twin_estimation::kalman::{Gaussian, Innovation, check, symmetrise};
+use twin_estimation::smoother::smoother_gain;
+use twin_estimation::{Node, NodeKind, ThresholdEvent, ThresholdKalman};
+
+use super::formats::{AnalogReader, EventReader, LabError, load_model};
+use crate::record::update_name;
+use crate::scene::UpdateModel;
+
+/// Nodes per chunk of the backward and output passes.
+pub const CHUNK: usize = 1 << 16;
+
+/// What a run of `twin estimate` did.
+#[derive(Debug, Clone)]
+pub struct EstimateReport {
+    /// Analog rows read (the first sets the start).
+    pub analog_rows: u64,
+    /// Event rows read.
+    pub event_rows: u64,
+    /// Filter nodes (samples after the first, and events used).
+    pub nodes: u64,
+    /// Seconds in the forward pass (reading, merging, filtering).
+    pub forward_s: f64,
+    /// Seconds in the backward (smoother) pass.
+    pub backward_s: f64,
+    /// Seconds writing the outputs.
+    pub output_s: f64,
+    /// Where the outputs are.
+    pub out: PathBuf,
+}
+
+impl EstimateReport {
+    /// Input rows per second over the whole command.
+    pub fn rows_per_s(&self) -> f64 {
+        (self.analog_rows + self.event_rows) as f64
+            / (self.forward_s + self.backward_s + self.output_s)
+    }
+}
+
+/// Removes a path when dropped (temporary files and folders).
+struct Cleanup(Vec<PathBuf>);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        for p in &self.0 {
+            if p.is_dir() {
+                let _ = std::fs::remove_dir_all(p);
+            } else {
+                let _ = std::fs::remove_file(p);
+            }
+        }
+    }
+}
+
+/// One node of the log: the filter node, its input and its analog line.
+#[derive(Debug, Clone, Copy)]
+struct Rec {
+    node: Node<2>,
+    u_v: f64,
+    line: u64,
+}
+
+const REC_WORDS: usize = 20;
+const REC_BYTES: usize = 8 * REC_WORDS;
+const SM_WORDS: usize = 6;
+const SM_BYTES: usize = 8 * SM_WORDS;
+
+fn kind_code(k: NodeKind) -> u64 {
+    match k {
+        NodeKind::Sample => 0,
+        NodeKind::Event { sensor, direction } => {
+            1 | (u64::from(direction > 0) << 1) | (u64::from(sensor) << 2)
+        }
+    }
+}
+
+fn kind_of(code: u64) -> NodeKind {
+    if code & 1 == 0 {
+        NodeKind::Sample
+    } else {
+        NodeKind::Event {
+            sensor: (code >> 2) as u32,
+            direction: if code & 2 != 0 { 1 } else { -1 },
+        }
+    }
+}
+
+fn put_gauss(out: &mut Vec<u8>, g: &Gaussian<2>) {
+    for v in [
+        g.x[0],
+        g.x[1],
+        g.p[(0, 0)],
+        g.p[(0, 1)],
+        g.p[(1, 0)],
+        g.p[(1, 1)],
+    ] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+}
+
+fn word(b: &[u8], i: usize) -> u64 {
+    let mut w = [0u8; 8];
+    w.copy_from_slice(&b[8 * i..8 * i + 8]);
+    u64::from_le_bytes(w)
+}
+
+fn fword(b: &[u8], i: usize) -> f64 {
+    f64::from_bits(word(b, i))
+}
+
+fn get_gauss(b: &[u8], i: usize) -> Gaussian<2> {
+    Gaussian {
+        x: Vector2::new(fword(b, i), fword(b, i + 1)),
+        p: SMatrix::<f64, 2, 2>::new(
+            fword(b, i + 2),
+            fword(b, i + 3),
+            fword(b, i + 4),
+            fword(b, i + 5),
+        ),
+    }
+}
+
+fn encode(out: &mut Vec<u8>, r: &Rec) {
+    let n = &r.node;
+    for w in [n.tick, kind_code(n.kind), n.interval_ticks, r.line] {
+        out.extend_from_slice(&w.to_le_bytes());
+    }
+    for v in [n.y, r.u_v, n.innovation.residual, n.innovation.variance] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    put_gauss(out, &n.prior);
+    put_gauss(out, &n.posterior);
+}
+
+fn decode(b: &[u8]) -> Rec {
+    Rec {
+        node: Node {
+            tick: word(b, 0),
+            kind: kind_of(word(b, 1)),
+            interval_ticks: word(b, 2),
+            y: fword(b, 4),
+            innovation: Innovation {
+                residual: fword(b, 6),
+                variance: fword(b, 7),
+            },
+            prior: get_gauss(b, 8),
+            posterior: get_gauss(b, 14),
+        },
+        line: word(b, 3),
+        u_v: fword(b, 5),
+    }
+}
+
+/// Run the filter and the smoother on a recording and write `out/`.
+pub fn estimate(
+    analog_path: &Path,
+    events_path: &Path,
+    model_path: &Path,
+    out: &Path,
+) -> Result<EstimateReport, LabError> {
+    let t0 = Instant::now();
+    let model = load_model(model_path)?;
+    let io_out = |file: &Path| {
+        let file = file.to_owned();
+        move |source| LabError::Io { file, source }
+    };
+    std::fs::create_dir_all(out).map_err(io_out(out))?;
+    let pid = std::process::id();
+    let tmp_dir = out.join(format!(".estimate-tmp-{pid}"));
+    std::fs::create_dir_all(&tmp_dir).map_err(io_out(&tmp_dir))?;
+    let mut cleanup = Cleanup(vec![tmp_dir.clone()]);
+    let nodes_path = tmp_dir.join("nodes.bin");
+    let smooth_path = tmp_dir.join("smooth.bin");
+
+    // Pass 1: forward.
+    let mut analog = AnalogReader::open(analog_path, model.time)?;
+    let mut events = EventReader::open(
+        events_path,
+        model.time,
+        model.model.thresholds.levels_rad.clone(),
+    )?;
+    let first = analog.next_row()?.ok_or_else(|| LabError::Empty {
+        file: analog_path.to_owned(),
+        message: "no analog rows: need at least two (the first sets the start)".to_owned(),
+    })?;
+    let est = |line: u64| {
+        move |source| LabError::Estimation {
+            file: analog_path.to_owned(),
+            line,
+            source,
+        }
+    };
+    let mut filter = ThresholdKalman::new(model.config.clone(), model.initial, first.tick)
+        .map_err(est(first.line))?;
+    let mut pending = events.next_row()?;
+    let mut event_rows = u64::from(pending.is_some());
+    if let Some(e) = pending
+        && e.tick <= first.tick
+    {
+        return Err(LabError::EventOutside {
+            file: events_path.to_owned(),
+            line: e.line,
+            tick: e.tick,
+            first: first.tick,
+            last: first.tick,
+        });
+    }
+    let mut log = std::io::BufWriter::with_capacity(
+        1 << 20,
+        std::fs::File::create(&nodes_path).map_err(io_out(&nodes_path))?,
+    );
+    let mut bytes = Vec::with_capacity(REC_BYTES * 8);
+    let mut batch: Vec<ThresholdEvent> = Vec::new();
+    let mut nodes: Vec<Node<2>> = Vec::new();
+    let (mut u_prev, mut last_tick, mut analog_rows, mut node_count) =
+        (first.u_v, first.tick, 1u64, 0u64);
+    let n_nominal = u64::from(model.config.ticks_per_sample);
+    let (mut min_iv, mut max_iv, mut off_nominal) = (u64::MAX, 0u64, 0u64);
+    let (mut nis_sample, mut nis_event, mut n_event_nodes) = (0.0, 0.0, 0u64);
+    while let Some(row) = analog.next_row()? {
+        analog_rows += 1;
+        batch.clear();
+        while let Some(e) = pending
+            && e.tick <= row.tick
+        {
+            batch.push(ThresholdEvent {
+                tick: e.tick,
+                sensor: e.sensor,
+                level: e.level_rad,
+                direction: e.direction,
+            });
+            pending = events.next_row()?;
+            event_rows += u64::from(pending.is_some());
+        }
+        nodes.clear();
+        filter
+            .step_interval(
+                &SVector::<f64, 1>::new(u_prev),
+                &batch,
+                row.y_rad,
+                row.tick,
+                &mut nodes,
+            )
+            .map_err(est(row.line))?;
+        let iv = row.tick - last_tick;
+        min_iv = min_iv.min(iv);
+        max_iv = max_iv.max(iv);
+        off_nominal += u64::from(iv != n_nominal);
+        bytes.clear();
+        for n in &nodes {
+            match n.kind {
+                NodeKind::Sample => nis_sample += n.innovation.nis(),
+                NodeKind::Event { .. } => {
+                    if n.innovation.variance > 0.0 {
+                        nis_event += n.innovation.nis();
+                        n_event_nodes += 1;
+                    }
+                }
+            }
+            encode(
+                &mut bytes,
+                &Rec {
+                    node: *n,
+                    u_v: u_prev,
+                    line: row.line,
+                },
+            );
+        }
+        log.write_all(&bytes).map_err(io_out(&nodes_path))?;
+        node_count += nodes.len() as u64;
+        u_prev = row.u_v;
+        last_tick = row.tick;
+    }
+    if let Some(e) = pending {
+        return Err(LabError::EventOutside {
+            file: events_path.to_owned(),
+            line: e.line,
+            tick: e.tick,
+            first: first.tick,
+            last: last_tick,
+        });
+    }
+    if analog_rows < 2 {
+        return Err(LabError::Empty {
+            file: analog_path.to_owned(),
+            message: "only one analog row: need at least two (the first sets the start)".to_owned(),
+        });
+    }
+    log.flush().map_err(io_out(&nodes_path))?;
+    drop(log);
+    let forward_s = t0.elapsed().as_secs_f64();
+
+    // Pass 2: backward (RTS), chunk by chunk from the end.
+    let t1 = Instant::now();
+    let mut node_file = std::fs::File::open(&nodes_path).map_err(io_out(&nodes_path))?;
+    let mut sm_file = std::fs::File::create(&smooth_path).map_err(io_out(&smooth_path))?;
+    sm_file
+        .set_len(node_count * SM_BYTES as u64)
+        .map_err(io_out(&smooth_path))?;
+    let mut next: Option<(Rec, Gaussian<2>)> = None;
+    let mut end = node_count;
+    let mut buf = vec![0u8; CHUNK * REC_BYTES];
+    let mut sm_bytes: Vec<u8> = Vec::with_capacity(CHUNK * SM_BYTES);
+    let mut sm = vec![model.initial; CHUNK];
+    while end > 0 {
+        let start = end.saturating_sub(CHUNK as u64);
+        let len = (end - start) as usize;
+        node_file
+            .seek(SeekFrom::Start(start * REC_BYTES as u64))
+            .and_then(|_| node_file.read_exact(&mut buf[..len * REC_BYTES]))
+            .map_err(io_out(&nodes_path))?;
+        for i in (0..len).rev() {
+            let rec = decode(&buf[i * REC_BYTES..(i + 1) * REC_BYTES]);
+            let g = match &next {
+                None => rec.node.posterior,
+                Some((nx, later)) => {
+                    // Exactly the arithmetic of `rts_smooth` (eqs. 17–18 corrected).
+                    let a = filter
+                        .discrete_over(nx.node.interval_ticks)
+                        .map_err(est(nx.line))?
+                        .a;
+                    let z = rec.node.posterior.p;
+                    let j = smoother_gain(&z, &a, &nx.node.prior.p).map_err(est(rec.line))?;
+                    let x = rec.node.posterior.x + j * (later.x - nx.node.prior.x);
+                    let p = z + j * (later.p - nx.node.prior.p) * j.transpose();
+                    let g = Gaussian {
+                        x,
+                        p: symmetrise(&p),
+                    };
+                    check(&g, "RTS smoother (eqs. 17-18)").map_err(est(rec.line))?;
+                    g
+                }
+            };
+            sm[i] = g;
+            next = Some((rec, g));
+        }
+        sm_bytes.clear();
+        for g in &sm[..len] {
+            put_gauss(&mut sm_bytes, g);
+        }
+        sm_file
+            .seek(SeekFrom::Start(start * SM_BYTES as u64))
+            .and_then(|_| sm_file.write_all(&sm_bytes))
+            .map_err(io_out(&smooth_path))?;
+        end = start;
+    }
+    drop(sm_file);
+    let backward_s = t1.elapsed().as_secs_f64();
+
+    // Pass 3: output.
+    let t2 = Instant::now();
+    let trace_path = out.join("trace.csv");
+    let rates_path = out.join("rates.csv");
+    let trace_tmp = out.join(format!(".trace.csv.tmp-{pid}"));
+    let rates_tmp = out.join(format!(".rates.csv.tmp-{pid}"));
+    cleanup.0.push(trace_tmp.clone());
+    cleanup.0.push(rates_tmp.clone());
+    let mut trace = std::io::BufWriter::with_capacity(
+        1 << 20,
+        std::fs::File::create(&trace_tmp).map_err(io_out(&trace_tmp))?,
+    );
+    let mut rates = std::io::BufWriter::with_capacity(
+        1 << 20,
+        std::fs::File::create(&rates_tmp).map_err(io_out(&rates_tmp))?,
+    );
+    trace
+        .write_all(TRACE_HEADER.as_bytes())
+        .map_err(io_out(&trace_tmp))?;
+    rates
+        .write_all(RATES_HEADER.as_bytes())
+        .map_err(io_out(&rates_tmp))?;
+    let mut nodes_in = std::io::BufReader::with_capacity(
+        1 << 20,
+        std::fs::File::open(&nodes_path).map_err(io_out(&nodes_path))?,
+    );
+    let mut sm_in = std::io::BufReader::with_capacity(
+        1 << 20,
+        std::fs::File::open(&smooth_path).map_err(io_out(&smooth_path))?,
+    );
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(8));
+    let tick_s = model.config.tick_s;
+    let mut sbuf = vec![0u8; CHUNK * SM_BYTES];
+    let mut done = 0u64;
+    let (mut max_rate_f, mut max_rate_s) = (0.0_f64, 0.0_f64);
+    while done < node_count {
+        let len = (node_count - done).min(CHUNK as u64) as usize;
+        nodes_in
+            .read_exact(&mut buf[..len * REC_BYTES])
+            .map_err(io_out(&nodes_path))?;
+        sm_in
+            .read_exact(&mut sbuf[..len * SM_BYTES])
+            .map_err(io_out(&smooth_path))?;
+        let per = len.div_ceil(threads);
+        let parts: Option<Vec<(String, String, f64, f64)>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..threads)
+                .map(|t| {
+                    let (a, b) = ((t * per).min(len), ((t + 1) * per).min(len));
+                    let nb = &buf[a * REC_BYTES..b * REC_BYTES];
+                    let sb = &sbuf[a * SM_BYTES..b * SM_BYTES];
+                    scope.spawn(move || format_rows(nb, sb, tick_s))
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().ok()).collect()
+        });
+        let parts = parts.ok_or_else(|| LabError::Io {
+            file: trace_tmp.clone(),
+            source: std::io::Error::other("a formatting thread panicked"),
+        })?;
+        for (tr, ra, mf, ms) in &parts {
+            trace.write_all(tr.as_bytes()).map_err(io_out(&trace_tmp))?;
+            rates.write_all(ra.as_bytes()).map_err(io_out(&rates_tmp))?;
+            max_rate_f = max_rate_f.max(*mf);
+            max_rate_s = max_rate_s.max(*ms);
+        }
+        done += len as u64;
+    }
+    for (w, p) in [(trace, &trace_tmp), (rates, &rates_tmp)] {
+        let f = w.into_inner().map_err(|e| LabError::Io {
+            file: p.clone(),
+            source: e.into_error(),
+        })?;
+        f.sync_all().map_err(io_out(p))?;
+    }
+    let samples = analog_rows - 1;
+    let update = match model.config.update {
+        twin_estimation::ThresholdUpdate::None => UpdateModel::None,
+        twin_estimation::ThresholdUpdate::Perfect => UpdateModel::Perfect,
+        twin_estimation::ThresholdUpdate::TimingAware => UpdateModel::TimingAware,
+    };
+    let summary = json!({
+        "analog": analog_path.display().to_string(),
+        "events": events_path.display().to_string(),
+        "model": model_path.display().to_string(),
+        "update": update_name(update),
+        "analog_rows": analog_rows,
+        "event_rows": event_rows,
+        "event_nodes": node_count - samples,
+        "nodes": node_count,
+        "first_tick": first.tick,
+        "last_tick": last_tick,
+        "tick_s": tick_s,
+        "duration_s": (last_tick - first.tick) as f64 * tick_s,
+        "interval_ticks": {"nominal": n_nominal, "min": min_iv, "max": max_iv, "off_nominal": off_nominal},
+        "mean_nis": {
+            "analog": nis_sample / samples as f64,
+            "threshold": if n_event_nodes > 0 { json!(nis_event / n_event_nodes as f64) } else { json!(null) },
+        },
+        "max_abs_rate_rad_s": {"filter": max_rate_f, "smoother": max_rate_s},
+        "notes": "No truth in a recording: trace.csv has the columns of `twin run` with x_true, v_true empty; \
+                  rates.csv has the filtered and smoothed rate (and std) at every analog sample. NIS (nu^2/S) near 1 \
+                  means the model's noise levels are consistent with the data.",
+    });
+    let text = serde_json::to_string_pretty(&summary).map_err(|e| LabError::Io {
+        file: out.join("summary.json"),
+        source: std::io::Error::other(e),
+    })?;
+    std::fs::rename(&trace_tmp, &trace_path).map_err(io_out(&trace_path))?;
+    std::fs::rename(&rates_tmp, &rates_path).map_err(io_out(&rates_path))?;
+    crate::output::write_atomic(&out.join("summary.json"), text.as_bytes())
+        .map_err(io_out(&out.join("summary.json")))?;
+    let output_s = t2.elapsed().as_secs_f64();
+    drop(cleanup);
+    Ok(EstimateReport {
+        analog_rows,
+        event_rows,
+        nodes: node_count,
+        forward_s,
+        backward_s,
+        output_s,
+        out: out.to_owned(),
+    })
+}
+
+/// The header of `trace.csv`, as `twin run` writes it.
+pub const TRACE_HEADER: &str = "tick,time_s,kind,sensor,direction,y,x_true,v_true,x_prior,v_prior,x_est,v_est,x_smooth,v_smooth,p11,p12,p22,s11,s12,s22,innovation,innovation_var,u\n";
+
+/// The header of `rates.csv`.
+pub const RATES_HEADER: &str =
+    "tick,time_s,rate_filter_rad_s,rate_filter_std_rad_s,rate_smooth_rad_s,rate_smooth_std_rad_s\n";
+
+/// Format the trace and rate rows of a run of records (same float formatting
+/// as [`crate::output::trace_csv`]).
+fn format_rows(nb: &[u8], sb: &[u8], tick_s: f64) -> (String, String, f64, f64) {
+    let n = nb.len() / REC_BYTES;
+    let mut tr = String::with_capacity(n * 330);
+    let mut ra = String::with_capacity(n * 90);
+    let (mut mf, mut ms) = (0.0_f64, 0.0_f64);
+    for i in 0..n {
+        let r = decode(&nb[i * REC_BYTES..(i + 1) * REC_BYTES]);
+        let s = get_gauss(&sb[i * SM_BYTES..(i + 1) * SM_BYTES], 0);
+        let n = &r.node;
+        let t = n.tick as f64 * tick_s;
+        let (kind, sensor, dir) = match n.kind {
+            NodeKind::Sample => ("sample", String::new(), String::new()),
+            NodeKind::Event { sensor, direction } => {
+                ("event", sensor.to_string(), direction.to_string())
+            }
+        };
+        let _ = writeln!(
+            tr,
+            "{},{},{kind},{sensor},{dir},{},,,{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            n.tick,
+            t,
+            n.y,
+            n.prior.x[0],
+            n.prior.x[1],
+            n.posterior.x[0],
+            n.posterior.x[1],
+            s.x[0],
+            s.x[1],
+            n.posterior.p[(0, 0)],
+            n.posterior.p[(0, 1)],
+            n.posterior.p[(1, 1)],
+            s.p[(0, 0)],
+            s.p[(0, 1)],
+            s.p[(1, 1)],
+            n.innovation.residual,
+            n.innovation.variance,
+            r.u_v,
+        );
+        if n.kind == NodeKind::Sample {
+            let _ = writeln!(
+                ra,
+                "{},{},{},{},{},{}",
+                n.tick,
+                t,
+                n.posterior.x[1],
+                n.posterior.p[(1, 1)].max(0.0).sqrt(),
+                s.x[1],
+                s.p[(1, 1)].max(0.0).sqrt(),
+            );
+            mf = mf.max(n.posterior.x[1].abs());
+            ms = ms.max(s.x[1].abs());
+        }
+    }
+    (tr, ra, mf, ms)
+}

@@ -1,0 +1,773 @@
+//! The lab file formats: streamed CSV readers for the analog samples and the
+//! threshold events, and the per-axis model TOML. Every malformed input is a
+//! [`LabError`] naming the file, the line (1-based, the header is line 1), the
+//! column where one is at fault, and what is allowed.
+//!
+//! ## `analog.csv`
+//! Header `tick,y_rad,u_v` or `time_s,y_rad,u_v`, then one row per analog
+//! sample in strictly increasing time: the fast-clock tick (integer) or the
+//! time in seconds, the analog measurement `y_p` [rad], and the commanded input
+//! `u` [V] *held from this sample until the next one* (the filter propagates
+//! with it; the last row's `u_v` is not used). The model's initial state is the
+//! estimate at the first row's time: that row gives the start time and the
+//! first input, its `y_rad` is not a measurement (no node is made for it).
+//!
+//! ## `events.csv`
+//! Header `tick,sensor,level_rad,direction` or `time_s,sensor,level_rad,direction`,
+//! then one row per threshold crossing in non-decreasing time: the tick (or
+//! time) at which it was recorded (eq. 6), the sensor id (an index into the
+//! model's `thresholds.levels_rad`), its level [rad] (must equal the model's
+//! level for that sensor to within [`LEVEL_TOLERANCE_RAD`]; the model's value
+//! is used), and the direction `1` (rising) or `-1` (falling). Every event must
+//! lie in `(first sample, last sample]`.
+//!
+//! ## Seconds and ticks
+//! A time in seconds is converted to ticks of `T_t = T_s / N` by rounding to
+//! the nearest tick; it must lie within `time_tolerance_ticks` of that tick
+//! (model key, default 0.01: timestamps derived from the tick counter pass,
+//! a time on another clock is an error unless the lab accepts up to half a
+//! tick of timing error by setting 0.5).
+//!
+//! ## `model.toml`
+//! See [`LabModel`]: the per-axis second-order parameters, `T_s`, `N`, noise
+//! levels, threshold levels, the update model and the initial estimate — the
+//! filter's beliefs from a scene's `model.json`.
+
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{SMatrix, Vector2};
+use serde::Deserialize;
+use twin_estimation::kalman::{Gaussian, Row};
+use twin_estimation::threshold::AxisFilterConfig;
+use twin_estimation::{ContinuousModel, EstimationError, ThresholdUpdate};
+
+/// An event's level may differ from the model's by this much [rad]
+/// (≈ 0.06 µdeg: a level printed with 9 significant digits passes).
+pub const LEVEL_TOLERANCE_RAD: f64 = 1e-9;
+
+/// Everything that can be wrong with lab data or its processing.
+#[derive(Debug, thiserror::Error)]
+pub enum LabError {
+    /// A file cannot be read or written.
+    #[error("{}: {source}", file.display())]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The header is not one of the allowed ones.
+    #[error("{}:1: header `{found}`: expected {expected}", file.display())]
+    Header {
+        /// The file.
+        file: PathBuf,
+        /// The header found.
+        found: String,
+        /// What is allowed.
+        expected: String,
+    },
+    /// A row has the wrong number of columns.
+    #[error("{}:{line}: {found} column(s), expected {expected} ({header})", file.display())]
+    Columns {
+        /// The file.
+        file: PathBuf,
+        /// 1-based line.
+        line: u64,
+        /// Columns found.
+        found: usize,
+        /// Columns expected.
+        expected: usize,
+        /// The header, naming them.
+        header: String,
+    },
+    /// A field does not parse or is out of range.
+    #[error("{}:{line}: column {column} `{name}`: {message} (got `{text}`)", file.display())]
+    Value {
+        /// The file.
+        file: PathBuf,
+        /// 1-based line.
+        line: u64,
+        /// 1-based column.
+        column: usize,
+        /// Column name.
+        name: String,
+        /// The field's text.
+        text: String,
+        /// What is wrong and what is allowed.
+        message: String,
+    },
+    /// Time goes backwards (or, for samples, stands still).
+    #[error("{}:{line}: column 1 `{name}`: time must be {rule}: tick {tick} after tick {previous}", file.display())]
+    NonMonotonic {
+        /// The file.
+        file: PathBuf,
+        /// 1-based line.
+        line: u64,
+        /// Column name.
+        name: String,
+        /// "strictly increasing" or "non-decreasing".
+        rule: &'static str,
+        /// This row's tick.
+        tick: u64,
+        /// The previous row's tick.
+        previous: u64,
+    },
+    /// An event outside `(first sample, last sample]`.
+    #[error("{}:{line}: event at tick {tick} is outside the recording: events must lie in (first sample, last sample] = ({first}, {last}]", file.display())]
+    EventOutside {
+        /// The events file.
+        file: PathBuf,
+        /// 1-based line.
+        line: u64,
+        /// Event tick.
+        tick: u64,
+        /// First analog tick.
+        first: u64,
+        /// Last analog tick (so far, or at the end).
+        last: u64,
+    },
+    /// An event names a sensor the model does not have.
+    #[error("{}:{line}: column 2 `sensor`: unknown sensor id {sensor}: the model has {known} threshold sensor(s), ids 0..{known}", file.display())]
+    UnknownSensor {
+        /// The events file.
+        file: PathBuf,
+        /// 1-based line.
+        line: u64,
+        /// The id.
+        sensor: u64,
+        /// How many the model has.
+        known: usize,
+    },
+    /// The model file is malformed (the TOML parser names the key, line, column).
+    #[error("{}: {message}", file.display())]
+    ModelParse {
+        /// The model file.
+        file: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// A model value is out of range.
+    #[error("{}{}: key `{key}`: {message}", file.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+    ModelInvalid {
+        /// The model file.
+        file: PathBuf,
+        /// Dotted key.
+        key: String,
+        /// 1-based line of the key.
+        line: Option<usize>,
+        /// What is allowed.
+        message: String,
+    },
+    /// The data are too short to estimate anything.
+    #[error("{}: {message}", file.display())]
+    Empty {
+        /// The file.
+        file: PathBuf,
+        /// What is missing.
+        message: String,
+    },
+    /// The filter or smoother failed numerically at a row.
+    #[error("{}:{line}: estimation failed: {source}", file.display())]
+    Estimation {
+        /// The file whose row caused it.
+        file: PathBuf,
+        /// 1-based line.
+        line: u64,
+        /// Cause.
+        source: EstimationError,
+    },
+}
+
+/// How times are read: ticks directly, or seconds converted to ticks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimeBase {
+    /// `T_t` [s].
+    pub tick_s: f64,
+    /// Largest allowed distance of a time in seconds from its tick [ticks].
+    pub tolerance_ticks: f64,
+}
+
+/// A streaming CSV reader: one line at a time into a reused buffer.
+#[derive(Debug)]
+struct Csv {
+    file: PathBuf,
+    reader: std::io::BufReader<std::fs::File>,
+    buf: String,
+    line: u64,
+    header: String,
+    time_in_ticks: bool,
+}
+
+impl Csv {
+    /// Open `path` and check its header against `rest` (the columns after the
+    /// time column).
+    fn open(path: &Path, rest: &str) -> Result<Self, LabError> {
+        let io = |source| LabError::Io {
+            file: path.to_owned(),
+            source,
+        };
+        let f = std::fs::File::open(path).map_err(io)?;
+        let mut reader = std::io::BufReader::with_capacity(1 << 20, f);
+        let mut buf = String::new();
+        reader.read_line(&mut buf).map_err(io)?;
+        let found: String = buf
+            .trim_end_matches(['\n', '\r'])
+            .split(',')
+            .map(str::trim)
+            .collect::<Vec<_>>()
+            .join(",");
+        let ticks = format!("tick,{rest}");
+        let secs = format!("time_s,{rest}");
+        let time_in_ticks = if found == ticks {
+            true
+        } else if found == secs {
+            false
+        } else {
+            return Err(LabError::Header {
+                file: path.to_owned(),
+                found,
+                expected: format!("`{ticks}` or `{secs}` (a header line is required)"),
+            });
+        };
+        Ok(Self {
+            file: path.to_owned(),
+            reader,
+            buf,
+            line: 1,
+            header: found,
+            time_in_ticks,
+        })
+    }
+
+    /// Read the next row and store its fields' byte ranges (trimmed) in
+    /// `fields`; `false` at the end of the file.
+    fn next_fields<const K: usize>(
+        &mut self,
+        fields: &mut [(usize, usize); K],
+    ) -> Result<bool, LabError> {
+        self.buf.clear();
+        let n = self
+            .reader
+            .read_line(&mut self.buf)
+            .map_err(|source| LabError::Io {
+                file: self.file.clone(),
+                source,
+            })?;
+        if n == 0 {
+            return Ok(false);
+        }
+        self.line += 1;
+        let text = self.buf.trim_end_matches(['\n', '\r']);
+        let mut count = 0;
+        let mut start = 0;
+        for f in text.split(',') {
+            if count < K {
+                let lead = f.len() - f.trim_start().len();
+                let trimmed = f.trim();
+                fields[count] = (start + lead, start + lead + trimmed.len());
+            }
+            start += f.len() + 1;
+            count += 1;
+        }
+        if count != K {
+            return Err(LabError::Columns {
+                file: self.file.clone(),
+                line: self.line,
+                found: count,
+                expected: K,
+                header: self.header.clone(),
+            });
+        }
+        Ok(true)
+    }
+
+    /// The text of a field of the current row.
+    fn field(&self, r: (usize, usize)) -> &str {
+        self.buf.get(r.0..r.1).unwrap_or("")
+    }
+
+    fn value_error(&self, column: usize, text: &str, message: impl Into<String>) -> LabError {
+        let name = self
+            .header
+            .split(',')
+            .nth(column - 1)
+            .unwrap_or("?")
+            .to_owned();
+        LabError::Value {
+            file: self.file.clone(),
+            line: self.line,
+            column,
+            name,
+            text: text.to_owned(),
+            message: message.into(),
+        }
+    }
+}
+
+/// Parse a finite float field.
+fn float(csv: &Csv, column: usize, text: &str) -> Result<f64, LabError> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(csv.value_error(column, text, "must be a finite number (no NaN or inf)")),
+        Err(_) => Err(csv.value_error(column, text, "must be a number")),
+    }
+}
+
+/// Parse the time column into a tick.
+fn tick(csv: &Csv, text: &str, base: &TimeBase) -> Result<u64, LabError> {
+    if csv.time_in_ticks {
+        return text
+            .parse::<u64>()
+            .map_err(|_| csv.value_error(1, text, "must be a non-negative integer tick"));
+    }
+    let t = float(csv, 1, text)?;
+    let ticks = t / base.tick_s;
+    let rounded = ticks.round();
+    if !(0.0..9.0e15).contains(&rounded) {
+        return Err(csv.value_error(1, text, "must be >= 0 and below 9e15 ticks"));
+    }
+    if (ticks - rounded).abs() > base.tolerance_ticks {
+        return Err(csv.value_error(
+            1,
+            text,
+            format!(
+                "is {:.3} ticks from the nearest tick of T_t = {} s; allowed: {} (model key time_tolerance_ticks)",
+                (ticks - rounded).abs(),
+                base.tick_s,
+                base.tolerance_ticks
+            ),
+        ));
+    }
+    Ok(rounded as u64)
+}
+
+/// One analog row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AnalogRow {
+    /// 1-based line in the file.
+    pub line: u64,
+    /// Fast-clock tick.
+    pub tick: u64,
+    /// Analog measurement [rad].
+    pub y_rad: f64,
+    /// Input held from this sample to the next [V].
+    pub u_v: f64,
+}
+
+/// Streams `analog.csv`.
+#[derive(Debug)]
+pub struct AnalogReader {
+    csv: Csv,
+    base: TimeBase,
+    last: Option<u64>,
+}
+
+impl AnalogReader {
+    /// Open and check the header.
+    pub fn open(path: &Path, base: TimeBase) -> Result<Self, LabError> {
+        Ok(Self {
+            csv: Csv::open(path, "y_rad,u_v")?,
+            base,
+            last: None,
+        })
+    }
+
+    /// The file.
+    pub fn file(&self) -> &Path {
+        &self.csv.file
+    }
+
+    /// The next row, `None` at the end.
+    pub fn next_row(&mut self) -> Result<Option<AnalogRow>, LabError> {
+        let mut f = [(0, 0); 3];
+        if !self.csv.next_fields(&mut f)? {
+            return Ok(None);
+        }
+        let csv = &self.csv;
+        let tick = tick(csv, csv.field(f[0]), &self.base)?;
+        let y_rad = float(csv, 2, csv.field(f[1]))?;
+        let u_v = float(csv, 3, csv.field(f[2]))?;
+        if let Some(previous) = self.last
+            && tick <= previous
+        {
+            return Err(LabError::NonMonotonic {
+                file: self.csv.file.clone(),
+                line: self.csv.line,
+                name: self
+                    .csv
+                    .header
+                    .split(',')
+                    .next()
+                    .unwrap_or("tick")
+                    .to_owned(),
+                rule: "strictly increasing",
+                tick,
+                previous,
+            });
+        }
+        self.last = Some(tick);
+        Ok(Some(AnalogRow {
+            line: self.csv.line,
+            tick,
+            y_rad,
+            u_v,
+        }))
+    }
+}
+
+/// One event row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EventRow {
+    /// 1-based line in the file.
+    pub line: u64,
+    /// Fast-clock tick of the crossing.
+    pub tick: u64,
+    /// Sensor id.
+    pub sensor: u32,
+    /// The model's level for that sensor [rad].
+    pub level_rad: f64,
+    /// +1 rising, −1 falling.
+    pub direction: i8,
+}
+
+/// Streams `events.csv`.
+#[derive(Debug)]
+pub struct EventReader {
+    csv: Csv,
+    base: TimeBase,
+    levels_rad: Vec<f64>,
+    last: Option<u64>,
+}
+
+impl EventReader {
+    /// Open and check the header; `levels_rad` are the model's per-sensor levels.
+    pub fn open(path: &Path, base: TimeBase, levels_rad: Vec<f64>) -> Result<Self, LabError> {
+        Ok(Self {
+            csv: Csv::open(path, "sensor,level_rad,direction")?,
+            base,
+            levels_rad,
+            last: None,
+        })
+    }
+
+    /// The file.
+    pub fn file(&self) -> &Path {
+        &self.csv.file
+    }
+
+    /// The next row, `None` at the end.
+    pub fn next_row(&mut self) -> Result<Option<EventRow>, LabError> {
+        let mut f = [(0, 0); 4];
+        if !self.csv.next_fields(&mut f)? {
+            return Ok(None);
+        }
+        let csv = &self.csv;
+        let (s, l, d) = (csv.field(f[1]), csv.field(f[2]), csv.field(f[3]));
+        let tick = tick(csv, csv.field(f[0]), &self.base)?;
+        let sensor: u64 = s
+            .parse()
+            .map_err(|_| csv.value_error(2, s, "must be a non-negative integer sensor id"))?;
+        let level = float(csv, 3, l)?;
+        let direction: i8 = match d {
+            "1" | "+1" => 1,
+            "-1" => -1,
+            _ => return Err(csv.value_error(4, d, "must be 1 (rising) or -1 (falling)")),
+        };
+        let Some(&model_level) = usize::try_from(sensor)
+            .ok()
+            .and_then(|i| self.levels_rad.get(i))
+        else {
+            return Err(LabError::UnknownSensor {
+                file: self.csv.file.clone(),
+                line: self.csv.line,
+                sensor,
+                known: self.levels_rad.len(),
+            });
+        };
+        if (level - model_level).abs() > LEVEL_TOLERANCE_RAD {
+            return Err(csv.value_error(
+                3,
+                l,
+                format!(
+                    "must equal the model's level {model_level} rad of sensor {sensor} (to {LEVEL_TOLERANCE_RAD} rad)"
+                ),
+            ));
+        }
+        if let Some(previous) = self.last
+            && tick < previous
+        {
+            return Err(LabError::NonMonotonic {
+                file: self.csv.file.clone(),
+                line: self.csv.line,
+                name: self
+                    .csv
+                    .header
+                    .split(',')
+                    .next()
+                    .unwrap_or("tick")
+                    .to_owned(),
+                rule: "non-decreasing",
+                tick,
+                previous,
+            });
+        }
+        self.last = Some(tick);
+        Ok(Some(EventRow {
+            line: self.csv.line,
+            tick,
+            sensor: sensor as u32,
+            level_rad: model_level,
+            direction,
+        }))
+    }
+}
+
+/// Threshold sensors of the model.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LabThresholds {
+    /// Level `y_t0` of sensor id `i` [rad] (eq. 5, `C_t = [1, 0]` exact).
+    pub levels_rad: Vec<f64>,
+}
+
+/// The initial estimate.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LabInitial {
+    /// `[θ, θ̇]` at the first analog row [rad, rad/s].
+    pub state: [f64; 2],
+    /// Its covariance, symmetric positive semi-definite [rad², rad²/s, rad²/s²].
+    pub covariance: [[f64; 2]; 2],
+}
+
+fn default_tolerance() -> f64 {
+    0.01
+}
+
+/// `model.toml`: what the filter believes about one axis.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LabModel {
+    /// Natural frequency `f_n` [Hz].
+    pub natural_freq_hz: f64,
+    /// Damping ratio `ζ`, in (0, 1).
+    pub damping_ratio: f64,
+    /// Static gain `g` [rad/V].
+    pub gain_rad_per_v: f64,
+    /// Nominal analog sample period `T_s` [s] (the actual intervals may jitter).
+    pub sample_period_s: f64,
+    /// Fast-clock ticks per nominal sample `N` (eq. 4): `T_t = T_s / N`.
+    pub ticks_per_sample: u32,
+    /// Analog noise standard deviation [rad] (`R = σ²`, `C_p = [1, 0]`).
+    pub analog_noise_std_rad: f64,
+    /// Input-referred white process noise PSD [V²·s] (`Q_c = B B' q`).
+    pub input_noise_psd_v2_s: f64,
+    /// Threshold update model: "perfect", "timing_aware" or "none".
+    pub update: String,
+    /// Allowed distance of a time in seconds from its tick [ticks]. Default 0.01.
+    #[serde(default = "default_tolerance")]
+    pub time_tolerance_ticks: f64,
+    /// Threshold sensors.
+    pub thresholds: LabThresholds,
+    /// Initial estimate at the first analog row.
+    pub initial: LabInitial,
+}
+
+/// A validated model, ready for the filter.
+#[derive(Debug, Clone)]
+pub struct LoadedModel {
+    /// The file's contents.
+    pub model: LabModel,
+    /// The filter configuration.
+    pub config: AxisFilterConfig<2, 1>,
+    /// The initial estimate.
+    pub initial: Gaussian<2>,
+    /// The time base.
+    pub time: TimeBase,
+}
+
+/// The update model named in a model file.
+pub fn parse_update(name: &str) -> Option<ThresholdUpdate> {
+    match name {
+        "perfect" => Some(ThresholdUpdate::Perfect),
+        "timing_aware" => Some(ThresholdUpdate::TimingAware),
+        "none" => Some(ThresholdUpdate::None),
+        _ => None,
+    }
+}
+
+/// Read and validate `model.toml`.
+pub fn load_model(path: &Path) -> Result<LoadedModel, LabError> {
+    let src = std::fs::read_to_string(path).map_err(|source| LabError::Io {
+        file: path.to_owned(),
+        source,
+    })?;
+    let model: LabModel = toml::from_str(&src).map_err(|e| LabError::ModelParse {
+        file: path.to_owned(),
+        message: e.to_string().trim_end().to_owned(),
+    })?;
+    let bad = |key: &str, message: String| LabError::ModelInvalid {
+        file: path.to_owned(),
+        key: key.to_owned(),
+        line: crate::validate::locate(&src, key),
+        message,
+    };
+    let pos = |key: &str, v: f64| {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(bad(key, format!("must be finite and > 0 (got {v})")))
+        }
+    };
+    pos("natural_freq_hz", model.natural_freq_hz)?;
+    pos("sample_period_s", model.sample_period_s)?;
+    pos("analog_noise_std_rad", model.analog_noise_std_rad)?;
+    if !(model.damping_ratio > 0.0 && model.damping_ratio < 1.0) {
+        return Err(bad(
+            "damping_ratio",
+            format!(
+                "must be in (0, 1): the axis is underdamped (got {})",
+                model.damping_ratio
+            ),
+        ));
+    }
+    if !(model.gain_rad_per_v.is_finite() && model.gain_rad_per_v != 0.0) {
+        return Err(bad(
+            "gain_rad_per_v",
+            format!("must be finite and non-zero (got {})", model.gain_rad_per_v),
+        ));
+    }
+    if !(model.input_noise_psd_v2_s.is_finite() && model.input_noise_psd_v2_s >= 0.0) {
+        return Err(bad(
+            "input_noise_psd_v2_s",
+            format!(
+                "must be finite and >= 0 (got {})",
+                model.input_noise_psd_v2_s
+            ),
+        ));
+    }
+    if model.ticks_per_sample == 0 {
+        return Err(bad("ticks_per_sample", "must be >= 1".to_owned()));
+    }
+    if !(0.0..=0.5).contains(&model.time_tolerance_ticks) {
+        return Err(bad(
+            "time_tolerance_ticks",
+            format!("must be in [0, 0.5] (got {})", model.time_tolerance_ticks),
+        ));
+    }
+    let update = parse_update(&model.update).ok_or_else(|| {
+        bad(
+            "update",
+            format!(
+                "must be \"perfect\", \"timing_aware\" or \"none\" (got \"{}\")",
+                model.update
+            ),
+        )
+    })?;
+    for (i, l) in model.thresholds.levels_rad.iter().enumerate() {
+        if !l.is_finite() {
+            return Err(bad(
+                "thresholds.levels_rad",
+                format!("level {i} must be finite (got {l})"),
+            ));
+        }
+    }
+    let [x, v] = model.initial.state;
+    if !(x.is_finite() && v.is_finite()) {
+        return Err(bad("initial.state", "must be finite".to_owned()));
+    }
+    let c = model.initial.covariance;
+    if c[0][1] != c[1][0] {
+        return Err(bad(
+            "initial.covariance",
+            "must be exactly symmetric".to_owned(),
+        ));
+    }
+    let p = SMatrix::<f64, 2, 2>::new(c[0][0], c[0][1], c[1][0], c[1][1]);
+    let initial = Gaussian {
+        x: Vector2::new(x, v),
+        p,
+    };
+    twin_estimation::kalman::check(&initial, "initial estimate").map_err(|e| {
+        bad(
+            "initial.covariance",
+            format!("must be finite, symmetric PSD: {e}"),
+        )
+    })?;
+    let cont = ContinuousModel::second_order(
+        model.natural_freq_hz,
+        model.damping_ratio,
+        model.gain_rad_per_v,
+        model.input_noise_psd_v2_s,
+    )
+    .map_err(|e| bad("natural_freq_hz", e.to_string()))?;
+    // Same expression as `Timing::tick_s`, so a scene's export is bit-exact.
+    let tick_s = model.sample_period_s / f64::from(model.ticks_per_sample);
+    let config = AxisFilterConfig {
+        model: cont,
+        tick_s,
+        ticks_per_sample: model.ticks_per_sample,
+        c_analog: Row::<2>::new(1.0, 0.0),
+        r_analog: model.analog_noise_std_rad.powi(2),
+        c_threshold: Row::<2>::new(1.0, 0.0),
+        update,
+    };
+    let time = TimeBase {
+        tick_s,
+        tolerance_ticks: model.time_tolerance_ticks,
+    };
+    Ok(LoadedModel {
+        model,
+        config,
+        initial,
+        time,
+    })
+}
+
+/// `model.toml` text (floats in Rust's shortest round-trip `Debug` form, a
+/// valid TOML float that parses back to the same bits).
+pub fn model_toml(m: &LabModel) -> String {
+    let levels: Vec<String> = m
+        .thresholds
+        .levels_rad
+        .iter()
+        .map(|l| format!("{l:?}"))
+        .collect();
+    let c = m.initial.covariance;
+    format!(
+        "# twin lab model of one axis (see twin/src/lab/formats.rs)\n\
+         natural_freq_hz = {:?}\n\
+         damping_ratio = {:?}\n\
+         gain_rad_per_v = {:?}\n\
+         sample_period_s = {:?}\n\
+         ticks_per_sample = {}\n\
+         analog_noise_std_rad = {:?}\n\
+         input_noise_psd_v2_s = {:?}\n\
+         update = \"{}\"\n\
+         time_tolerance_ticks = {:?}\n\
+         \n\
+         [thresholds]\n\
+         levels_rad = [{}]\n\
+         \n\
+         [initial]\n\
+         state = [{:?}, {:?}]\n\
+         covariance = [[{:?}, {:?}], [{:?}, {:?}]]\n",
+        m.natural_freq_hz,
+        m.damping_ratio,
+        m.gain_rad_per_v,
+        m.sample_period_s,
+        m.ticks_per_sample,
+        m.analog_noise_std_rad,
+        m.input_noise_psd_v2_s,
+        m.update,
+        m.time_tolerance_ticks,
+        levels.join(", "),
+        m.initial.state[0],
+        m.initial.state[1],
+        c[0][0],
+        c[0][1],
+        c[1][0],
+        c[1][1],
+    )
+}
