@@ -18,6 +18,7 @@ fn reduced_table1(seeds: u32) -> Summary {
         &RunOptions {
             threads: 2,
             seeds: Some(seeds),
+            record_seed: None,
         },
     )
     .unwrap()

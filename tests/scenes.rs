@@ -504,6 +504,7 @@ fn outputs_do_not_depend_on_threads() {
             &RunOptions {
                 threads,
                 seeds: None,
+                record_seed: None,
             },
         )
         .unwrap();
@@ -605,4 +606,80 @@ fn table1_round_trips_through_toml() {
     let text = toml::to_string(&s).unwrap();
     let back = parse(Path::new("round_trip.toml"), &text).unwrap();
     assert_eq!(back, s);
+}
+
+/// A reduced table1 file for runs of the binary.
+fn reduced_scene_file(dir: &Path) -> std::path::PathBuf {
+    let text = TABLE1
+        .replace("seeds = 15", "seeds = 2")
+        .replace("cycles = 100 ", "cycles = 20 ")
+        .replace("averaged_cycles = 20 ", "averaged_cycles = 5 ")
+        .replace("[control.ilc]\n", "[control.ilc]\ngain_v_per_rad = 40.0\n");
+    let p = dir.join("small.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn twin_run(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_twin"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// Off-screen recording is the default: `OUT/run.rrd` exists, is non-empty,
+/// and no temporary file is left; `--no-record` writes no recording at all
+/// and changes no result.
+#[test]
+fn recording_is_default_and_no_record_writes_none() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = reduced_scene_file(tmp.path());
+    let scene = scene.to_str().unwrap();
+    let a = tmp.path().join("a");
+    let b = tmp.path().join("b");
+    let out = twin_run(&["run", scene, "--out", a.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rrd = std::fs::metadata(a.join("run.rrd")).expect("run.rrd written by default");
+    assert!(rrd.len() > 10_000, "run.rrd is only {} bytes", rrd.len());
+    let leftovers: Vec<_> = std::fs::read_dir(&a)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+    let out = twin_run(&["run", scene, "--out", b.to_str().unwrap(), "--no-record"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!b.join("run.rrd").exists(), "--no-record wrote run.rrd");
+    let rrds: Vec<_> = std::fs::read_dir(&b)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains("rrd"))
+        .collect();
+    assert!(rrds.is_empty(), "--no-record wrote {rrds:?}");
+    assert_eq!(
+        std::fs::read(a.join("summary.json")).unwrap(),
+        std::fs::read(b.join("summary.json")).unwrap(),
+        "recording changed the results"
+    );
+    let out = twin_run(&[
+        "run",
+        scene,
+        "--out",
+        b.to_str().unwrap(),
+        "--record-seed",
+        "5",
+    ]);
+    assert!(
+        !out.status.success(),
+        "--record-seed outside the seeds was accepted"
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("recorded seed 5"));
 }

@@ -330,6 +330,7 @@ fn benches(c: &mut Criterion) {
                     &RunOptions {
                         threads,
                         seeds: None,
+                        record_seed: None,
                     },
                 )
                 .expect("table1 run")

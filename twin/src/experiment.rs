@@ -17,6 +17,8 @@ pub struct RunOptions {
     pub threads: usize,
     /// Override of the scene's seed count.
     pub seeds: Option<u32>,
+    /// The seed whose runs are kept for recording (`None`: the first).
+    pub record_seed: Option<u64>,
 }
 
 /// One row of the results table.
@@ -127,6 +129,10 @@ pub struct SceneResult {
     pub summary: Summary,
     /// First-seed runs with traces, per case and update.
     pub traces: Vec<(usize, UpdateModel, RunOutput)>,
+    /// Runs of the recorded seed with traces, per case and update.
+    pub recorded: Vec<(usize, UpdateModel, RunOutput)>,
+    /// The recorded seed.
+    pub recorded_seed: u64,
     /// Per-phase profiles.
     pub profiles: Vec<Profile>,
     /// Chosen ILC gain per case index.
@@ -205,6 +211,15 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
         message: e.to_string(),
     })?;
     let seeds = opts.seeds.unwrap_or(s.seeds).max(1);
+    let record_seed = opts.record_seed.unwrap_or(0);
+    if record_seed >= u64::from(seeds) {
+        return Err(RunError::Setup {
+            case: String::new(),
+            message: format!(
+                "the recorded seed {record_seed} is not one of the {seeds} seeds (0..{seeds})"
+            ),
+        });
+    }
     let vars = variants(s);
     let mut ilc_gains = Vec::new();
     let mut ilc_reports = Vec::new();
@@ -266,7 +281,7 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
                                 vars[vi],
                                 seed,
                                 ilc_gains[ci],
-                                seed == 0,
+                                seed == 0 || seed == record_seed,
                             );
                             (i, r)
                         })
@@ -305,6 +320,7 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
     let mut rows = Vec::new();
     let mut profiles = Vec::new();
     let mut traces = Vec::new();
+    let mut recorded = Vec::new();
     let mut outputs = outputs.into_iter();
     for (ci, case) in s.cases.iter().enumerate() {
         for &update in &vars {
@@ -333,7 +349,14 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
                 profiles.push(profile(case, update, estimator, main, &runs[0]));
             }
             let mut runs = runs;
-            traces.push((ci, update, runs.swap_remove(0)));
+            if record_seed != 0 {
+                recorded.push((ci, update, runs.swap_remove(record_seed as usize)));
+            }
+            let first = runs.swap_remove(0);
+            if record_seed == 0 {
+                recorded.push((ci, update, first.clone()));
+            }
+            traces.push((ci, update, first));
         }
     }
     Ok(SceneResult {
@@ -348,6 +371,8 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
             peak_rate_rad_s: d.peak_rate_rad_s,
         },
         traces,
+        recorded,
+        recorded_seed: record_seed,
         profiles,
         ilc_gains,
     })

@@ -6,7 +6,9 @@
 
 pub mod derived;
 pub mod experiment;
+pub mod lab;
 pub mod output;
+pub mod record;
 pub mod scene;
 pub mod sim;
 pub mod validate;

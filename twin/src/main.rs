@@ -1,9 +1,9 @@
 //! `twin`: run a scene of the microstage twin.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 use twin::experiment::{RunOptions, run_scene};
 
@@ -17,7 +17,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Run a scene: print its table and write summary.json, traces and models.
+    /// Run a scene: print its table and write summary.json, traces, models and
+    /// a Rerun recording (OUT/run.rrd unless --no-record, --save, --spawn or --connect).
     Run {
         /// The scene file (TOML).
         scene: PathBuf,
@@ -33,6 +34,43 @@ enum Command {
         /// Override a scene key, e.g. `--set timing.ticks_per_sample=100` (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         overrides: Vec<String>,
+        /// Do not record for the Rerun viewer.
+        #[arg(long, conflicts_with_all = ["save", "connect", "stdout"])]
+        no_record: bool,
+        /// The seed (0..seeds) whose runs are recorded.
+        #[arg(long, default_value_t = 0)]
+        record_seed: u64,
+        #[command(flatten)]
+        rerun: rerun::clap::RerunArgs,
+        /// Also write, for the first seed of every case and update model, the
+        /// sensor streams as a lab recording: DIR/<case>/<update>/{analog.csv,
+        /// events.csv, model.toml} (the input formats of `twin estimate`).
+        #[arg(long, value_name = "DIR")]
+        export_recording: Option<PathBuf>,
+    },
+    /// Filter and smooth a lab recording: writes OUT/{trace.csv, rates.csv, summary.json}.
+    Estimate {
+        /// Analog samples: CSV `tick,y_rad,u_v` or `time_s,y_rad,u_v`.
+        #[arg(long)]
+        analog: PathBuf,
+        /// Threshold events: CSV `tick,sensor,level_rad,direction` (or `time_s,...`).
+        #[arg(long)]
+        events: PathBuf,
+        /// The axis model (TOML).
+        #[arg(long)]
+        model: PathBuf,
+        /// Output folder [default: out/estimate].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Identify one axis's second-order model (f_n, zeta, gain) from a sweep or a free decay.
+    Identify {
+        /// CSV `freq_hz,h_re_rad_per_v,h_im_rad_per_v` (a frequency response) or `time_s,y_rad` (a free decay).
+        #[arg(long)]
+        sweep: PathBuf,
+        /// Also write the results as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
     },
 }
 
@@ -49,8 +87,19 @@ fn print_stdout(text: &str) -> anyhow::Result<()> {
     }
 }
 
+/// Where the recording goes.
+enum Sink {
+    /// No recording.
+    None,
+    /// The default: `OUT/run.rrd`, written to a temporary name and renamed.
+    File,
+    /// Whatever rerun's own arguments say (`--save`, `--spawn`, `--connect`, `--stdout`).
+    Rerun,
+}
+
 fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+    let matches = Cli::command().get_matches();
+    let cli = Cli::from_arg_matches(&matches)?;
     match cli.command {
         Command::Run {
             scene,
@@ -58,33 +107,154 @@ fn main() -> anyhow::Result<()> {
             seeds,
             threads,
             overrides,
+            no_record,
+            record_seed,
+            rerun,
+            export_recording,
         } => {
-            let s = twin::scene::load_with_overrides(&scene, &overrides)?;
-            let d = twin::derived::Derived::new(&s)
-                .with_context(|| format!("{}: deriving the model", scene.display()))?;
-            let start = std::time::Instant::now();
-            let result = run_scene(
-                &s,
-                &RunOptions {
-                    threads: threads as usize,
-                    seeds,
-                },
+            let explicit = matches.subcommand_matches("run").is_some_and(|m| {
+                ["spawn", "save", "connect", "stdout"]
+                    .iter()
+                    .any(|id| m.value_source(id) == Some(clap::parser::ValueSource::CommandLine))
+            });
+            let sink = match (no_record, explicit) {
+                (true, _) => Sink::None,
+                (false, true) => Sink::Rerun,
+                (false, false) => Sink::File,
+            };
+            run(
+                &scene,
+                out,
+                seeds,
+                threads,
+                &overrides,
+                record_seed,
+                sink,
+                &rerun,
+                export_recording.as_deref(),
             )
-            .with_context(|| format!("running {}", scene.display()))?;
-            let elapsed = start.elapsed();
-            let dir = out.unwrap_or_else(|| PathBuf::from("out").join(&s.name));
-            twin::output::write_all(&dir, &s, &d, &result)
-                .with_context(|| format!("writing results to {}", dir.display()))?;
-            let text = format!(
-                "{}{} seeds (+{} held-out) in {:.3} s on {threads} thread(s); results in {}\n",
-                twin::output::table(&result),
-                result.summary.seeds,
-                result.summary.seeds,
-                elapsed.as_secs_f64(),
-                dir.display()
-            );
-            print_stdout(&text)?;
+        }
+        Command::Estimate {
+            analog,
+            events,
+            model,
+            out,
+        } => {
+            let out = out.unwrap_or_else(|| PathBuf::from("out").join("estimate"));
+            let r = twin::lab::estimate::estimate(&analog, &events, &model, &out)?;
+            let total = r.forward_s + r.backward_s + r.output_s;
+            print_stdout(&format!(
+                "{} analog rows, {} events, {} nodes in {total:.3} s ({:.2} M input rows/s; forward {:.3} s = {:.2} M rows/s, smoother {:.3} s, output {:.3} s); results in {}\n",
+                r.analog_rows,
+                r.event_rows,
+                r.nodes,
+                r.rows_per_s() / 1e6,
+                r.forward_s,
+                (r.analog_rows + r.event_rows) as f64 / r.forward_s / 1e6,
+                r.backward_s,
+                r.output_s,
+                r.out.display()
+            ))
+        }
+        Command::Identify { sweep, json } => {
+            let ids = twin::lab::identify::identify(&sweep)?;
+            if let Some(path) = json {
+                let text =
+                    serde_json::to_string_pretty(&twin::lab::identify::to_json(&sweep, &ids))?;
+                twin::output::write_atomic(&path, text.as_bytes())
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            print_stdout(&twin::lab::identify::table(&ids))
         }
     }
-    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run(
+    scene: &Path,
+    out: Option<PathBuf>,
+    seeds: Option<u32>,
+    threads: u32,
+    overrides: &[String],
+    record_seed: u64,
+    sink: Sink,
+    rerun_args: &rerun::clap::RerunArgs,
+    export_recording: Option<&Path>,
+) -> anyhow::Result<()> {
+    let s = twin::scene::load_with_overrides(scene, overrides)?;
+    let d = twin::derived::Derived::new(&s)
+        .with_context(|| format!("{}: deriving the model", scene.display()))?;
+    let start = std::time::Instant::now();
+    let result = run_scene(
+        &s,
+        &RunOptions {
+            threads: threads as usize,
+            seeds,
+            record_seed: Some(record_seed),
+        },
+    )
+    .with_context(|| format!("running {}", scene.display()))?;
+    let sim_s = start.elapsed().as_secs_f64();
+    let dir = out.unwrap_or_else(|| PathBuf::from("out").join(&s.name));
+    twin::output::write_all(&dir, &s, &d, &result)
+        .with_context(|| format!("writing results to {}", dir.display()))?;
+    if let Some(export) = export_recording {
+        twin::lab::export::export_recording(export, &s, &d, &result)
+            .with_context(|| format!("exporting the recording to {}", export.display()))?;
+    }
+    let table = twin::output::table(&result);
+    let primary = twin::experiment::variants(&s)
+        .get(1)
+        .copied()
+        .unwrap_or(twin::scene::UpdateModel::None);
+    let blueprint = twin::record::blueprint(&s, primary);
+    let rec_start = std::time::Instant::now();
+    let recording = match sink {
+        Sink::None => None,
+        Sink::File => {
+            let final_path = dir.join("run.rrd");
+            let tmp = dir.join(format!(".run.rrd.tmp-{}", std::process::id()));
+            let rec = rerun::RecordingStreamBuilder::new("twin")
+                .with_blueprint(blueprint)
+                .save(&tmp)
+                .with_context(|| format!("opening {}", tmp.display()))?;
+            Some((rec, Some((tmp, final_path)), None))
+        }
+        Sink::Rerun => {
+            let (rec, guard) = rerun_args.init_with_blueprint("twin", blueprint)?;
+            Some((rec, None, Some(guard)))
+        }
+    };
+    let mut rec_line = String::from("recording: off\n");
+    if let Some((rec, paths, _guard)) = recording {
+        let stats = twin::record::record_scene(&rec, &s, &result, &table)
+            .context("recording for the Rerun viewer")?;
+        rec.flush_blocking().context("flushing the recording")?;
+        drop(rec);
+        let rec_s = rec_start.elapsed().as_secs_f64();
+        let mut where_ = String::from("rerun sink");
+        if let Some((tmp, final_path)) = paths {
+            let bytes = std::fs::metadata(&tmp).map(|m| m.len()).unwrap_or(0);
+            std::fs::rename(&tmp, &final_path).with_context(|| {
+                format!("renaming {} to {}", tmp.display(), final_path.display())
+            })?;
+            where_ = format!(
+                "{} ({bytes} bytes, {:.1} bytes/scalar)",
+                final_path.display(),
+                bytes as f64 / stats.scalars.max(1) as f64
+            );
+        }
+        rec_line = format!(
+            "recording: seed {record_seed}, {} scalars in {rec_s:.3} s ({:.2} M scalars/s) to {where_}\n",
+            stats.scalars,
+            stats.scalars as f64 / rec_s / 1e6
+        );
+    }
+    let text = format!(
+        "{table}{} seeds (+{} held-out) in {sim_s:.3} s on {threads} thread(s); results in {}\n{rec_line}",
+        result.summary.seeds,
+        result.summary.seeds,
+        dir.display()
+    );
+    print_stdout(&text)
 }

@@ -12,6 +12,7 @@ use twin_estimation::discretise::discretise;
 
 use crate::derived::Derived;
 use crate::experiment::{SceneResult, phase_name};
+use crate::record::update_name;
 use crate::scene::{Scene, UpdateModel};
 use crate::sim::{TraceRow, filter_config, initial_estimate};
 
@@ -35,14 +36,6 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
         let _ = std::fs::remove_file(&tmp);
     }
     result
-}
-
-fn update_name(u: UpdateModel) -> &'static str {
-    match u {
-        UpdateModel::None => "none",
-        UpdateModel::Perfect => "perfect",
-        UpdateModel::TimingAware => "timing_aware",
-    }
 }
 
 /// The trace CSV: one row per filter node. Floats are printed in Rust's
@@ -157,6 +150,17 @@ pub fn write_all(dir: &Path, s: &Scene, d: &Derived, r: &SceneResult) -> std::io
                 &case_dir.join(format!("trace_{}.csv", update_name(*update))),
                 csv.as_bytes(),
             )?;
+        }
+    }
+    if r.recorded_seed != 0 {
+        for (ci, update, run) in &r.recorded {
+            if let Some(rows) = &run.trace {
+                let name = format!("trace_{}_seed{}.csv", update_name(*update), r.recorded_seed);
+                write_atomic(
+                    &dir.join(&s.cases[*ci].id).join(name),
+                    trace_csv(rows, d.tick_s).as_bytes(),
+                )?;
+            }
         }
     }
     for (ci, _) in s.cases.iter().enumerate() {

@@ -1,0 +1,381 @@
+//! Recording a scene run for the Rerun viewer.
+//!
+//! Entity paths (one scheme, documented in the README):
+//! * `stage/platform` — the platform as a box, rotated about x by the true
+//!   angle of the primary run (Transform3D is f32 in Rerun: for display only);
+//! * `cases/<case>/<update>/axis/rx/{truth,estimate,smoothed}/{angle,rate}` —
+//!   f64 scalars at every filter node (slow samples and threshold events);
+//! * `cases/<case>/<update>/axis/rx/error/rate` (filter − truth),
+//!   `.../error/rate_smoothed`, `.../sigma/rate` (two series: ±√p22);
+//! * `cases/<case>/<update>/sensors/analog/rx` — the analog samples;
+//! * `cases/<case>/<update>/events/threshold` — one point per event at its
+//!   own tick (value: the level), `.../events/log` with sensor and direction;
+//! * `cases/<case>/<update>/control/rx/u`, `.../control/ilc/iteration`;
+//! * `results/table` — the printed table as a markdown document.
+//!
+//! Timelines: `sim_time` (duration, from the integer tick: exact whenever the
+//! tick is a whole number of nanoseconds) and `tick` (sequence). Bulk series
+//! go through `send_columns` in chunks, so recording cost is linear and
+//! bounded per chunk.
+
+use rerun::RecordingStream;
+use rerun::blueprint::{
+    Blueprint, ContainerLike, Horizontal, Spatial3DView, Tabs, TextDocumentView, TimePanel,
+    TimeSeriesView, Vertical, components::PlayState,
+};
+use twin_estimation::NodeKind;
+
+use crate::experiment::SceneResult;
+use crate::scene::{ControlKind, Scene, UpdateModel};
+use crate::sim::{RunOutput, TraceRow};
+
+/// Rows per `send_columns` call.
+const CHUNK_ROWS: usize = 16_384;
+
+/// A recording failure.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The SDK refused the data.
+    #[error("rerun: {0}")]
+    Stream(#[from] rerun::RecordingStreamError),
+    /// A component could not be serialised.
+    #[error("rerun serialisation: {0}")]
+    Serialise(#[from] rerun::SerializationError),
+}
+
+/// What was recorded.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RecordStats {
+    /// Scalar values sent.
+    pub scalars: u64,
+}
+
+/// The update name used in paths and outputs.
+pub fn update_name(u: UpdateModel) -> &'static str {
+    match u {
+        UpdateModel::None => "none",
+        UpdateModel::Perfect => "perfect",
+        UpdateModel::TimingAware => "timing_aware",
+    }
+}
+
+/// The entity prefix of one run.
+pub fn run_prefix(case: &str, u: UpdateModel) -> String {
+    format!("cases/{case}/{}", update_name(u))
+}
+
+/// The default layout: one tab per case (its first threshold update, or the
+/// analog-only run), each with the 3D stage, truth vs estimate rate, the
+/// velocity error with its ±σ band and the events, the analog sensor and
+/// the input; and the results table.
+pub fn blueprint(s: &Scene, primary: UpdateModel) -> Blueprint {
+    let mut tabs: Vec<ContainerLike> = Vec::new();
+    for case in &s.cases {
+        let p = run_prefix(&case.id, primary);
+        let rate = TimeSeriesView::new("rate: truth, estimate, smoothed [rad/s]").with_contents([
+            format!("{p}/axis/rx/truth/rate"),
+            format!("{p}/axis/rx/estimate/rate"),
+            format!("{p}/axis/rx/smoothed/rate"),
+        ]);
+        let error = TimeSeriesView::new("velocity error ± σ [rad/s], threshold events")
+            .with_contents([
+                format!("{p}/axis/rx/error/rate"),
+                format!("{p}/axis/rx/error/rate_smoothed"),
+                format!("{p}/axis/rx/sigma/rate"),
+                format!("{p}/events/threshold"),
+            ]);
+        let sensors = TimeSeriesView::new("analog sensor and truth [rad]").with_contents([
+            format!("{p}/sensors/analog/rx"),
+            format!("{p}/axis/rx/truth/angle"),
+            format!("{p}/axis/rx/estimate/angle"),
+        ]);
+        let input = TimeSeriesView::new("input [V]").with_contents([format!("{p}/control/**")]);
+        let stage = Spatial3DView::new("stage").with_origin("stage");
+        let tab = Vertical::new([
+            ContainerLike::from(Horizontal::new([stage.into(), rate.into()])),
+            ContainerLike::from(Horizontal::new([
+                error.into(),
+                sensors.into(),
+                input.into(),
+            ])),
+        ])
+        .with_name(format!("case {}: {}", case.id, case.label));
+        tabs.push(tab.into());
+    }
+    tabs.push(
+        TextDocumentView::new("results")
+            .with_origin("results/table")
+            .into(),
+    );
+    // Open at the end of the run (steady state), on the simulated-time axis.
+    Blueprint::new(Tabs::new(tabs)).with_time_panel(
+        TimePanel::new()
+            .with_timeline("sim_time")
+            .with_play_state(PlayState::Following),
+    )
+}
+
+fn time_columns(rows: &[&TraceRow], tick_s: f64) -> [rerun::TimeColumn; 2] {
+    let ns_per_tick = tick_s * 1e9;
+    let exact = ns_per_tick.fract() == 0.0 && ns_per_tick < i64::MAX as f64;
+    let nanos: Vec<i64> = rows
+        .iter()
+        .map(|r| {
+            if exact {
+                (r.node.tick as i64).saturating_mul(ns_per_tick as i64)
+            } else {
+                (r.node.tick as f64 * ns_per_tick).round() as i64
+            }
+        })
+        .collect();
+    [
+        rerun::TimeColumn::new_duration_nanos("sim_time", nanos),
+        rerun::TimeColumn::new_sequence("tick", rows.iter().map(|r| r.node.tick as i64)),
+    ]
+}
+
+/// Send one scalar series (one value per row) in chunks.
+fn send_series(
+    rec: &RecordingStream,
+    path: &str,
+    rows: &[&TraceRow],
+    tick_s: f64,
+    value: impl Fn(&TraceRow) -> f64,
+    stats: &mut RecordStats,
+) -> Result<(), RecordError> {
+    for chunk in rows.chunks(CHUNK_ROWS) {
+        let values: Vec<f64> = chunk.iter().map(|r| value(r)).collect();
+        stats.scalars += values.len() as u64;
+        rec.send_columns(
+            path,
+            time_columns(chunk, tick_s),
+            rerun::Scalars::new(values).columns_of_unit_batches()?,
+        )?;
+    }
+    Ok(())
+}
+
+fn style(rec: &RecordingStream, path: &str, name: &str, rgb: [u8; 3]) -> Result<(), RecordError> {
+    rec.log_static(
+        path,
+        &rerun::SeriesLines::new()
+            .with_names([name])
+            .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])]),
+    )?;
+    Ok(())
+}
+
+/// Timing and control facts of a run that the recording needs.
+#[derive(Debug, Clone, Copy)]
+pub struct RunMeta {
+    /// `T_t` [s].
+    pub tick_s: f64,
+    /// The case's control law.
+    pub control: ControlKind,
+    /// `N_s`.
+    pub samples_per_cycle: u64,
+    /// `N`.
+    pub ticks_per_sample: u64,
+}
+
+/// A styled scalar series: path below the axis, legend name, colour, value.
+type Series = (&'static str, &'static str, [u8; 3], fn(&TraceRow) -> f64);
+
+/// Record one run (one case, one update model, one seed).
+pub fn record_run(
+    rec: &RecordingStream,
+    prefix: &str,
+    run: &RunOutput,
+    meta: &RunMeta,
+    stats: &mut RecordStats,
+) -> Result<(), RecordError> {
+    let tick_s = meta.tick_s;
+    let Some(trace) = &run.trace else {
+        return Ok(());
+    };
+    let all: Vec<&TraceRow> = trace.iter().collect();
+    let samples: Vec<&TraceRow> = trace
+        .iter()
+        .filter(|r| r.node.kind == NodeKind::Sample)
+        .collect();
+    let events: Vec<&TraceRow> = trace
+        .iter()
+        .filter(|r| matches!(r.node.kind, NodeKind::Event { .. }))
+        .collect();
+    let a = format!("{prefix}/axis/rx");
+    let series: [Series; 8] = [
+        ("truth/angle", "truth", [40, 40, 40], |r| r.truth[0]),
+        ("truth/rate", "truth", [40, 40, 40], |r| r.truth[1]),
+        ("estimate/angle", "filter", [31, 119, 180], |r| {
+            r.node.posterior.x[0]
+        }),
+        ("estimate/rate", "filter", [31, 119, 180], |r| {
+            r.node.posterior.x[1]
+        }),
+        ("smoothed/angle", "smoother", [44, 160, 44], |r| {
+            r.smoothed.x[0]
+        }),
+        ("smoothed/rate", "smoother", [44, 160, 44], |r| {
+            r.smoothed.x[1]
+        }),
+        ("error/rate", "filter − truth", [31, 119, 180], |r| {
+            r.node.posterior.x[1] - r.truth[1]
+        }),
+        (
+            "error/rate_smoothed",
+            "smoother − truth",
+            [44, 160, 44],
+            |r| r.smoothed.x[1] - r.truth[1],
+        ),
+    ];
+    for (path, name, rgb, f) in series {
+        let p = format!("{a}/{path}");
+        style(rec, &p, name, rgb)?;
+        send_series(rec, &p, &all, tick_s, f, stats)?;
+    }
+    // ±σ band of the filter's rate: two values per row.
+    let p = format!("{a}/sigma/rate");
+    rec.log_static(
+        p.as_str(),
+        &rerun::SeriesLines::new()
+            .with_names(["+σ filter", "−σ filter"])
+            .with_colors([rerun::Color::from_rgb(150, 150, 220); 2]),
+    )?;
+    for chunk in all.chunks(CHUNK_ROWS) {
+        let mut v = Vec::with_capacity(2 * chunk.len());
+        for r in chunk {
+            let s = r.node.posterior.p[(1, 1)].max(0.0).sqrt();
+            v.push(s);
+            v.push(-s);
+        }
+        stats.scalars += v.len() as u64;
+        rec.send_columns(
+            p.as_str(),
+            time_columns(chunk, tick_s),
+            rerun::Scalars::new(v).columns(std::iter::repeat_n(2, chunk.len()))?,
+        )?;
+    }
+    let p = format!("{prefix}/sensors/analog/rx");
+    style(rec, &p, "analog y_p", [255, 127, 14])?;
+    send_series(rec, &p, &samples, tick_s, |r| r.node.y, stats)?;
+    let p = format!("{prefix}/control/rx/u");
+    style(rec, &p, "u [V]", [148, 103, 189])?;
+    send_series(rec, &p, &samples, tick_s, |r| r.input_v, stats)?;
+    if meta.control == ControlKind::Ilc {
+        let p = format!("{prefix}/control/ilc/iteration");
+        style(rec, &p, "ILC iteration", [140, 86, 75])?;
+        let per_cycle = meta.samples_per_cycle * meta.ticks_per_sample;
+        let starts: Vec<&TraceRow> = samples
+            .iter()
+            .copied()
+            .filter(|r| r.node.tick % per_cycle == 0)
+            .collect();
+        send_series(
+            rec,
+            &p,
+            &starts,
+            tick_s,
+            |r| (r.node.tick / per_cycle) as f64,
+            stats,
+        )?;
+    }
+    let p = format!("{prefix}/events/threshold");
+    rec.log_static(
+        p.as_str(),
+        &rerun::SeriesPoints::new()
+            .with_names(["threshold event (level)"])
+            .with_colors([rerun::Color::from_rgb(214, 39, 40)]),
+    )?;
+    send_series(rec, &p, &events, tick_s, |r| r.node.y, stats)?;
+    let log = format!("{prefix}/events/log");
+    for r in &events {
+        if let NodeKind::Event { sensor, direction } = r.node.kind {
+            rec.set_time_sequence("tick", r.node.tick as i64);
+            rec.set_duration_secs("sim_time", r.node.tick as f64 * tick_s);
+            rec.log(
+                log.as_str(),
+                &rerun::TextLog::new(format!(
+                    "sensor {sensor} {} level {} rad",
+                    if direction > 0 { "rising" } else { "falling" },
+                    r.node.y
+                )),
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// The platform: a 2 mm × 2 mm × 0.1 mm box rotated about x by the true angle.
+fn record_stage(rec: &RecordingStream, run: &RunOutput, tick_s: f64) -> Result<(), RecordError> {
+    let Some(trace) = &run.trace else {
+        return Ok(());
+    };
+    rec.log_static(
+        "stage/platform",
+        &rerun::Boxes3D::from_half_sizes([[1.0e-3_f32, 1.0e-3, 0.05e-3]])
+            .with_colors([rerun::Color::from_rgb(180, 180, 200)]),
+    )?;
+    let samples: Vec<&TraceRow> = trace
+        .iter()
+        .filter(|r| r.node.kind == NodeKind::Sample)
+        .collect();
+    for chunk in samples.chunks(CHUNK_ROWS) {
+        let rotations: Vec<rerun::RotationAxisAngle> = chunk
+            .iter()
+            .map(|r| {
+                rerun::RotationAxisAngle::new(
+                    [1.0, 0.0, 0.0],
+                    rerun::Angle::from_radians(r.truth[0] as f32),
+                )
+            })
+            .collect();
+        rec.send_columns(
+            "stage/platform",
+            time_columns(chunk, tick_s),
+            rerun::Transform3D::update_fields()
+                .with_many_rotation_axis_angle(rotations)
+                .columns_of_unit_batches()?,
+        )?;
+    }
+    Ok(())
+}
+
+/// Record everything of a scene run: the runs of the recorded seed, the stage
+/// of the primary run, and the results table.
+pub fn record_scene(
+    rec: &RecordingStream,
+    s: &Scene,
+    result: &SceneResult,
+    table: &str,
+) -> Result<RecordStats, RecordError> {
+    let mut stats = RecordStats::default();
+    let tick_s = s.timing.tick_s();
+    let primary = crate::experiment::variants(s)
+        .get(1)
+        .copied()
+        .unwrap_or(UpdateModel::None);
+    let mut stage_done = false;
+    for (ci, update, run) in &result.recorded {
+        let case = &s.cases[*ci];
+        let meta = RunMeta {
+            tick_s,
+            control: case.control,
+            samples_per_cycle: u64::from(s.reference.samples_per_cycle),
+            ticks_per_sample: u64::from(s.timing.ticks_per_sample),
+        };
+        record_run(rec, &run_prefix(&case.id, *update), run, &meta, &mut stats)?;
+        if !stage_done && *update == primary {
+            record_stage(rec, run, tick_s)?;
+            stage_done = true;
+        }
+    }
+    rec.log_static(
+        "results/table",
+        &rerun::TextDocument::new(format!(
+            "# {}\n\nrecorded seed {}\n\n```\n{table}```\n",
+            s.name, result.recorded_seed
+        ))
+        .with_media_type(rerun::MediaType::markdown()),
+    )?;
+    Ok(stats)
+}
