@@ -65,6 +65,12 @@ pub enum MechanicsError {
         /// Which matrix.
         what: &'static str,
     },
+    /// The physics engine refused to build the model as described.
+    #[error("invalid physics model: {what}")]
+    Model {
+        /// What was refused.
+        what: &'static str,
+    },
     /// An iteration or fit did not reach its tolerance.
     #[error("{what} did not converge (residual {residual})")]
     NotConverged {

@@ -1,7 +1,12 @@
 //! Checks of the six-axis stage against independent references.
+// The tests print the per-mode numbers they check (see them with `--nocapture`).
+#![allow(clippy::print_stdout)]
 
-use twin_mechanics::stage::beam::{Discretisation, platform_mass_matrix, platform_stiffness};
-use twin_mechanics::stage::modes::{max_cross_participation, rapier_free_decay};
+use twin_mechanics::stage::beam::{
+    Discretisation, LegGeom, SectionProps, damping_beta_s, leg_compliance, platform_mass_matrix,
+    platform_stiffness,
+};
+use twin_mechanics::stage::modes::{AXIS_NAMES, max_cross_participation, rapier_free_decay};
 use twin_mechanics::stage::{
     LinearPlant, Linearisation, MultiAxisPlant, RapierConfig, RapierPlant, StageParams,
     modal_analysis,
@@ -41,8 +46,10 @@ fn linearised_stiffness_matches_unit_load_chain() {
 }
 
 /// Rigid-element chain vs continuous Euler–Bernoulli beams: the x-rotation
-/// frequency of the linearisation within 1 % of beam theory (discretisation
-/// error 1/(8n²) ≈ 0.35 % in frequency, leg mass ≈ 2 % of the platform's).
+/// frequency of the linearisation within 1 % of beam theory (the Gauss-
+/// lumped chain's statics are exact; the legs' mass, ≈ 2 % of the
+/// platform's and absent from the massless-leg beam model, lowers it by
+/// ≈ 0.7 %).
 #[test]
 fn rotation_mode_matches_beam_theory() {
     for params in [StageParams::paper_simulation(), StageParams::prototype()] {
@@ -184,24 +191,160 @@ fn rapier_and_linear_plants_are_deterministic() {
     assert_eq!(run_lin(), run_lin());
 }
 
-/// KNOWN FAILURE (see the crate report): the rapier free decay of the
-/// x-rotation mode should agree with the linearisation within 1 %. It does
-/// not: with leg segments ~3000× lighter than the platform, rapier's
-/// projected Gauss–Seidel does not converge through the 12-joint chains in
-/// the available iterations, and the legs behave ~80× too compliant.
+/// The rapier free decay of every mode against the linearisation of the
+/// same joints (two independent computations: rapier's time stepping vs FD
+/// Jacobians + exact static condensation + a symmetric eigensolve). rx
+/// (the paper's axis), z and ry — the out-of-plane modes — within 1 % in
+/// frequency and damping ratio: the compensated scheme's own errors are
+/// `(ωh)²/24 ≈ 2.3e-4` and `ζωh ≈ 4e-3` at rx (h = 10 µs), and the
+/// loop-closure splitting measured −0.18 % (examples/stage_damping.rs). The
+/// in-plane modes x, y, rz load the loop closures in their coupled in-plane
+/// rows, which converge more slowly: measured −1.4 %, −3.6 %, −5.2 % in
+/// frequency and −0.8 %, −4.0 %, −7.2 % in ζ; held to 10 % here.
 #[test]
-#[ignore = "rapier PGS does not converge on light-segment leg chains; see report"]
 fn rapier_rotation_mode_matches_linearisation() {
     let params = StageParams::paper_simulation();
     let cfg = RapierConfig::default();
     let lin = Linearisation::new(&params, &cfg).expect("lin");
     let modes = modal_analysis(&lin).expect("modes");
-    let fit = rapier_free_decay(&params, &cfg, &lin, &modes[3], 8.0).expect("fit");
-    let rel = fit.freq_hz / modes[3].freq_hz - 1.0;
-    assert!(
-        rel.abs() < 0.01,
-        "rapier {} Hz vs linear {} Hz",
-        fit.freq_hz,
+    for m in &modes {
+        let fit = rapier_free_decay(&params, &cfg, &lin, m, 8.0).expect("fit");
+        let df = fit.freq_hz / m.freq_hz - 1.0;
+        let dz = fit.damping_ratio / m.damping_ratio - 1.0;
+        println!(
+            "{}: linear {:.2} Hz ζ {:.5}, rapier {:.2} Hz ζ {:.5} ({df:+.2e}, {dz:+.2e})",
+            AXIS_NAMES[m.axis], m.freq_hz, m.damping_ratio, fit.freq_hz, fit.damping_ratio
+        );
+        let tol = if matches!(m.axis, 2..=4) { 0.01 } else { 0.10 };
+        assert!(
+            df.abs() < tol && dz.abs() < tol,
+            "{}: rapier {} Hz ζ {} vs linear {} Hz ζ {}: tolerance {tol} \
+             (1 % out of plane; in-plane closure convergence measured ≤ 7.2 %)",
+            AXIS_NAMES[m.axis],
+            fit.freq_hz,
+            fit.damping_ratio,
+            m.freq_hz,
+            m.damping_ratio
+        );
+    }
+}
+
+/// Amplitude and phase of `y` at angular frequency `w` \[rad/s\] sampled at
+/// times `t` (least-squares projection onto sin and cos over whole cycles).
+fn amplitude_phase(t: &[f64], y: &[f64], w: f64) -> (f64, f64) {
+    let (mut s, mut c, mut ss, mut cc, mut sc) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (ti, yi) in t.iter().zip(y) {
+        let (si, ci) = (w * ti).sin_cos();
+        s += yi * si;
+        c += yi * ci;
+        ss += si * si;
+        cc += ci * ci;
+        sc += si * ci;
+    }
+    let det = ss * cc - sc * sc;
+    let a = (s * cc - c * sc) / det;
+    let b = (c * ss - s * sc) / det;
+    (a.hypot(b), b.atan2(a))
+}
+
+/// A small sinusoidal leg drive at the rx resonance (the rx voltage
+/// pattern `[1, 1, −1, −1]`, 10 mV): the rapier plant and the exactly
+/// discretised linear plant, fed the same ZOH samples, agree on the rx
+/// amplitude within 3 % and phase within 3°. The phase slope at resonance
+/// is `1/(ζ f)` per unit frequency, so rapier's −0.18 % rx frequency error
+/// moves the phase by ≲ 2° (measured 0.25°). The amplitude differs by a measured −2.1 %,
+/// independent of step (2–10 µs) and PGS count: the piezo moment also loads
+/// the knee bodies, which drives the legs' own dynamics (first leg modes at
+/// a few kHz), while the linearisation keeps the legs on their static
+/// (Guyan) shapes; the effect scales as `(ω/ω_leg)²` — at `0.1 f_rx` the
+/// two plants agree to 5e-4. 3 % covers it with margin.
+#[test]
+fn forced_response_rapier_matches_linear() {
+    let params = StageParams::paper_simulation();
+    let cfg = RapierConfig::default();
+    let lin = Linearisation::new(&params, &cfg).expect("lin");
+    let modes = modal_analysis(&lin).expect("modes");
+    let w = std::f64::consts::TAU * modes[3].freq_hz;
+    let tick_s = cfg.tick_s();
+    let mut rapier = RapierPlant::new(&params, &cfg).expect("rapier");
+    let mut linear = LinearPlant::new(&lin, tick_s).expect("linear");
+    // 8 decay times 1/(ζω) ≈ 2.7 ms settle the transient to e⁻⁸; then
+    // 6 whole cycles are fitted.
+    let settle = (8.0 / (modes[3].damping_ratio * w) / tick_s).ceil() as u64;
+    let cycle_ticks = 1.0 / (modes[3].freq_hz * tick_s);
+    let fit_ticks = (6.0 * cycle_ticks).round() as u64;
+    let (mut t, mut yr, mut yl) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..settle + fit_ticks {
+        let v = 0.01 * (w * k as f64 * tick_s).sin();
+        let u = [v, v, -v, -v];
+        rapier.advance_tick(&u);
+        linear.advance_tick(&u);
+        if k >= settle {
+            t.push((k + 1) as f64 * tick_s);
+            yr.push(rapier.pose()[3]);
+            yl.push(linear.pose()[3]);
+        }
+    }
+    let (ar, pr) = amplitude_phase(&t, &yr, w);
+    let (al, pl) = amplitude_phase(&t, &yl, w);
+    println!(
+        "rx at {:.2} Hz: rapier {ar:.4e} rad ∠{pr:.4}, linear {al:.4e} rad ∠{pl:.4}",
         modes[3].freq_hz
+    );
+    assert!(al > 1e-7, "the drive must move rx: {al:e} rad");
+    assert!(
+        (ar / al - 1.0).abs() < 0.03,
+        "rx amplitude rapier {ar:e} vs linear {al:e}: 3 % (Guyan leg shapes vs leg dynamics, ≈ 2.1 %)"
+    );
+    let dphi =
+        (pr - pl + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    assert!(
+        dphi.abs() < 3.0_f64.to_radians(),
+        "rx phase rapier {pr} vs linear {pl} rad: 3° (≲ 2° from the 0.18 % frequency error)"
+    );
+}
+
+/// Gauss-lumped rigid-element chain vs the continuous beam (Simpson's rule,
+/// exact for the quadratic integrand): the compliances agree to rounding
+/// for any n ≥ 2, which the midpoint chain (error 1/(4n²)) did not.
+#[test]
+fn gauss_lumped_chain_equals_continuous_beam() {
+    let params = StageParams::paper_simulation();
+    let sec = SectionProps::new(&params.section);
+    for k in 0..4 {
+        let leg = LegGeom::new(&params, k);
+        let c = leg_compliance(&leg, &sec, Discretisation::Continuous);
+        for n in [2, 3, 5] {
+            let cn = leg_compliance(&leg, &sec, Discretisation::Chain(n));
+            let err = (cn - c).amax() / c.amax();
+            assert!(
+                err < 1e-12,
+                "leg {k}, n = {n}: relative compliance error {err:e}; Gauss–Legendre with n ≥ 2 \
+                 is exact for the quadratic integrand, so only rounding (~1e-15) remains"
+            );
+        }
+    }
+}
+
+/// A compensated step beyond the stability bound h ≤ 2β is refused.
+#[test]
+fn compensated_unstable_step_is_refused() {
+    let params = StageParams::prototype();
+    let beta = damping_beta_s(&params).expect("beta");
+    let cfg = RapierConfig {
+        step_s: 2.5 * beta,
+        ..RapierConfig::default()
+    };
+    assert!(
+        RapierPlant::new(&params, &cfg).is_err(),
+        "h = 2.5β > 2β must be refused"
+    );
+    let ok = RapierConfig {
+        compensate_numerical_damping: false,
+        ..cfg
+    };
+    assert!(
+        RapierPlant::new(&params, &ok).is_ok(),
+        "uncompensated is unconditionally stable"
     );
 }

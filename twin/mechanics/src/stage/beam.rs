@@ -26,12 +26,18 @@
 //!
 //! ```text
 //! C_A = Σ_beams ∫₀ᴸ G(s)ᵀ D G(s) ds        (continuous: Simpson, exact for the quadratic integrand)
-//! C_A ≈ Σ_joints l · G(p_i)ᵀ D G(p_i)      (rigid-finite-element chain, joints at element midpoints)
+//! C_A = Σ_joints l_i · G(p_i)ᵀ D G(p_i)    (rigid-finite-element chain, n joints per beam)
 //! ```
 //!
-//! The midpoint sum is the static compliance of the rapier chain (joint
-//! stiffness `EI/l`, `GJ/l`); for a cantilever under a tip force it equals
-//! `L³/(3EI) (1 − 1/(4n²))`. The leg stiffness `K_A = C_A⁻¹` moves to the
+//! The chain's joints sit at the `n` Gauss–Legendre nodes of each beam,
+//! `p_i = start + (1 + ξ_i) L/2`, each with the lumped length
+//! `l_i = w_i L/2` (`w_i` the Gauss weight), i.e. joint stiffness `EI/l_i`,
+//! `GJ/l_i`. The sum is then the static compliance of the rapier chain, and
+//! since `G` is affine in `s` the integrand is quadratic: `n ≥ 2` Gauss
+//! points integrate it exactly, so the chain's statics equal the continuous
+//! beam's to rounding. (The earlier midpoint placement, `l = L/n`, was
+//! short by `1/(4n²)` in tip compliance: 6 % at `n = 2`, which is what forced
+//! 6 segments per beam.) The leg stiffness `K_A = C_A⁻¹` moves to the
 //! platform origin with `T_A = [[I, −[a]ₓ], [0, I]]`: `K = Σ_legs T_Aᵀ K_A T_A`.
 
 use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3};
@@ -209,8 +215,8 @@ fn compliance_integrand(
 pub enum Discretisation {
     /// Continuous Euler–Bernoulli beam (Simpson's rule, exact here).
     Continuous,
-    /// Rigid-finite-element chain with `n` joints per beam at element
-    /// midpoints (the rapier model's statics).
+    /// Rigid-finite-element chain with `n` joints per beam at the Gauss–
+    /// Legendre nodes (the rapier model's statics; exact for `n ≥ 2`).
     Chain(usize),
 }
 
@@ -231,15 +237,46 @@ pub fn leg_compliance(leg: &LegGeom, sec: &SectionProps, disc: Discretisation) -
                 c += (f0 + f1 * 4.0 + f2) * (len / 6.0);
             }
             Discretisation::Chain(n) => {
-                let l = len / n as f64;
-                for i in 0..n {
-                    let s = (i as f64 + 0.5) * l;
-                    c += compliance_integrand(&leg.attach_m, &at(s), &r, &d) * l;
+                for (xi, w) in gauss_legendre(n) {
+                    let s = 0.5 * (1.0 + xi) * len;
+                    c += compliance_integrand(&leg.attach_m, &at(s), &r, &d) * (0.5 * w * len);
                 }
             }
         }
     }
     c
+}
+
+/// Gauss–Legendre nodes `ξ_i ∈ (−1, 1)` (ascending) and weights `w_i`
+/// (`Σ w_i = 2`) of the `n`-point rule, exact for polynomials of degree
+/// `2n − 1`. Newton iteration on the Legendre recurrence from the
+/// Tricomi initial guess `cos(π(i + 3/4)/(n + 1/2))`, to rounding.
+pub fn gauss_legendre(n: usize) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(n);
+    let nf = n as f64;
+    for i in 0..n {
+        let mut x = (std::f64::consts::PI * (i as f64 + 0.75) / (nf + 0.5)).cos();
+        let mut dp = 1.0;
+        for _ in 0..100 {
+            // P_n(x) and P_n'(x) by the three-term recurrence.
+            let (mut p0, mut p1) = (1.0, x);
+            for k in 2..=n {
+                let kf = k as f64;
+                let p2 = ((2.0 * kf - 1.0) * x * p1 - (kf - 1.0) * p0) / kf;
+                p0 = p1;
+                p1 = p2;
+            }
+            dp = nf * (x * p1 - p0) / (x * x - 1.0);
+            let dx = p1 / dp;
+            x -= dx;
+            if dx.abs() < 1e-16 {
+                break;
+            }
+        }
+        out.push((x, 2.0 / ((1.0 - x * x) * dp * dp)));
+    }
+    out.reverse();
+    out
 }
 
 /// `T_A = [[I, −[a]ₓ], [0, I]]`: platform DOF at the origin → motion of the

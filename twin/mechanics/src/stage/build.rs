@@ -8,27 +8,57 @@
 //! dimension `M^a L^b T^c` is multiplied by `MASS^a LEN^b TIME^c` on the way
 //! in and divided on the way out; every public function takes and returns SI.
 //!
-//! # The leg chain (rigid finite elements)
-//! Each beam of length `L` is cut into `n` elements of length `l = L/n`; one
-//! joint sits at each element midpoint, and the rigid bodies span from one
-//! joint to the next (the knee body is L-shaped: the thigh's last half
-//! element and the shin's first). The half element at the anchor belongs to
-//! the fixed frame; the half element at the platform is neglected (its mass
-//! `μ l / 2` is < 1e-3 of the platform's). Each joint locks the three
-//! relative translations (inextensible, shear-rigid beam) and carries three
-//! angular spring-dampers as `MotorModel::ForceBased` motors in the beam frame
-//! (axis, width, normal):
+//! # The leg chain (rigid finite elements, Gauss-lumped)
+//! Each beam of length `L` carries `n` compliant joints at its Gauss–Legendre
+//! nodes `s_i = (1 + ξ_i) L/2`, with lumped lengths `l_i = w_i L/2` (see
+//! [`super::beam`]: this makes the chain's statics exact for `n ≥ 2`, so the
+//! default is `n = 2`). The rigid bodies span from one joint to the next
+//! (the knee body is L-shaped: the thigh's last piece and the shin's
+//! first). The piece between the anchor and the first joint belongs to the
+//! fixed frame; the piece between the last joint and the platform
+//! (`0.21 L_shin` at `n = 2`, mass < 5e-4 of the platform's) is neglected.
+//! Each joint locks the three relative translations (inextensible,
+//! shear-rigid beam) and carries three angular springs-dampers in the beam
+//! frame (axis, width, normal):
 //!
 //! ```text
-//! k = [GJ/l, EI_op/l, EI_ip/l] · s_leg          c = β k        (β = 2ζ_rx/ω_rx, see beam::damping_beta_s)
+//! k_i = [GJ, EI_op, EI_ip] / l_i · s_leg          c_i = β k_i        (β = 2ζ_rx/ω_rx, see beam::damping_beta_s)
 //! ```
 //!
+//! # How rapier solves the chain ([`LegJoints`])
+//! * [`LegJoints::Multibody`] (default): each leg is a reduced-coordinate
+//!   rapier multibody rooted at its own fixed anchor body; the first
+//!   `2n − 1` joints are spherical multibody joints whose springs
+//!   ([`MultibodyJoint::set_spring`]) and dampers (the multibody's per-DOF
+//!   damping) rapier integrates implicitly in generalized coordinates
+//!   (`(M + h c + h² k) Δv = h (f − c v − k (q + h v))`, one dense solve per
+//!   leg and substep: exact, no iteration). The last joint of each leg, at
+//!   the platform, closes the loop: an impulse joint (three locked
+//!   translations, three `MotorModel::ForceBased` motor springs), solved by
+//!   PGS against the free platform. The four closures couple only through
+//!   the platform's inverse mass, which is ~1e-4 of a leg's `1/(h² k)`, so
+//!   PGS converges in a few warm-started iterations.
+//! * [`LegJoints::Impulse`]: every joint is an impulse joint between free
+//!   rigid bodies (the original model). PGS has to propagate through the
+//!   light-segment chains (segments ~1e-3 of the platform's mass) and does
+//!   not converge: the legs come out far too compliant (report in
+//!   `examples/stage_damping.rs`).
+//!
 //! # Numerical damping and its compensation
-//! Rapier solves each motor spring implicitly over the substep `h = dt /
-//! substeps`, which adds a damper `k h` (modal `ζ_num ≈ ω h / 2`). With
-//! [`RapierConfig::compensate_numerical_damping`] the motor is given the
-//! damping `c − k h` instead, so that the solver's total is `c` (to first
-//! order in `ωh`; the residual is measured in [`super::modes`]).
+//! Both spring paths are backward Euler over the substep `h = dt /
+//! substeps`: the spring force is `−k (q + h v⁺)`, which adds a damper `k h`
+//! to every joint. Every joint already has `c = β k`, so the added damping
+//! is stiffness-proportional too: every mode gets `ζ_num = ω_n h / 2`,
+//! i.e. `ζ_num / ζ_phys = h / β` for all modes alike. With
+//! [`RapierConfig::compensate_numerical_damping`] the solver is given
+//! `c − k h`, so the update becomes `(M + h c) Δv = h (f − c v⁺' − k q)`:
+//! symplectic Euler with implicit damping. Per mode (`D = β K` diagonalises
+//! with `M`, `K`): `|λ|² = 1 / (1 + 2 ζ ω h)`, so `σ = ln(1 + 2ζωh)/(2h)`,
+//! exact to a relative `ζ ω h`, and the frequency is high by `(ωh)²/24`.
+//! The explicit spring is stable for every mode, however stiff (the light
+//! leg segments' own modes), if and only if `h ≤ 2β`: then
+//! `h (h − 2β) ω² ≤ 4` for all `ω`. [`RapierStage::new`] refuses a
+//! compensated model that violates it.
 //!
 //! # Piezo actuation
 //! A PZT layer on a beam under voltage `V` is a uniform internal bending
@@ -41,7 +71,7 @@
 use nalgebra::{Matrix3, Vector3};
 use rapier3d_f64::prelude::*;
 
-use super::beam::{LegGeom, SectionProps, damping_beta_s};
+use super::beam::{LegGeom, SectionProps, damping_beta_s, gauss_legendre};
 use super::params::StageParams;
 use crate::{MechanicsError, Result, require_positive};
 
@@ -56,36 +86,68 @@ pub(crate) const TORQUE: f64 = MASS * LEN * LEN / (TIME * TIME);
 /// Internal inertia per kg·m²: `MASS·LEN²`.
 pub(crate) const INERTIA: f64 = MASS * LEN * LEN;
 
+/// How the leg joints are handed to rapier (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum LegJoints {
+    /// Reduced-coordinate multibody legs, closed onto the platform by one
+    /// impulse joint each (default; converges).
+    Multibody,
+    /// Every joint an impulse joint (the original model; does not converge,
+    /// kept to measure it).
+    Impulse,
+}
+
 /// How rapier integrates the stage.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RapierConfig {
-    /// Rapier time step `dt` \[s\]. Default 8 µs: with 8 substeps, `h = 1 µs`,
-    /// `ω h ≈ 0.0075` at 1.2 kHz, so the uncompensated numerical damping is
-    /// `ζ_num ≈ 0.004` (7.5 % of ζ = 0.05) and compensation leaves a residual
-    /// below 1 % of it (measured, see the crate's modal report).
+    /// Rapier time step `dt` \[s\]. Default 10 µs (1 substep, so
+    /// `h = 10 µs`): the compensated scheme is stable for `h ≤ 2β` (27 µs
+    /// for the simulation preset, 17 µs for the prototype); the rx free decay
+    /// is within 0.2 % of the linearisation in frequency and ζ (the error
+    /// grows ∝ h, from the loop closures' splitting against the multibody
+    /// solve: −0.04 % at 2 µs, −0.14 % at 8 µs); the rate is ≈ 0.24× real time
+    /// (41 µs per step, `benches/stage.rs`; 8 µs steps give 0.19×).
     pub step_s: f64,
     /// Rapier steps per fast-clock tick of the [`super::MultiAxisPlant`]
     /// interface (`tick = steps_per_tick · step_s`); default 1.
     pub steps_per_tick: u32,
-    /// Solver substeps per step (`num_solver_iterations`); default 8: chains
-    /// of light segments need ≥ 8 for < 1 % frequency error.
+    /// Solver substeps per step (`num_solver_iterations`); default 1: the
+    /// multibody legs need no iterations, and the four loop closures
+    /// converge through `pgs_iterations`.
     pub substeps: usize,
-    /// PGS iterations per substep (`num_internal_pgs_iterations`); default 1.
+    /// PGS iterations per substep (`num_internal_pgs_iterations`) for the
+    /// loop-closing impulse joints; default 8 (rx frequency error at 8 µs steps:
+    /// −4.0 % with 1, −0.36 % with 4, −0.14 % with 8, −0.14 % with 32;
+    /// `examples/stage_damping.rs`).
     pub pgs_iterations: usize,
-    /// Pass `c − k h` as motor damping (see the module docs); default true.
+    /// Unbiased (stabilisation) PGS passes per substep
+    /// (`num_internal_stabilization_iterations`); default 1.
+    pub stabilization_iterations: usize,
+    /// Warm-start the impulse joints with the previous step's impulses
+    /// (`IntegrationParameters::warmstart_joints`); default true. (It helps
+    /// the all-impulse legs; closures onto multibodies are not warm-started
+    /// by rapier 0.36, so it changes nothing there: measured bit-identical.)
+    pub warmstart_joints: bool,
+    /// Multibody or all-impulse legs; default [`LegJoints::Multibody`].
+    pub leg_joints: LegJoints,
+    /// Pass `c − k h` as joint damping (see the module docs); default true.
     pub compensate_numerical_damping: bool,
     /// Include the physical (stiffness-proportional) damping; default true.
-    /// `false` leaves only the solver's numerical damping, to measure it.
+    /// `false` leaves only the solver's numerical damping, to measure it
+    /// (needs `compensate_numerical_damping = false`: module docs).
     pub physical_damping: bool,
 }
 
 impl Default for RapierConfig {
     fn default() -> Self {
         Self {
-            step_s: 8.0e-6,
+            step_s: 10.0e-6,
             steps_per_tick: 1,
-            substeps: 8,
-            pgs_iterations: 1,
+            substeps: 1,
+            pgs_iterations: 8,
+            stabilization_iterations: 1,
+            warmstart_joints: true,
+            leg_joints: LegJoints::Multibody,
             compensate_numerical_damping: true,
             physical_damping: true,
         }
@@ -126,12 +188,24 @@ impl RapierConfig {
     }
 }
 
+/// Which rapier joint realises a compliant joint.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum JointHandle {
+    /// An impulse joint.
+    Impulse,
+    /// A multibody joint (its handle is that of `body2`'s link).
+    Multibody(MultibodyJointHandle),
+}
+
 /// One compliant joint of a leg chain (internal units).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct JointRec {
-    pub handle: ImpulseJointHandle,
+    pub handle: JointHandle,
     pub body1: RigidBodyHandle,
     pub body2: RigidBodyHandle,
+    /// Joint frame in `body1`'s and `body2`'s local coordinates.
+    pub frame1: Pose,
+    pub frame2: Pose,
     /// Angular stiffness per axis (beam frame) \[internal torque/rad\].
     pub stiffness: [f64; 3],
     /// Physical damping per axis \[internal torque·time/rad\].
@@ -218,19 +292,11 @@ impl RapierStage {
     /// Builds the rapier model of `params`, integrated as `config` says.
     ///
     /// # Errors
-    /// [`MechanicsError::InvalidParameter`] for invalid parameters, or as
-    /// [`super::beam::platform_stiffness`].
+    /// [`MechanicsError::InvalidParameter`] for invalid parameters or a
+    /// compensated substep `h > 2β` (unstable, module docs); as
+    /// [`super::beam::platform_stiffness`]; [`MechanicsError::Model`] if
+    /// rapier refuses a multibody joint.
     pub fn new(params: &StageParams, config: &RapierConfig) -> Result<Self> {
-        Self::build(params, config, false)
-    }
-
-    /// Builds the model; with `kinematic_platform` the platform is a
-    /// position-driven kinematic body (used to find static leg shapes).
-    pub(crate) fn build(
-        params: &StageParams,
-        config: &RapierConfig,
-        kinematic_platform: bool,
-    ) -> Result<Self> {
         params.validate()?;
         config.validate()?;
         let sec = SectionProps::new(&params.section);
@@ -239,7 +305,18 @@ impl RapierStage {
         } else {
             0.0
         };
-        let h_int = config.substep_s() * TIME;
+        let h_s = config.substep_s();
+        if config.compensate_numerical_damping && h_s > 2.0 * beta_s {
+            return Err(MechanicsError::InvalidParameter {
+                name: "step_s / substeps",
+                value: h_s,
+                requirement: "<= 2β (twice the stiffness-proportional damping time, \
+                              beam::damping_beta_s) when compensate_numerical_damping is \
+                              on: the compensated spring is explicit and only the physical \
+                              damping keeps the stiff leg modes stable",
+            });
+        }
+        let h_int = h_s * TIME;
 
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::ZERO;
@@ -248,19 +325,15 @@ impl RapierStage {
             ip.dt = config.step_s * TIME;
             ip.num_solver_iterations = config.substeps;
             ip.num_internal_pgs_iterations = config.pgs_iterations;
+            ip.warmstart_joints = config.warmstart_joints;
+            ip.num_internal_stabilization_iterations = config.stabilization_iterations;
             ip.max_ccd_substeps = 0;
         }
-        let frame = world.insert_body(RigidBodyBuilder::fixed());
 
         let (m_p, i_p) = super::beam::platform_mass_props(params);
         let com = Vector3::from(params.asymmetry.com_offset_m) * LEN;
-        let platform_builder = if kinematic_platform {
-            RigidBodyBuilder::kinematic_position_based()
-        } else {
-            RigidBodyBuilder::dynamic()
-        };
         let platform = world.insert_body(
-            platform_builder
+            RigidBodyBuilder::dynamic()
                 .can_sleep(false)
                 .additional_mass_properties(MassProperties::with_inertia_matrix(
                     vec3(&com),
@@ -270,22 +343,29 @@ impl RapierStage {
         );
 
         let n = params.segments_per_beam;
+        let gauss = gauss_legendre(n);
         let mut leg_bodies = Vec::with_capacity(4 * (2 * n - 1));
         let mut joints = Vec::with_capacity(8 * n);
         let mut piezo = vec![(platform, [Vector::ZERO; 4])];
         let m_p_v = sec.piezo_moment_n_m_per_v * TORQUE;
         for k in 0..4 {
+            // Each leg's anchor is its own fixed body (the frame), so each
+            // multibody leg is a separate 3(2n − 1)-DOF system.
+            let frame = world.insert_body(RigidBodyBuilder::fixed());
             let leg = LegGeom::new(params, k);
             let scale = params.asymmetry.leg_stiffness_scale[k];
-            // Joint points (SI) with their beam frame and element length.
+            // Joint points (SI) with their beam frame and lumped length.
             let mut jpts: Vec<(Vector3<f64>, Matrix3<f64>, f64)> = Vec::with_capacity(2 * n);
             for beam in &leg.beams {
                 let r = beam.frame();
                 let len = beam.length_m();
-                let l = len / n as f64;
-                for i in 0..n {
-                    let s = (i as f64 + 0.5) / n as f64;
-                    jpts.push((beam.start_m + (beam.end_m - beam.start_m) * s, r, l));
+                for (xi, w) in &gauss {
+                    let s = 0.5 * (1.0 + xi);
+                    jpts.push((
+                        beam.start_m + (beam.end_m - beam.start_m) * s,
+                        r,
+                        0.5 * w * len,
+                    ));
                 }
             }
             let knee = leg.beams[0].end_m;
@@ -325,8 +405,8 @@ impl RapierStage {
                 };
                 let rot = Rotation::from_mat3(&mat3(r));
                 let p_int = p * LEN;
-                let f1 = Pose::from_parts(vec3(&(p_int - c1)), rot);
-                let f2 = Pose::from_parts(vec3(&(p_int - c2)), rot);
+                let frame1 = Pose::from_parts(vec3(&(p_int - c1)), rot);
+                let frame2 = Pose::from_parts(vec3(&(p_int - c2)), rot);
                 let stiff_si = [
                     sec.gj_n_m2 / l * scale,
                     sec.ei_out_n_m2 / l * scale,
@@ -334,35 +414,69 @@ impl RapierStage {
                 ];
                 let stiffness = stiff_si.map(|s| s * TORQUE);
                 let damping = stiffness.map(|s| s * beta_s * TIME);
-                let mut jb = GenericJointBuilder::new(JointAxesMask::LIN_AXES)
-                    .local_frame1(f1)
-                    .local_frame2(f2)
-                    .contacts_enabled(false);
-                for (axis, idx) in [
-                    (JointAxis::AngX, 0),
-                    (JointAxis::AngY, 1),
-                    (JointAxis::AngZ, 2),
-                ] {
-                    let c_solver = if config.compensate_numerical_damping {
-                        damping[idx] - stiffness[idx] * h_int
+                let solver_damping: [f64; 3] = std::array::from_fn(|a| {
+                    if config.compensate_numerical_damping {
+                        damping[a] - stiffness[a] * h_int
                     } else {
-                        damping[idx]
-                    };
-                    jb = jb.motor_model(axis, MotorModel::ForceBased).motor_position(
-                        axis,
-                        0.0,
-                        stiffness[idx],
-                        c_solver,
-                    );
-                }
-                let handle = world.insert_impulse_joint(b1, b2, jb);
-                joints.push(JointRec {
-                    handle,
-                    body1: b1,
-                    body2: b2,
-                    stiffness,
-                    damping,
+                        damping[a]
+                    }
                 });
+                let multibody = config.leg_joints == LegJoints::Multibody && b2 != platform;
+                let mut jb = GenericJointBuilder::new(JointAxesMask::LIN_AXES)
+                    .local_frame1(frame1)
+                    .local_frame2(frame2)
+                    .contacts_enabled(false);
+                let handle = if multibody {
+                    let h =
+                        world
+                            .insert_multibody_joint(b1, b2, jb)
+                            .ok_or(MechanicsError::Model {
+                                what: "rapier refused a multibody leg joint",
+                            })?;
+                    JointHandle::Multibody(h)
+                } else {
+                    // A closure onto a multibody leg goes through rapier's
+                    // generic (multibody) joint constraint, which measures a
+                    // motor's angle as the quaternion component sin(θ/2)
+                    // where the rigid-body path uses 2 asin(·) (rapier
+                    // 0.36.1, `motor_angular_generic`). Its impulse is
+                    // `−(1/cfm)(J v⁺ + erp·e)` with `erp = k/(hk + c)`,
+                    // `1/cfm = h (hk + c)`; passing `k' = 2k`,
+                    // `c' = c_s − hk` keeps `hk' + c' = hk + c_s` and gives
+                    // `−h (k θ + (hk + c_s) J v⁺)`: the same implicit
+                    // spring-damper as the multibody joints (to O(θ³)).
+                    let generic = config.leg_joints == LegJoints::Multibody;
+                    for (axis, a) in [
+                        (JointAxis::AngX, 0),
+                        (JointAxis::AngY, 1),
+                        (JointAxis::AngZ, 2),
+                    ] {
+                        let (k_m, c_m) = if generic {
+                            (2.0 * stiffness[a], solver_damping[a] - stiffness[a] * h_int)
+                        } else {
+                            (stiffness[a], solver_damping[a])
+                        };
+                        jb = jb
+                            .motor_model(axis, MotorModel::ForceBased)
+                            .motor_position(axis, 0.0, k_m, c_m);
+                    }
+                    {
+                        world.insert_impulse_joint(b1, b2, jb);
+                        JointHandle::Impulse
+                    }
+                };
+                joints.push((
+                    JointRec {
+                        handle,
+                        body1: b1,
+                        body2: b2,
+                        frame1,
+                        frame2,
+                        stiffness,
+                        damping,
+                    },
+                    solver_damping,
+                ));
             }
             // Piezo loads (module docs).
             let e2_thigh = leg.beams[0].frame().column(1).into_owned();
@@ -373,11 +487,34 @@ impl RapierStage {
             piezo.push((knee_body, knee_t));
             piezo[0].1[k] = vec3(&(e2_shin * m_p_v));
         }
+        // Multibody springs and dampers, once every link exists (appending a
+        // link resets the new DOFs' damping to rapier's default 0.1).
+        for (rec, solver_damping) in &joints {
+            let JointHandle::Multibody(h) = rec.handle else {
+                continue;
+            };
+            let (mb, link_id) = world
+                .multibody_joints
+                .get_mut(h)
+                .ok_or(MechanicsError::Model {
+                    what: "multibody leg joint vanished",
+                })?;
+            let link = mb.link_mut(link_id).ok_or(MechanicsError::Model {
+                what: "multibody link vanished",
+            })?;
+            let dof0 = link.assembly_id();
+            for (a, k) in rec.stiffness.iter().enumerate() {
+                link.joint.set_spring(3 + a, *k, 0.0);
+            }
+            for (a, c) in solver_damping.iter().enumerate() {
+                mb.damping_mut()[dof0 + a] = *c;
+            }
+        }
         Ok(Self {
             world,
             platform,
             leg_bodies,
-            joints,
+            joints: joints.into_iter().map(|(r, _)| r).collect(),
             piezo,
             config: *config,
             params: params.clone(),

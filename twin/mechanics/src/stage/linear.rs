@@ -34,7 +34,7 @@ use nalgebra::{DMatrix, Matrix3, Matrix6, SMatrix, SVector, Vector3};
 use rapier3d_f64::prelude::*;
 
 use super::MultiAxisPlant;
-use super::build::{INERTIA, LEN, MASS, RapierConfig, RapierStage, TIME, TORQUE};
+use super::build::{INERTIA, JointHandle, LEN, MASS, RapierConfig, RapierStage, TIME, TORQUE};
 use super::params::StageParams;
 use crate::{MechanicsError, Result, require_positive};
 
@@ -82,9 +82,6 @@ fn joint_quantities(
     j: usize,
 ) -> [f64; 6] {
     let rec = &stage.joints[j];
-    let Some(ij) = stage.world.impulse_joints.get(rec.handle) else {
-        return [f64::NAN; 6];
-    };
     let pose_of = |h: RigidBodyHandle| match index_of(h) {
         Some(i) => poses[i],
         None => stage
@@ -93,8 +90,8 @@ fn joint_quantities(
             .get(h)
             .map_or(Pose::IDENTITY, |rb| *rb.position()),
     };
-    let f1 = pose_of(rec.body1) * ij.data.local_frame1;
-    let f2 = pose_of(rec.body2) * ij.data.local_frame2;
+    let f1 = pose_of(rec.body1) * rec.frame1;
+    let f2 = pose_of(rec.body2) * rec.frame2;
     let mut q = f1.rotation.inverse() * f2.rotation;
     if q.w < 0.0 {
         q = -q;
@@ -126,7 +123,7 @@ impl Linearisation {
     /// Invalid parameters, a singular static problem, or a mass matrix
     /// that is not positive definite.
     pub fn new(params: &StageParams, config: &RapierConfig) -> Result<Self> {
-        let mut reference = RapierStage::build(params, config, false)?;
+        let mut reference = RapierStage::new(params, config)?;
         // A zero-length step applies the user changes (mass properties).
         let dt = reference.world.integration_parameters.dt;
         reference.world.integration_parameters.dt = 0.0;
@@ -479,16 +476,49 @@ impl RapierPlant {
     pub fn set_velocity_with_shapes(&mut self, lin: &Linearisation, velocity: &[f64; 6]) {
         let qd = SVector::<f64, 6>::from_column_slice(velocity);
         let bodies = all_bodies(&self.stage);
-        for (h, t) in bodies.iter().zip(&lin.body_shapes) {
-            let v = t * qd;
-            if let Some(rb) = self.stage.world.bodies.get_mut(*h) {
+        // Per body: [v_origin; ω] (SI) of its static shape.
+        let vels: Vec<SVector<f64, 6>> = lin.body_shapes.iter().map(|t| t * qd).collect();
+        let world = &mut self.stage.world;
+        for (h, v) in bodies.iter().zip(&vels) {
+            if let Some(rb) = world.bodies.get_mut(*h) {
                 // Internal velocity: m/s × LEN/TIME; rad/s / TIME. Rapier's
                 // linvel is the centre of mass's: v_o + ω × (com − o).
                 let w = Vector::new(v[3], v[4], v[5]);
                 let arm = (rb.center_of_mass() - rb.position().translation) / LEN;
                 let v_com = Vector::new(v[0], v[1], v[2]) + w.cross(arm);
                 rb.set_linvel(v_com * (LEN / TIME), true);
-                rb.set_angvel(Vector::new(v[3], v[4], v[5]) / TIME, true);
+                rb.set_angvel(w / TIME, true);
+            }
+        }
+        // Multibody legs: the generalized velocity of a spherical joint is
+        // the relative angular velocity ω₂ − ω₁ in joint frame 1 (world
+        // orientation of body 1 times its local frame).
+        let omega = |h: RigidBodyHandle| {
+            bodies
+                .iter()
+                .position(|b| *b == h)
+                .map_or(Vector::ZERO, |i| {
+                    Vector::new(vels[i][3], vels[i][4], vels[i][5])
+                })
+        };
+        for rec in &self.stage.joints {
+            let JointHandle::Multibody(handle) = rec.handle else {
+                continue;
+            };
+            let rot1 = world
+                .bodies
+                .get(rec.body1)
+                .map_or(Rotation::IDENTITY, |rb| *rb.rotation())
+                * rec.frame1.rotation;
+            let w_rel = rot1.inverse() * (omega(rec.body2) - omega(rec.body1)) / TIME;
+            if let Some((mb, link_id)) = world.multibody_joints.get_mut(handle) {
+                let Some(dof0) = mb.link(link_id).map(|l| l.assembly_id()) else {
+                    continue;
+                };
+                let mut gv = mb.generalized_velocity_mut();
+                for (a, w) in [w_rel.x, w_rel.y, w_rel.z].into_iter().enumerate() {
+                    gv[dof0 + a] = w;
+                }
             }
         }
     }

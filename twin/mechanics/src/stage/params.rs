@@ -139,9 +139,11 @@ pub struct StageParams {
     pub thigh_length_m: f64,
     /// Leg cross-section (shared by shin and thigh).
     pub section: BeamSection,
-    /// Rigid segments (= compliant joints) per beam, `>= 2`. The rigid-
-    /// finite-element chain's static compliance is within `1/(4n²)` of the
-    /// continuous beam's (see [`crate::stage::beam`]).
+    /// Compliant joints per beam (at its Gauss–Legendre nodes), `>= 2`;
+    /// default 2. With Gauss lumping the chain's static compliance equals
+    /// the continuous beam's for any `n >= 2` (see [`crate::stage::beam`]);
+    /// `n` only refines the legs' mass distribution (legs are ~2 % of the
+    /// moving mass), and every extra joint costs rapier time.
     pub segments_per_beam: usize,
     /// Target damping ratio of the x-rotation mode. Damping is stiffness-
     /// proportional per joint, `c = β k` with `β = 2ζ/ω_rx` from the
@@ -179,7 +181,7 @@ impl StageParams {
                 pzt: Layer::pzt(8.0e-6),
                 e31_c_m2: -5.0,
             },
-            segments_per_beam: 6,
+            segments_per_beam: 2,
             damping_ratio_rx: 0.05,
             asymmetry: Asymmetry::symmetric(),
         }
