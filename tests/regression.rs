@@ -175,3 +175,123 @@ fn per_tick_truth_noise_composes_to_filter_q() {
         }
     }
 }
+
+/// The calibration scene made noiseless (no analog/gyro noise, no
+/// disturbance, no hysteresis, an ideal wide-band gyro sampled on the stage's
+/// ticks, exact analog gain): calibrating the gyro from the stage's estimated
+/// rates must recover its true gain to 1 ppm and bias to 1 ppm of 1.35 V —
+/// the gyro's true parameters are independent of the estimator. With the
+/// paper's perfect threshold update the same run is off by tens of ppm or
+/// more: the update asserts the crossing at the recorded tick with R = 0,
+/// ignoring the up-to-one-tick quantisation, which on exact data is the only
+/// error left. The timing-aware update does not have that bias.
+#[test]
+fn noiseless_calibration_recovers_gyro_to_1_ppm() {
+    let src = include_str!("../scenes/twin/calibrate.toml");
+    let (head, _) = src.split_once("[[case]]").unwrap();
+    let mut text = head.to_owned();
+    for (a, b) in [
+        ("seeds = 15", "seeds = 1"),
+        ("sensor = \"capacitive\"", "sensor = \"ideal\""),
+        ("noise_fraction = 0.17 ", "noise_fraction = 1e-6 "),
+        ("input_noise_fraction = 0.02", "input_noise_fraction = 1e-6"),
+        ("random_fraction = 0.01 ", "random_fraction = 0.0 "),
+        ("periodic_fraction = 0.05 ", "periodic_fraction = 0.0 "),
+        ("hysteresis_fraction = 0.01 ", "hysteresis_fraction = 0.0 "),
+        (
+            "noise_density_v_per_sqrt_hz = 2.2e-5",
+            "noise_density_v_per_sqrt_hz = 0.0",
+        ),
+        ("bandwidth_hz = 1.0e6 ", "bandwidth_hz = 1.0e12 "),
+        ("sample_rate_hz = 40000.0 ", "sample_rate_hz = 1.0e6 "),
+        ("cycles = 100 ", "cycles = 30 "),
+        ("averaged_cycles = 20 ", "averaged_cycles = 10 "),
+    ] {
+        assert!(text.contains(a), "calibrate.toml no longer has `{a}`");
+        text = text.replace(a, b);
+    }
+    text.push_str("[[case]]\nid = \"ideal\"\nlabel = \"noiseless\"\ncontrol = \"none\"\n");
+    let scene = twin::scene::parse(Path::new("noiseless.toml"), &text).unwrap();
+    let s = run_scene(
+        &scene,
+        &RunOptions {
+            threads: 2,
+            seeds: None,
+            record_seed: None,
+        },
+    )
+    .unwrap()
+    .summary;
+    let get = |update: &str, estimator: &str, method: &str| {
+        s.calibration
+            .iter()
+            .find(|c| {
+                serde_json::to_value(c.update).unwrap() == update
+                    && c.estimator == estimator
+                    && c.method == method
+            })
+            .unwrap()
+    };
+    for update in ["none", "timing_aware"] {
+        for method in ["two_point", "wls"] {
+            let c = get(update, "smoother", method);
+            assert!(
+                c.gain_error_ppm < 1.0,
+                "{update} {method}: gain error {} ppm on a noiseless stage",
+                c.gain_error_ppm
+            );
+            assert!(
+                c.bias_error_v < 1.35e-6,
+                "{update} {method}: bias error {} V on a noiseless stage",
+                c.bias_error_v
+            );
+        }
+    }
+    let perfect = get("perfect", "smoother", "two_point");
+    assert!(
+        perfect.gain_error_ppm > 10.0,
+        "the perfect update's tick bias should show on exact data (got {} ppm)",
+        perfect.gain_error_ppm
+    );
+}
+
+/// The calibration scene with capacitive electrodes (peak detection, late
+/// events) on a reduced run: it completes, the detectors emit events in every
+/// thresholded run (four crossings a cycle: two arrays, both directions), and
+/// the smoothed held-out error with thresholds stays below the analog-only
+/// one in both cases (measured with 15 seeds: 1742–2175 vs 4184–8601 ppm true
+/// calibration error; 2.0–2.4x on held-out velocity error).
+#[test]
+fn capacitive_thresholds_run_end_to_end() {
+    let src = include_str!("../scenes/twin/calibrate.toml").replace("seeds = 15", "seeds = 4");
+    let scene = twin::scene::parse(Path::new("scenes/twin/calibrate.toml"), &src).unwrap();
+    let s = run_scene(
+        &scene,
+        &RunOptions {
+            threads: 2,
+            seeds: None,
+            record_seed: None,
+        },
+    )
+    .unwrap()
+    .summary;
+    for case in ["2", "3"] {
+        let without = row(&s, case, "none", "smoother");
+        assert_eq!(without.capacitive_events_per_run, 0.0);
+        for update in ["perfect", "timing_aware"] {
+            let with = row(&s, case, update, "smoother");
+            let cycles = 100.0;
+            assert!(
+                with.capacitive_events_per_run > 3.0 * cycles,
+                "case {case} {update}: only {} events per run (4 crossings a cycle expected)",
+                with.capacitive_events_per_run
+            );
+            assert!(
+                with.heldout_best_ppm < without.heldout_best_ppm,
+                "case {case} {update}: held-out {} ppm with capacitive thresholds vs {} without",
+                with.heldout_best_ppm,
+                without.heldout_best_ppm
+            );
+        }
+    }
+}

@@ -683,3 +683,45 @@ fn recording_is_default_and_no_record_writes_none() {
     );
     assert!(String::from_utf8_lossy(&out.stderr).contains("recorded seed 5"));
 }
+
+/// The keys of capacitive sensing and the gyro are range-checked too, with
+/// the line of the offending key.
+#[test]
+fn capacitive_and_gyro_keys_are_checked() {
+    let base = without_cases();
+    let cases = &TABLE1[TABLE1.find("[[case]]").unwrap()..];
+    for (table, key, value, dotted) in [
+        (
+            "[thresholds.capacitive]",
+            "readout_snr",
+            "0.0",
+            "thresholds.capacitive.readout_snr",
+        ),
+        (
+            "[thresholds.capacitive]",
+            "outer_radius_m",
+            "1.0e-4",
+            "thresholds.capacitive.outer_radius_m",
+        ),
+        (
+            "[thresholds.capacitive]",
+            "late_horizon_periods",
+            "0",
+            "thresholds.capacitive.late_horizon_periods",
+        ),
+        ("[gyro]", "sample_rate_hz", "-1.0", "gyro.sample_rate_hz"),
+        ("[gyro]", "bandwidth_hz", "0.0", "gyro.bandwidth_hz"),
+        (
+            "[gyro]",
+            "scale_v_per_rad_s",
+            "0.0",
+            "gyro.scale_v_per_rad_s",
+        ),
+    ] {
+        let text = format!("{base}{table}\n{key} = {value}\n\n{cases}");
+        let line = base.lines().count() + 2;
+        expect_invalid(&text, dotted, line);
+    }
+    let text = format!("{base}[gyro]\nenabled = \"yes\"\n\n{cases}");
+    expect_parse_error(&text, "enabled", Some(base.lines().count() + 2));
+}

@@ -6,9 +6,10 @@ use serde::Serialize;
 use twin_estimation::control::{GainSearch, search_ilc_gain};
 use twin_estimation::metrics::{PhaseKey, PhaseStat, Selection, best_two, evaluate, select_phases};
 
+use crate::capacitive::CapacitiveSetup;
 use crate::derived::Derived;
-use crate::scene::{Case, ControlKind, Scene, UpdateModel};
-use crate::sim::{RunError, RunOutput, run_one};
+use crate::scene::{Case, ControlKind, Scene, ThresholdSensor, UpdateModel};
+use crate::sim::{RunError, RunOutput, RunSpec, run_one};
 
 /// Run options that do not change results.
 #[derive(Debug, Clone, Copy)]
@@ -62,6 +63,10 @@ pub struct Row {
     pub threshold_phase_ppm: Vec<PhaseError>,
     /// Mean RMS tracking error `θ − r` over the averaged cycles [rad].
     pub tracking_rms_rad: f64,
+    /// Capacitive thresholds: mean events per run.
+    pub capacitive_events_per_run: f64,
+    /// Capacitive thresholds: mean maxima rejected (turnarounds) per run.
+    pub capacitive_rejected_per_run: f64,
 }
 
 /// The error at one named phase.
@@ -99,6 +104,8 @@ pub struct Summary {
     pub rows: Vec<Row>,
     /// ILC gain searches.
     pub ilc_search: Vec<IlcSearchReport>,
+    /// Gyro calibrations (scenes with `[gyro] enabled = true`).
+    pub calibration: Vec<crate::calibrate::CalibrationRow>,
     /// Selection rules used.
     pub min_speed_fraction: f64,
     /// Selection rules used.
@@ -192,10 +199,13 @@ pub fn ilc_search(s: &Scene, d: &Derived, case: &Case) -> Result<Option<GainSear
             s,
             d,
             &nominal,
-            UpdateModel::None,
-            search_seed(),
-            Some(g),
-            false,
+            &RunSpec {
+                update: UpdateModel::None,
+                seed_index: search_seed(),
+                ilc_gain_v_per_rad: Some(g),
+                keep_trace: false,
+                capacitive: None,
+            },
         ) {
             Ok(r) => Ok(r.tracking_rms_rad),
             Err(RunError::Diverged { .. } | RunError::Estimation { .. }) => Ok(f64::INFINITY),
@@ -252,6 +262,16 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
         };
         ilc_gains.push(gain);
     }
+    let cap = if s.thresholds.sensor == ThresholdSensor::Capacitive
+        && !s.thresholds.levels_rad.is_empty()
+    {
+        Some(CapacitiveSetup::new(s).map_err(|message| RunError::Setup {
+            case: String::new(),
+            message: format!("electrodes: {message}"),
+        })?)
+    } else {
+        None
+    };
     // Jobs: case × variant × seed (main seeds 0..S, held-out S..2S).
     let mut jobs = Vec::new();
     for ci in 0..s.cases.len() {
@@ -267,22 +287,21 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
     std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads)
             .map(|t| {
-                let (jobs, d, vars, ilc_gains) = (&jobs, &d, &vars, &ilc_gains);
+                let (jobs, d, vars, ilc_gains, cap) = (&jobs, &d, &vars, &ilc_gains, &cap);
                 scope.spawn(move || {
                     jobs.iter()
                         .enumerate()
                         .skip(t)
                         .step_by(threads)
                         .map(|(i, &(ci, vi, seed))| {
-                            let r = run_one(
-                                s,
-                                d,
-                                &s.cases[ci],
-                                vars[vi],
-                                seed,
-                                ilc_gains[ci],
-                                seed == 0 || seed == record_seed,
-                            );
+                            let spec = RunSpec {
+                                update: vars[vi],
+                                seed_index: seed,
+                                ilc_gain_v_per_rad: ilc_gains[ci],
+                                keep_trace: seed == 0 || seed == record_seed,
+                                capacitive: cap.clone(),
+                            };
+                            let r = run_one(s, d, &s.cases[ci], &spec);
                             (i, r)
                         })
                         .collect::<Vec<_>>()
@@ -321,6 +340,7 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
     let mut profiles = Vec::new();
     let mut traces = Vec::new();
     let mut recorded = Vec::new();
+    let mut calibration = Vec::new();
     let mut outputs = outputs.into_iter();
     for (ci, case) in s.cases.iter().enumerate() {
         for &update in &vars {
@@ -337,6 +357,12 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
                     })
                     .collect();
                 let (main, held) = stats.split_at(seeds as usize);
+                if s.gyro.enabled {
+                    let (m, h) = runs.split_at(seeds as usize);
+                    calibration.extend(crate::calibrate::calibrate(
+                        s, &case.id, update, estimator, m, h, &sel,
+                    ));
+                }
                 rows.push(reduce(
                     case,
                     update,
@@ -365,6 +391,7 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
             seeds,
             rows,
             ilc_search: ilc_reports,
+            calibration,
             min_speed_fraction: sel.min_speed_fraction,
             min_separation_fraction: sel.min_separation_fraction,
             drive_freq_hz: d.drive_freq_hz,
@@ -451,6 +478,8 @@ fn reduce(
             .unwrap_or_default(),
         threshold_phase_ppm,
         tracking_rms_rad: mean(main_runs.iter().map(|r| r.tracking_rms_rad)),
+        capacitive_events_per_run: mean(main_runs.iter().map(|r| r.capacitive_events as f64)),
+        capacitive_rejected_per_run: mean(main_runs.iter().map(|r| r.capacitive_rejected as f64)),
     }
 }
 

@@ -4,6 +4,8 @@
 //! that couples plant, sensors and estimator tick by tick, the metrics of the
 //! paper's Table I, and the files a run writes.
 
+pub mod calibrate;
+pub mod capacitive;
 pub mod derived;
 pub mod experiment;
 pub mod lab;

@@ -222,6 +222,26 @@ pub fn table(r: &SceneResult) -> String {
             row.heldout_implied_scale_ppm
         );
     }
+    if !r.summary.calibration.is_empty() {
+        let _ = writeln!(
+            t,
+            "\ngyro calibration (true errors, RMS over seeds)\n{:<4} {:<13} {:<8} {:<18} | {:>12} {:>12} {:>12}",
+            "case", "thresholds", "estim.", "method", "gain [ppm]", "bias [mV]", "eq.23/σ [ppm]"
+        );
+        for c in &r.summary.calibration {
+            let _ = writeln!(
+                t,
+                "{:<4} {:<13} {:<8} {:<18} | {:>12.0} {:>12.3} {:>12.0}",
+                c.case,
+                update_name(c.update),
+                c.estimator,
+                c.method,
+                c.gain_error_ppm,
+                1e3 * c.bias_error_v,
+                c.implied_scale_ppm
+            );
+        }
+    }
     for s in &r.summary.ilc_search {
         let _ = writeln!(
             t,

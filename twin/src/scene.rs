@@ -87,6 +87,9 @@ pub struct Scene {
     /// Per-phase error profiles written as CSV (Fig. 4).
     #[serde(default)]
     pub profile: bool,
+    /// The gyro payload and its calibration.
+    #[serde(default)]
+    pub gyro: GyroParams,
     /// The cases (rows of Table I).
     #[serde(rename = "case")]
     pub cases: Vec<Case>,
@@ -244,6 +247,10 @@ pub struct Thresholds {
     pub levels_rad: Vec<f64>,
     /// Update models to run with thresholds. Default both.
     pub updates: Vec<UpdateModel>,
+    /// What produces the events. Default `"ideal"` (eq. 6 on the true angle).
+    pub sensor: ThresholdSensor,
+    /// The capacitive electrodes and their readout (`sensor = "capacitive"`).
+    pub capacitive: Capacitive,
 }
 
 impl Default for Thresholds {
@@ -251,6 +258,94 @@ impl Default for Thresholds {
         Self {
             levels_rad: vec![0.2_f64.to_radians(), 0.65_f64.to_radians()],
             updates: vec![UpdateModel::Perfect, UpdateModel::TimingAware],
+            sensor: ThresholdSensor::Ideal,
+            capacitive: Capacitive::default(),
+        }
+    }
+}
+
+/// The threshold sensor model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ThresholdSensor {
+    /// Crossings of the true angle on the fast clock (eq. 6), known at once.
+    Ideal,
+    /// Symmetric annular-sector electrode arrays with their peaks at the
+    /// levels; the capacitance is read on the fast clock with noise and a peak
+    /// detector emits late events.
+    Capacitive,
+}
+
+/// Capacitive threshold sensors (paper Fig. 2).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Capacitive {
+    /// Readout SNR: the peak's modulation depth `C(θp) − C(θp + w)` over the
+    /// noise σ of one fast-clock sample. Default 1000 (sub-tick timing, see
+    /// the twin-sensors timing study).
+    pub readout_snr: f64,
+    /// Late events are accepted up to this many slow periods after their
+    /// own. Default 200 (10 ms at 20 kHz): at full speed the detector is ~63
+    /// ticks late, but a slow pass (e.g. ILC starting from rest) takes longer.
+    pub late_horizon_periods: u32,
+    /// Sectors per array. Default 8.
+    pub sector_count: u32,
+    /// Sector width [rad]. Default 1°.
+    pub sector_width_rad: f64,
+    /// Inner radius [m]. Default 0.5 mm.
+    pub inner_radius_m: f64,
+    /// Outer radius [m]. Default 1.5 mm.
+    pub outer_radius_m: f64,
+    /// Electrode gap [m]. Default 5 µm.
+    pub gap_m: f64,
+}
+
+impl Default for Capacitive {
+    fn default() -> Self {
+        Self {
+            readout_snr: 1000.0,
+            late_horizon_periods: 200,
+            sector_count: 8,
+            sector_width_rad: 1.0_f64.to_radians(),
+            inner_radius_m: 0.5e-3,
+            outer_radius_m: 1.5e-3,
+            gap_m: 5e-6,
+        }
+    }
+}
+
+/// The virtual gyro payload (ISZ-505-like, one sensitive axis along x).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GyroParams {
+    /// Simulate the gyro and calibrate it. Default false.
+    pub enabled: bool,
+    /// Scale factor `K` [V/(rad/s)]. Default 0.091 (paper).
+    pub scale_v_per_rad_s: f64,
+    /// Bias `V_b` [V]. Default 1.35 (paper).
+    pub bias_v: f64,
+    /// Output noise density [V/√Hz]. Default 2.2e-5.
+    pub noise_density_v_per_sqrt_hz: f64,
+    /// First-order bandwidth [Hz]. Default 20 000: a wide-band output, so the
+    /// 1 kHz drive is not delayed; a 2 kHz part lags 27° and needs its
+    /// response modelled in the calibration.
+    pub bandwidth_hz: f64,
+    /// Its own sample rate [Hz]. Default 40 000.
+    pub sample_rate_hz: f64,
+    /// Its clock error [ppm]. Default 0.
+    pub clock_ppm: f64,
+}
+
+impl Default for GyroParams {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            scale_v_per_rad_s: 0.091,
+            bias_v: 1.35,
+            noise_density_v_per_sqrt_hz: 2.2e-5,
+            bandwidth_hz: 20_000.0,
+            sample_rate_hz: 40_000.0,
+            clock_ppm: 0.0,
         }
     }
 }

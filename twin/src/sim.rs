@@ -11,6 +11,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use twin_estimation::control::{Ilc, Pd};
 use twin_estimation::kalman::{Gaussian, Row};
+use twin_estimation::late::LateEventFilter;
 use twin_estimation::metrics::{PhaseAccumulator, PhaseClock, PhaseKey, PhaseStat};
 use twin_estimation::smoother::rts_smooth;
 use twin_estimation::threshold::AxisFilterConfig;
@@ -18,10 +19,15 @@ use twin_estimation::{
     EstimationError, Node, NodeKind, ThresholdEvent, ThresholdKalman, ThresholdUpdate,
 };
 use twin_mechanics::{ModalAxis, ModalPlant, ModalPlantConfig, PeriodicDisturbance, Plant};
-use twin_sensors::{AnalogSensor, Crossing, Direction, ThresholdDetector};
+use twin_sensors::{
+    AnalogSensor, Crossing, Direction, Gyro3, GyroSample, GyroSampler, ThresholdDetector,
+};
+
+use crate::capacitive::{CapacitiveSetup, CapacitiveThresholds};
+use std::sync::Arc;
 
 use crate::derived::Derived;
-use crate::scene::{Case, ControlKind, Scene, UpdateModel};
+use crate::scene::{Case, ControlKind, Scene, ThresholdSensor, UpdateModel};
 
 /// A failure of one run.
 #[derive(Debug, thiserror::Error)]
@@ -84,6 +90,14 @@ pub struct RunOutput {
     pub tracking_rms_rad: f64,
     /// Mean true angle at each phase of the averaged cycles [rad] (Fig. 4's abscissa).
     pub phase_angles_rad: Vec<(PhaseKey, f64)>,
+    /// Per-phase means of angle, estimator variances and gyro output.
+    pub phase_extra: Vec<(PhaseKey, PhaseExtra)>,
+    /// Gyro samples taken.
+    pub gyro_samples: usize,
+    /// Capacitive maxima rejected as turnarounds.
+    pub capacitive_rejected: u64,
+    /// Capacitive events emitted.
+    pub capacitive_events: u64,
     /// The full trace, when asked for.
     pub trace: Option<Vec<TraceRow>>,
 }
@@ -94,6 +108,8 @@ struct Streams {
     plant: ChaCha8Rng,
     analog: ChaCha8Rng,
     disturbance: ChaCha8Rng,
+    readout: ChaCha8Rng,
+    gyro: ChaCha8Rng,
 }
 
 /// SplitMix64 finaliser: decorrelates seeds built from small integers.
@@ -111,6 +127,8 @@ impl Streams {
             plant: ChaCha8Rng::seed_from_u64(mix(s ^ 1)),
             analog: ChaCha8Rng::seed_from_u64(mix(s ^ 2)),
             disturbance: ChaCha8Rng::seed_from_u64(mix(s ^ 3)),
+            readout: ChaCha8Rng::seed_from_u64(mix(s ^ 4)),
+            gyro: ChaCha8Rng::seed_from_u64(mix(s ^ 5)),
         }
     }
 }
@@ -145,16 +163,24 @@ pub fn initial_estimate(d: &Derived) -> Gaussian<2> {
     }
 }
 
+/// What to run: one update model and seed of a case.
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    /// Threshold update model (`None`: analog only).
+    pub update: UpdateModel,
+    /// Seed index (main seeds `0..S`, held-out `S..2S`).
+    pub seed_index: u64,
+    /// ILC learning gain [V/rad] for ILC cases.
+    pub ilc_gain_v_per_rad: Option<f64>,
+    /// Keep the full trace.
+    pub keep_trace: bool,
+    /// Tabulated electrodes when the scene's thresholds are capacitive.
+    pub capacitive: Option<Arc<CapacitiveSetup>>,
+}
+
 /// Run one case with one update model and one seed.
-pub fn run_one(
-    s: &Scene,
-    d: &Derived,
-    case: &Case,
-    update: UpdateModel,
-    seed_index: u64,
-    ilc_gain_v_per_rad: Option<f64>,
-    keep_trace: bool,
-) -> Result<RunOutput, RunError> {
+pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<RunOutput, RunError> {
+    let (update, seed_index) = (spec.update, spec.seed_index);
     let setup = |message: String| RunError::Setup {
         case: case.id.clone(),
         message,
@@ -193,14 +219,46 @@ pub fn run_one(
     let analog = AnalogSensor::new(1.0 + case.analog_gain_error, d.analog_noise_std_rad)
         .map_err(|e| setup(e.to_string()))?;
     let with_thresholds = update != UpdateModel::None;
-    let levels = if with_thresholds {
+    let capacitive = with_thresholds && s.thresholds.sensor == ThresholdSensor::Capacitive;
+    let levels = if with_thresholds && !capacitive {
         s.thresholds.levels_rad.clone()
     } else {
         Vec::new()
     };
     let mut detector = ThresholdDetector::new(levels).map_err(|e| setup(e.to_string()))?;
-    let mut filter =
+    let mut cap = match (&spec.capacitive, capacitive) {
+        (Some(tables), true) => {
+            Some(CapacitiveThresholds::new(s, Arc::clone(tables)).map_err(setup)?)
+        }
+        (None, true) => {
+            return Err(setup(
+                "capacitive thresholds without electrode tables".into(),
+            ));
+        }
+        _ => None,
+    };
+    let mut gyro = if s.gyro.enabled {
+        let g = &s.gyro;
+        Some(
+            GyroSampler::new(Gyro3 {
+                scale_v_per_rad_s: [g.scale_v_per_rad_s; 3],
+                bias_v: [g.bias_v; 3],
+                noise_density_v_per_sqrt_hz: [g.noise_density_v_per_sqrt_hz; 3],
+                bandwidth_hz: g.bandwidth_hz,
+                sample_rate_hz: g.sample_rate_hz,
+                clock_ppm: g.clock_ppm,
+                ..Gyro3::default()
+            })
+            .map_err(|e| setup(e.to_string()))?,
+        )
+    } else {
+        None
+    };
+    let kf =
         ThresholdKalman::new(filter_config(s, d, update), initial_estimate(d), 0).map_err(est)?;
+    let mut filter =
+        LateEventFilter::new(kf, s.thresholds.capacitive.late_horizon_periods as usize)
+            .map_err(est)?;
 
     let n = d.ticks_per_sample;
     let ns = d.samples_per_cycle;
@@ -222,7 +280,7 @@ pub fn run_one(
             } else {
                 vec![0.0; ns]
             };
-            let gain = ilc_gain_v_per_rad.unwrap_or(0.0);
+            let gain = spec.ilc_gain_v_per_rad.unwrap_or(0.0);
             Some(Ilc::new(ns, gain, init).ok_or_else(|| setup("empty ILC period".into()))?)
         }
         _ => None,
@@ -230,19 +288,33 @@ pub fn run_one(
     let divergence_limit_rad = 1e3 * d.amplitude_rad.max(s.reference.max_rad.abs());
 
     let total_samples = cycles * ns as u64;
-    let mut nodes: Vec<Node<2>> = Vec::with_capacity(total_samples as usize + 8 * cycles as usize);
-    let mut truth: Vec<[f64; 2]> = Vec::with_capacity(nodes.capacity());
-    let mut inputs: Vec<f64> = Vec::with_capacity(nodes.capacity());
+    // The true state at every tick (16 bytes a tick): late events and the
+    // metrics look truth up by tick.
+    let mut truth: Vec<[f64; 2]> = Vec::with_capacity((total_samples * n + 1) as usize);
+    truth.push([plant.angle_rad(), plant.rate_rad_s()]);
+    let mut inputs: Vec<f64> = Vec::with_capacity(total_samples as usize);
+    let mut gyro_samples: Vec<GyroSample> = Vec::new();
     let mut crossings: Vec<Crossing> = Vec::new();
     let mut events: Vec<ThresholdEvent> = Vec::new();
-    let mut event_truth: Vec<[f64; 2]> = Vec::new();
+    let mut late: Vec<ThresholdEvent> = Vec::new();
     let mut tracking_sq = 0.0;
     let mut tracking_n = 0u64;
     detector.observe(0, plant.angle_rad(), &mut crossings);
+    let gyro_err = |e: twin_sensors::SensorError| setup(format!("gyro: {e}"));
+    if let Some(g) = gyro.as_mut() {
+        g.observe_tick(
+            0,
+            0.0,
+            [plant.rate_rad_s(), 0.0, 0.0],
+            &mut rng.gyro,
+            &mut gyro_samples,
+        )
+        .map_err(gyro_err)?;
+    }
 
     for m in 0..total_samples {
         let k = (m % ns as u64) as usize;
-        let (post, _) = filter.posterior();
+        let (post, start_tick) = filter.filter().posterior();
         let (x_hat, v_hat) = (post.x[0], post.x[1]);
         let u_nom = match case.control {
             ControlKind::None => d.feedforward_v[k],
@@ -257,22 +329,36 @@ pub fn run_one(
         };
         let u_act = plant.apply_hysteresis(u_nom);
         events.clear();
-        event_truth.clear();
+        late.clear();
         for _ in 0..n {
             plant.advance_tick_with(u_act, &mut rng.plant);
+            let tick = plant.tick();
+            truth.push([plant.angle_rad(), plant.rate_rad_s()]);
             crossings.clear();
-            detector.observe(plant.tick(), plant.angle_rad(), &mut crossings);
-            for c in &crossings {
-                events.push(ThresholdEvent {
-                    tick: c.tick,
-                    sensor: c.sensor as u32,
-                    level: c.level_rad,
-                    direction: match c.direction {
-                        Direction::Rising => 1,
-                        Direction::Falling => -1,
-                    },
-                });
-                event_truth.push([plant.angle_rad(), plant.rate_rad_s()]);
+            detector.observe(tick, plant.angle_rad(), &mut crossings);
+            events.extend(crossings.iter().map(|c| ThresholdEvent {
+                tick: c.tick,
+                sensor: c.sensor as u32,
+                level: c.level_rad,
+                direction: match c.direction {
+                    Direction::Rising => 1,
+                    Direction::Falling => -1,
+                },
+            }));
+            if let Some(c) = cap.as_mut() {
+                // The estimator's angle, extrapolated from the period's start.
+                let aux = x_hat + v_hat * (tick - start_tick) as f64 * d.tick_s;
+                c.observe(tick, plant.angle_rad(), aux, &mut rng.readout, &mut late);
+            }
+            if let Some(g) = gyro.as_mut() {
+                g.observe_tick(
+                    tick,
+                    tick as f64 * d.tick_s,
+                    [plant.rate_rad_s(), 0.0, 0.0],
+                    &mut rng.gyro,
+                    &mut gyro_samples,
+                )
+                .map_err(gyro_err)?;
             }
         }
         let angle = plant.angle_rad();
@@ -285,17 +371,16 @@ pub fn run_one(
             });
         }
         let y = analog.sample(angle, &mut rng.analog);
-        let before = nodes.len();
         filter
-            .step(&SVector::<f64, 1>::new(u_nom), &events, y, &mut nodes)
+            .step(&SVector::<f64, 1>::new(u_nom), &events, y)
             .map_err(est)?;
-        truth.extend_from_slice(&event_truth);
-        truth.push([angle, plant.rate_rad_s()]);
-        inputs.resize(nodes.len(), u_nom);
-        debug_assert_eq!(nodes.len() - before, events.len() + 1);
+        for e in &late {
+            filter.late_event(*e).map_err(est)?;
+        }
+        inputs.push(u_nom);
         if let Some(c) = ilc.as_mut() {
             let next = (k + 1) % ns;
-            if let Some(last) = nodes.last() {
+            if let Some(last) = filter.nodes().last() {
                 c.record(k, d.reference_rad[next], last.prior.x[0]);
             }
             if next == 0 {
@@ -310,11 +395,24 @@ pub fn run_one(
         }
     }
 
-    let smoothed = rts_smooth(&nodes, filter.cache()).map_err(est)?;
+    let cache = filter.filter().cache().clone();
+    let nodes = filter.into_nodes();
+    let smoothed = rts_smooth(&nodes, &cache).map_err(est)?;
+    let node_truth = |node: &Node<2>| {
+        truth
+            .get(node.tick as usize)
+            .copied()
+            .unwrap_or([f64::NAN; 2])
+    };
+    let node_input = |node: &Node<2>| {
+        let period = (node.tick.max(1) - 1) / n;
+        inputs.get(period as usize).copied().unwrap_or(f64::NAN)
+    };
+    let gyro_at = |t_s: f64| interpolate(&gyro_samples, t_s);
     let mut acc_f = PhaseAccumulator::default();
     let mut acc_s = PhaseAccumulator::default();
     let mut occurrence: Vec<(u64, u32, i8, u32)> = Vec::new();
-    let mut angles: std::collections::BTreeMap<PhaseKey, (f64, u32)> = Default::default();
+    let mut extra: std::collections::BTreeMap<PhaseKey, PhaseExtra> = Default::default();
     for (i, node) in nodes.iter().enumerate() {
         let cycle = clock.cycle(node.tick);
         if cycle < first_kept || cycle >= cycles {
@@ -343,34 +441,106 @@ pub fn run_one(
                 }
             }
         };
-        let a = angles.entry(key).or_insert((0.0, 0));
-        a.0 += truth[i][0];
-        a.1 += 1;
-        acc_f.add(key, node.posterior.x[1], truth[i][1]);
-        acc_s.add(key, smoothed[i].x[1], truth[i][1]);
+        let t = node_truth(node);
+        let x = extra.entry(key).or_default();
+        x.angle_sum += t[0];
+        x.rate_var_filter_sum += node.posterior.p[(1, 1)];
+        x.rate_var_smoother_sum += smoothed[i].p[(1, 1)];
+        if gyro.is_some() {
+            x.gyro_v_sum += gyro_at(node.tick as f64 * d.tick_s);
+        }
+        x.n += 1;
+        acc_f.add(key, node.posterior.x[1], t[1]);
+        acc_s.add(key, smoothed[i].x[1], t[1]);
     }
-    let trace = keep_trace.then(|| {
+    let trace = spec.keep_trace.then(|| {
         nodes
             .iter()
-            .zip(&truth)
             .zip(&smoothed)
-            .zip(&inputs)
-            .map(|(((node, t), sm), u)| TraceRow {
+            .map(|(node, sm)| TraceRow {
                 node: *node,
-                truth: *t,
+                truth: node_truth(node),
                 smoothed: *sm,
-                input_v: *u,
+                input_v: node_input(node),
             })
             .collect()
     });
+    let phase_extra: Vec<(PhaseKey, PhaseExtra)> = extra
+        .into_iter()
+        .map(|(k, x)| {
+            let n = f64::from(x.n.max(1));
+            (
+                k,
+                PhaseExtra {
+                    angle_sum: x.angle_sum / n,
+                    rate_var_filter_sum: x.rate_var_filter_sum / n,
+                    rate_var_smoother_sum: x.rate_var_smoother_sum / n,
+                    gyro_v_sum: x.gyro_v_sum / n,
+                    n: x.n,
+                },
+            )
+        })
+        .collect();
     Ok(RunOutput {
         filter_phases: acc_f.finish(),
         smoother_phases: acc_s.finish(),
         tracking_rms_rad: (tracking_sq / tracking_n.max(1) as f64).sqrt(),
-        phase_angles_rad: angles
-            .into_iter()
-            .map(|(k, (sum, n))| (k, sum / f64::from(n)))
-            .collect(),
+        phase_angles_rad: phase_extra.iter().map(|(k, x)| (*k, x.angle_sum)).collect(),
+        phase_extra,
+        gyro_samples: gyro_samples.len(),
+        capacitive_rejected: cap.as_ref().map_or(0, |c| c.rejected),
+        capacitive_events: cap.as_ref().map_or(0, |c| c.emitted),
         trace,
     })
+}
+
+/// Per-phase means beyond the rate error (after `finish`, the `_sum` fields
+/// hold means over the averaged cycles).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PhaseExtra {
+    /// True angle [rad].
+    pub angle_sum: f64,
+    /// Filter's a posteriori rate variance [(rad/s)²].
+    pub rate_var_filter_sum: f64,
+    /// Smoother's rate variance [(rad/s)²].
+    pub rate_var_smoother_sum: f64,
+    /// Gyro output interpolated at the node's time [V].
+    pub gyro_v_sum: f64,
+    /// Cycles averaged.
+    pub n: u32,
+}
+
+/// The gyro's x output at `t_s`, interpolated between its own samples (it
+/// samples on its own clock, not the stage's) by the cubic through the four
+/// nearest samples (error ~ (ωh)⁴/128 of the amplitude: ~1e-6 for a 1 kHz
+/// drive sampled at 40 kHz; linear would be ~3e-3); linear or constant at
+/// the ends.
+fn interpolate(samples: &[GyroSample], t_s: f64) -> f64 {
+    let j = samples.partition_point(|g| g.time_s <= t_s);
+    if j >= 2 && j + 1 < samples.len() {
+        let p = &samples[j - 2..j + 2];
+        let mut v = 0.0;
+        for (a, pa) in p.iter().enumerate() {
+            let mut l = 1.0;
+            for (b, pb) in p.iter().enumerate() {
+                if a != b {
+                    l *= (t_s - pb.time_s) / (pa.time_s - pb.time_s);
+                }
+            }
+            v += l * pa.vout_v[0];
+        }
+        return v;
+    }
+    match (
+        j.checked_sub(1).and_then(|i| samples.get(i)),
+        samples.get(j),
+    ) {
+        (Some(a), Some(b)) if b.time_s > a.time_s => {
+            let f = (t_s - a.time_s) / (b.time_s - a.time_s);
+            a.vout_v[0] + f * (b.vout_v[0] - a.vout_v[0])
+        }
+        (Some(a), _) => a.vout_v[0],
+        (None, Some(b)) => b.vout_v[0],
+        (None, None) => f64::NAN,
+    }
 }

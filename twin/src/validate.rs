@@ -160,6 +160,51 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
             format!("update {u:?} is repeated")
         })?;
     }
+    let c = &th.capacitive;
+    positive(c.readout_snr, "thresholds.capacitive.readout_snr")?;
+    check(
+        c.late_horizon_periods >= 1,
+        "thresholds.capacitive.late_horizon_periods",
+        || "must be >= 1".into(),
+    )?;
+    check(
+        c.sector_count >= 1,
+        "thresholds.capacitive.sector_count",
+        || "must be >= 1".into(),
+    )?;
+    positive(c.sector_width_rad, "thresholds.capacitive.sector_width_rad")?;
+    positive(c.inner_radius_m, "thresholds.capacitive.inner_radius_m")?;
+    check(
+        c.outer_radius_m.is_finite() && c.outer_radius_m > c.inner_radius_m,
+        "thresholds.capacitive.outer_radius_m",
+        || {
+            format!(
+                "must be finite and > inner_radius_m = {} (got {})",
+                c.inner_radius_m, c.outer_radius_m
+            )
+        },
+    )?;
+    positive(c.gap_m, "thresholds.capacitive.gap_m")?;
+    let g = &s.gyro;
+    check(
+        g.scale_v_per_rad_s.is_finite() && g.scale_v_per_rad_s != 0.0,
+        "gyro.scale_v_per_rad_s",
+        || "must be finite and non-zero".into(),
+    )?;
+    check(g.bias_v.is_finite(), "gyro.bias_v", || {
+        "must be finite".into()
+    })?;
+    non_negative(
+        g.noise_density_v_per_sqrt_hz,
+        "gyro.noise_density_v_per_sqrt_hz",
+    )?;
+    positive(g.bandwidth_hz, "gyro.bandwidth_hz")?;
+    positive(g.sample_rate_hz, "gyro.sample_rate_hz")?;
+    check(
+        g.clock_ppm.is_finite() && g.clock_ppm.abs() < 1e5,
+        "gyro.clock_ppm",
+        || "must be finite with |ppm| < 100000".into(),
+    )?;
     let f = &s.filter;
     positive(f.input_noise_fraction, "filter.input_noise_fraction")?;
     positive(

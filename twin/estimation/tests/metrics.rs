@@ -290,3 +290,60 @@ fn select_phases_ranks_by_mean_over_runs_and_needs_every_run() {
     );
     assert_eq!(select_phases(&[], &SEL), None);
 }
+
+/// Weighted least squares: an exact line is recovered to rounding; the
+/// formal gain variance equals the textbook `Σw/Δ` computed here by hand; and
+/// over many noisy fits the scatter of K matches that variance.
+#[test]
+fn weighted_line_fit_recovers_a_line_and_its_variance() {
+    use rand_distr::Distribution;
+    use twin_estimation::calibration::weighted_line_fit;
+    let g = LinearGyro::ISZ_505;
+    let rates = [-50.0, -31.0, -7.5, 12.0, 33.0, 48.0];
+    let sig = [1e-3, 2e-3, 5e-4, 1e-3, 3e-3, 1e-3];
+    let exact: Vec<(f64, f64, f64)> = rates
+        .iter()
+        .zip(&sig)
+        .map(|(&w, &s)| (w, g.output_v(w), 1.0 / (s * s)))
+        .collect();
+    let fit = weighted_line_fit(&exact).unwrap();
+    assert!(
+        (fit.gyro.gain_v_per_rad_s - g.gain_v_per_rad_s).abs() < 1e-14,
+        "exact line: K"
+    );
+    assert!(
+        (fit.gyro.bias_v - g.bias_v).abs() < 1e-12,
+        "exact line: V_b"
+    );
+    let (s, sx, sxx) = exact.iter().fold((0.0, 0.0, 0.0), |a, p| {
+        (a.0 + p.2, a.1 + p.2 * p.0, a.2 + p.2 * p.0 * p.0)
+    });
+    let var = s / (s * sxx - sx * sx);
+    assert!((fit.gain_variance - var).abs() <= 1e-12 * var);
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let n = 4000;
+    let mut sum2 = 0.0;
+    for _ in 0..n {
+        let noisy: Vec<(f64, f64, f64)> = exact
+            .iter()
+            .zip(&sig)
+            .map(|(p, &sd)| {
+                let e: f64 = StandardNormal.sample(&mut rng);
+                (p.0, p.1 + sd * e, p.2)
+            })
+            .collect();
+        let f = weighted_line_fit(&noisy).unwrap();
+        sum2 += (f.gyro.gain_v_per_rad_s - g.gain_v_per_rad_s).powi(2);
+    }
+    let mc = sum2 / f64::from(n);
+    // Sampling error of a variance estimate from 4000 draws: sqrt(2/4000) ≈ 2.2 %.
+    assert!(
+        (mc / var - 1.0).abs() < 0.1,
+        "Monte-Carlo var(K) {mc:e} vs formal {var:e}"
+    );
+    assert!(weighted_line_fit(&exact[..1]).is_none());
+    assert!(
+        weighted_line_fit(&[(1.0, 1.0, 1.0), (1.0, 2.0, 1.0)]).is_none(),
+        "one distinct rate"
+    );
+}

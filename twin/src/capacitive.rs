@@ -1,0 +1,184 @@
+//! Capacitive threshold sensing in the run loop: one symmetric electrode
+//! array per threshold level (its capacitance peaks at the level), read on
+//! the fast clock with noise, and a peak detector per array that emits late
+//! events.
+//!
+//! The clean capacitance `C(θ)` at the nominal pose is tabulated once per
+//! scene on a grid of 1 µrad over the motion range (plus a margin) and
+//! interpolated linearly: the curve is smooth on the scale of the grid (its
+//! corner is rounded over ~gap/r ≈ 5 mrad), so the table error is far below
+//! the readout noise. Tilt and gap changes are not simulated here (the
+//! electrode tests show they do not move the peak).
+
+use std::sync::Arc;
+
+use rand::Rng;
+use rand_distr::StandardNormal;
+use twin_estimation::ThresholdEvent;
+use twin_sensors::{Direction, ElectrodeArray, PeakDetector, PeakDetectorConfig, PeakOutcome};
+
+use crate::scene::Scene;
+
+/// Grid step of the tabulated capacitance curve [rad].
+const TABLE_STEP_RAD: f64 = 1e-6;
+
+/// `C(θ)` of one array on a uniform grid.
+#[derive(Debug, Clone)]
+pub struct CapacitanceTable {
+    start_rad: f64,
+    values_f: Vec<f64>,
+    /// `C(θp) − C(θp + w)` [F].
+    pub modulation_f: f64,
+}
+
+impl CapacitanceTable {
+    fn new(array: &ElectrodeArray, lo_rad: f64, hi_rad: f64) -> Result<Self, String> {
+        let n = ((hi_rad - lo_rad) / TABLE_STEP_RAD).ceil() as usize + 2;
+        let values_f = (0..n)
+            .map(|i| array.capacitance_f(&array.nominal_pose(lo_rad + i as f64 * TABLE_STEP_RAD)))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| e.to_string())?;
+        let c = |a: f64| {
+            array
+                .capacitance_f(&array.nominal_pose(a))
+                .map_err(|e| e.to_string())
+        };
+        let modulation_f =
+            c(array.peak_angle_rad)? - c(array.peak_angle_rad + array.sector_width_rad)?;
+        Ok(Self {
+            start_rad: lo_rad,
+            values_f,
+            modulation_f,
+        })
+    }
+
+    /// `C(θ)` [F], clamped to the table's ends outside it.
+    #[inline]
+    pub fn at(&self, angle_rad: f64) -> f64 {
+        let x = ((angle_rad - self.start_rad) / TABLE_STEP_RAD).max(0.0);
+        let i = (x as usize).min(self.values_f.len() - 2);
+        let f = (x - i as f64).min(1.0);
+        self.values_f[i] + f * (self.values_f[i + 1] - self.values_f[i])
+    }
+}
+
+/// Per-scene tables of every array (shared by all runs).
+#[derive(Debug, Clone)]
+pub struct CapacitiveSetup {
+    /// One table per threshold level.
+    pub tables: Vec<CapacitanceTable>,
+}
+
+impl CapacitiveSetup {
+    /// Tabulate the arrays of a scene (one per level, peak at the level).
+    pub fn new(s: &Scene) -> Result<Arc<Self>, String> {
+        let c = &s.thresholds.capacitive;
+        let margin = 0.25 * (s.reference.max_rad - s.reference.min_rad);
+        let (lo, hi) = (s.reference.min_rad - margin, s.reference.max_rad + margin);
+        let tables = s
+            .thresholds
+            .levels_rad
+            .iter()
+            .map(|&level| {
+                let array = ElectrodeArray {
+                    sector_count: c.sector_count as usize,
+                    sector_width_rad: c.sector_width_rad,
+                    inner_radius_m: c.inner_radius_m,
+                    outer_radius_m: c.outer_radius_m,
+                    gap_m: c.gap_m,
+                    peak_angle_rad: level,
+                    ..ElectrodeArray::default()
+                };
+                array.validate().map_err(|e| e.to_string())?;
+                CapacitanceTable::new(&array, lo, hi)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Arc::new(Self { tables }))
+    }
+}
+
+/// The readout and detectors of one run.
+#[derive(Debug)]
+pub struct CapacitiveThresholds {
+    setup: Arc<CapacitiveSetup>,
+    detectors: Vec<PeakDetector>,
+    noise_std_f: Vec<f64>,
+    outcomes: Vec<PeakOutcome>,
+    /// Maxima rejected as turnarounds (or without a rising flank).
+    pub rejected: u64,
+    /// Events emitted.
+    pub emitted: u64,
+}
+
+impl CapacitiveThresholds {
+    /// Detectors for the levels of `s`, noise from the readout SNR; the
+    /// hysteresis grows with the noise (`h = max(h₀, 8σ/√M)`: a false peak of
+    /// smoothed Gaussian noise needs an 8σ excursion).
+    pub fn new(s: &Scene, setup: Arc<CapacitiveSetup>) -> Result<Self, String> {
+        let base = PeakDetectorConfig::default();
+        let mut detectors = Vec::new();
+        let mut noise_std_f = Vec::new();
+        for (i, (&level, t)) in s
+            .thresholds
+            .levels_rad
+            .iter()
+            .zip(&setup.tables)
+            .enumerate()
+        {
+            let sigma = t.modulation_f / s.thresholds.capacitive.readout_snr;
+            let cfg = PeakDetectorConfig {
+                hysteresis_f: base
+                    .hysteresis_f
+                    .max(8.0 * sigma / (base.smoothing_ticks as f64).sqrt()),
+                ..base
+            };
+            detectors.push(PeakDetector::new(i, level, cfg).map_err(|e| e.to_string())?);
+            noise_std_f.push(sigma);
+        }
+        Ok(Self {
+            setup,
+            detectors,
+            noise_std_f,
+            outcomes: Vec::new(),
+            rejected: 0,
+            emitted: 0,
+        })
+    }
+
+    /// Read every array at `tick` (true angle `angle_rad`; `aux_rad`, an angle
+    /// estimate, tells passes from turnarounds and gives the direction) and
+    /// append the events detected now. An event's tick is the first tick at
+    /// or after the estimated peak time (the convention of eq. 6).
+    pub fn observe<R: Rng + ?Sized>(
+        &mut self,
+        tick: u64,
+        angle_rad: f64,
+        aux_rad: f64,
+        rng: &mut R,
+        out: &mut Vec<ThresholdEvent>,
+    ) {
+        for (i, det) in self.detectors.iter_mut().enumerate() {
+            let xi: f64 = rng.sample(StandardNormal);
+            let c = self.setup.tables[i].at(angle_rad) + self.noise_std_f[i] * xi;
+            self.outcomes.clear();
+            det.observe(tick, c, aux_rad, &mut self.outcomes);
+            for o in &self.outcomes {
+                match o {
+                    PeakOutcome::Event(e) => {
+                        self.emitted += 1;
+                        out.push(ThresholdEvent {
+                            tick: (e.peak_time_ticks.ceil().max(1.0) as u64).min(tick),
+                            sensor: e.sensor as u32,
+                            level: e.level_rad,
+                            direction: match e.direction {
+                                Direction::Rising => 1,
+                                Direction::Falling => -1,
+                            },
+                        });
+                    }
+                    PeakOutcome::Rejected { .. } => self.rejected += 1,
+                }
+            }
+        }
+    }
+}
