@@ -58,12 +58,15 @@ impl Derived {
             .map(|k| amp * w_drive * (theta * k as f64).sin())
             .collect();
         let p = &s.plant;
-        let nominal = ContinuousModel::second_order(
-            p.natural_freq_hz,
-            p.damping_ratio,
-            p.gain_rad_per_v,
-            0.0,
-        )?;
+        // The model the lab believes (identified, e.g. by a circle fit): the
+        // plant's parameters times (1 + error). Feedforward and filter use it.
+        let f = &s.filter;
+        let (fn_hz, zeta, gain) = (
+            p.natural_freq_hz * (1.0 + f.model_freq_error_fraction),
+            p.damping_ratio * (1.0 + f.model_damping_error_fraction),
+            p.gain_rad_per_v * (1.0 + f.model_gain_error_fraction),
+        );
+        let nominal = ContinuousModel::second_order(fn_hz, zeta, gain, 0.0)?;
         let d = discretise(&nominal, ts)?;
         // Sampled frequency response H(z) = C (zI − A)⁻¹ B with C = [1, 0].
         let h = |z: Complex<f64>| {
@@ -83,12 +86,7 @@ impl Derived {
         let peak_input_v = feedforward_v.iter().fold(0.0_f64, |m, u| m.max(u.abs()));
         let true_psd = (s.disturbance.random_fraction * peak_input_v).powi(2) * ts;
         let filter_psd = (s.filter.input_noise_fraction * peak_input_v).powi(2) * ts;
-        let filter_model = ContinuousModel::second_order(
-            p.natural_freq_hz,
-            p.damping_ratio,
-            p.gain_rad_per_v,
-            filter_psd,
-        )?;
+        let filter_model = ContinuousModel::second_order(fn_hz, zeta, gain, filter_psd)?;
         let peak_rate = amp * w_drive;
         let initial_cov = SMatrix::<f64, 2, 2>::new(
             (s.filter.initial_angle_std_fraction * amp).powi(2),

@@ -362,6 +362,17 @@ pub struct FilterParams {
     pub initial_angle_std_fraction: f64,
     /// Initial rate standard deviation as a fraction of the peak reference rate. Default 1.
     pub initial_rate_std_fraction: f64,
+    /// Optional zero-phase low-pass of the rate estimates before the metrics
+    /// (paper section V: "a low-pass filter is used to filter out some of the
+    /// high-frequency noise") [Hz]. Default none.
+    pub lowpass_hz: Option<f64>,
+    /// Relative error of the natural frequency the filter and feedforward
+    /// believe (an identified model is never exact). Default 0.
+    pub model_freq_error_fraction: f64,
+    /// Relative error of the believed damping ratio. Default 0.
+    pub model_damping_error_fraction: f64,
+    /// Relative error of the believed static gain. Default 0.
+    pub model_gain_error_fraction: f64,
 }
 
 impl Default for FilterParams {
@@ -370,6 +381,10 @@ impl Default for FilterParams {
             input_noise_fraction: 0.02,
             initial_angle_std_fraction: 1.0,
             initial_rate_std_fraction: 1.0,
+            lowpass_hz: None,
+            model_freq_error_fraction: 0.0,
+            model_damping_error_fraction: 0.0,
+            model_gain_error_fraction: 0.0,
         }
     }
 }

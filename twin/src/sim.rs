@@ -409,6 +409,20 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
         inputs.get(period as usize).copied().unwrap_or(f64::NAN)
     };
     let gyro_at = |t_s: f64| interpolate(&gyro_samples, t_s);
+    let (rate_f, rate_s): (Vec<f64>, Vec<f64>) = {
+        let f: Vec<f64> = nodes.iter().map(|n| n.posterior.x[1]).collect();
+        let sm: Vec<f64> = smoothed.iter().map(|g| g.x[1]).collect();
+        match s.filter.lowpass_hz {
+            Some(fc) => {
+                let ticks: Vec<u64> = nodes.iter().map(|n| n.tick).collect();
+                (
+                    zero_phase_lowpass(&f, &ticks, d.tick_s, fc),
+                    zero_phase_lowpass(&sm, &ticks, d.tick_s, fc),
+                )
+            }
+            None => (f, sm),
+        }
+    };
     let mut acc_f = PhaseAccumulator::default();
     let mut acc_s = PhaseAccumulator::default();
     let mut occurrence: Vec<(u64, u32, i8, u32)> = Vec::new();
@@ -450,8 +464,8 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
             x.gyro_v_sum += gyro_at(node.tick as f64 * d.tick_s);
         }
         x.n += 1;
-        acc_f.add(key, node.posterior.x[1], t[1]);
-        acc_s.add(key, smoothed[i].x[1], t[1]);
+        acc_f.add(key, rate_f[i], t[1]);
+        acc_s.add(key, rate_s[i], t[1]);
     }
     let trace = spec.keep_trace.then(|| {
         nodes
@@ -543,4 +557,21 @@ fn interpolate(samples: &[GyroSample], t_s: f64) -> f64 {
         (None, Some(b)) => b.vout_v[0],
         (None, None) => f64::NAN,
     }
+}
+
+/// Forward-backward first-order low-pass over irregularly spaced nodes
+/// (cut-off `fc`; per interval `α = 1 − e^{−Δt·2πfc}`), so the result has no
+/// phase lag. Applied to rate estimates before the metrics when
+/// `filter.lowpass_hz` is set.
+fn zero_phase_lowpass(x: &[f64], ticks: &[u64], tick_s: f64, fc_hz: f64) -> Vec<f64> {
+    let w = std::f64::consts::TAU * fc_hz;
+    let alpha = |a: u64, b: u64| 1.0 - (-(b.abs_diff(a) as f64) * tick_s * w).exp();
+    let mut y = x.to_vec();
+    for i in 1..y.len() {
+        y[i] = y[i - 1] + alpha(ticks[i - 1], ticks[i]) * (y[i] - y[i - 1]);
+    }
+    for i in (0..y.len().saturating_sub(1)).rev() {
+        y[i] = y[i + 1] + alpha(ticks[i], ticks[i + 1]) * (y[i] - y[i + 1]);
+    }
+    y
 }

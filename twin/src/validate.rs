@@ -215,6 +215,27 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
         f.initial_rate_std_fraction,
         "filter.initial_rate_std_fraction",
     )?;
+    for (key, v) in [
+        (
+            "filter.model_freq_error_fraction",
+            f.model_freq_error_fraction,
+        ),
+        (
+            "filter.model_damping_error_fraction",
+            f.model_damping_error_fraction,
+        ),
+        (
+            "filter.model_gain_error_fraction",
+            f.model_gain_error_fraction,
+        ),
+    ] {
+        check(v.is_finite() && v > -0.5 && v < 0.5, key, || {
+            format!("must be in (-0.5, 0.5) (got {v})")
+        })?;
+    }
+    if let Some(fc) = f.lowpass_hz {
+        positive(fc, "filter.lowpass_hz")?;
+    }
     let pd = &s.control.pd;
     check(
         pd.kp_v_per_rad.is_finite(),
