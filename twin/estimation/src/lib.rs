@@ -19,6 +19,7 @@
 //! The paper's printed equations have typos; the implemented forms are the
 //! corrected ones of `DESIGN.md` and are cited as "eq. N (corrected)".
 
+pub mod augmented;
 pub mod calibration;
 pub mod control;
 pub mod discretise;

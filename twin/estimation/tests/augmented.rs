@@ -1,0 +1,109 @@
+//! The gain-augmented filter: with two thresholds the analog sensor's gain
+//! and offset are estimated online (to 0.2 % where the analog sensor is off
+//! by 1 %), and thresholds make the gain better determined than the model
+//! alone does.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use common::{LEVELS, R_ANALOG, model, row};
+use nalgebra::{SMatrix, SVector};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use twin_estimation::augmented::{AugmentedConfig, AugmentedKalman, NA};
+use twin_estimation::kalman::Gaussian;
+use twin_estimation::threshold::{ThresholdKalman, ThresholdUpdate};
+
+const N: u32 = 20;
+const Q: f64 = 1e-4;
+const GAMMA: f64 = 1.01;
+const BETA_RAD: f64 = 2e-4;
+
+fn run(update: ThresholdUpdate, seed: u64) -> (Gaussian<NA>, f64, f64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let x0 = SVector::<f64, 2>::new(8e-3, 0.0);
+    let periods = common::simulate(
+        &mut rng,
+        &model(Q),
+        N,
+        &row(1.0, 0.0),
+        &LEVELS,
+        1200,
+        x0,
+        common::drive_v,
+    );
+    let cfg = AugmentedConfig {
+        axis: model(Q),
+        gain_walk_psd_per_s: 0.0,
+        offset_walk_psd_rad2_per_s: 0.0,
+        tick_s: common::TS / f64::from(N),
+        ticks_per_sample: N,
+        r_analog: R_ANALOG,
+        update,
+    };
+    let mut p0 = SMatrix::<f64, NA, NA>::zeros();
+    p0[(0, 0)] = 4e-6;
+    p0[(1, 1)] = 400.0;
+    p0[(2, 2)] = 0.05 * 0.05;
+    p0[(3, 3)] = 1e-3 * 1e-3;
+    let init = Gaussian {
+        x: SVector::<f64, NA>::new(8e-3, 0.0, 1.0, 0.0),
+        p: p0,
+    };
+    let mut aug = AugmentedKalman::new(cfg, init, 0).unwrap();
+    let mut plain = ThresholdKalman::new(
+        common::config(Q, N, row(1.0, 0.0), update),
+        Gaussian {
+            x: SVector::<f64, 2>::new(8e-3, 0.0),
+            p: nalgebra::Matrix2::new(4e-6, 0.0, 0.0, 400.0),
+        },
+        0,
+    )
+    .unwrap();
+    let (mut na, mut np) = (Vec::new(), Vec::new());
+    let (mut ea, mut ep, mut n) = (0.0, 0.0, 0.0);
+    for (k, p) in periods.iter().enumerate() {
+        // The real sensor: gain GAMMA and offset BETA_RAD, the same noise.
+        let y = GAMMA * p.truth_sample[0] + BETA_RAD + (p.y - p.truth_sample[0]);
+        aug.step(p.u, &p.events, y, &mut na).unwrap();
+        plain
+            .step(&SVector::<f64, 1>::new(p.u), &p.events, y, &mut np)
+            .unwrap();
+        if k >= periods.len() / 2 {
+            let v = p.truth_sample[1];
+            ea += (aug.posterior().0.x[1] - v).powi(2);
+            ep += (plain.posterior().0.x[1] - v).powi(2);
+            n += 1.0;
+        }
+    }
+    (*aug.posterior().0, ea / n, ep / n)
+}
+
+#[test]
+fn two_thresholds_make_the_analog_gain_observable() {
+    let (g, mse_aug, mse_plain) = run(ThresholdUpdate::Perfect, 77);
+    let (gamma, s_gamma) = (g.x[2], g.p[(2, 2)].sqrt());
+    let (beta, s_beta) = (g.x[3], g.p[(3, 3)].sqrt());
+    assert!(
+        (gamma - GAMMA).abs() < 4.0 * s_gamma && (gamma - GAMMA).abs() < 2e-3,
+        "gain {gamma} ± {s_gamma} should recover {GAMMA} (the 1 % error) to better than 0.2 %"
+    );
+    assert!(
+        (beta - BETA_RAD).abs() < 4.0 * s_beta.max(1e-6),
+        "offset {beta} ± {s_beta} should recover {BETA_RAD}"
+    );
+    // The rate MSE here is dominated by the process noise (Q = 1e-4 V²·s); the
+    // gain correction must at least not make it worse.
+    assert!(
+        mse_aug < 1.05 * mse_plain,
+        "augmented rate MSE {mse_aug:e} vs the nominal-gain filter's {mse_plain:e}"
+    );
+    // Thresholds shrink the gain's uncertainty beyond what the model alone gives.
+    let (g_none, _, _) = run(ThresholdUpdate::None, 77);
+    assert!(
+        g.p[(2, 2)] < g_none.p[(2, 2)],
+        "σ_γ with thresholds {} should be below σ_γ without {}",
+        g.p[(2, 2)].sqrt(),
+        g_none.p[(2, 2)].sqrt()
+    );
+}
