@@ -187,59 +187,8 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
         y_analog: f64,
         nodes: &mut Vec<Node<NX>>,
     ) -> Result<()> {
-        let start = self.tick;
-        let end = start + u64::from(self.cfg.ticks_per_sample);
-        let mut cur = start;
-        let mut g = self.posterior;
-        if self.cfg.update != ThresholdUpdate::None {
-            for e in events {
-                if e.tick <= start || e.tick > end || e.tick < cur {
-                    return Err(EstimationError::EventOutOfPeriod {
-                        tick: e.tick,
-                        start,
-                        end,
-                    });
-                }
-                let interval = e.tick - cur;
-                let prior = predict(&g, self.cache.get(interval)?, u);
-                let (post, innovation) = self.threshold_update(&prior, e, u)?;
-                nodes.push(Node {
-                    tick: e.tick,
-                    kind: NodeKind::Event {
-                        sensor: e.sensor,
-                        direction: e.direction,
-                    },
-                    interval_ticks: interval,
-                    y: e.level,
-                    prior,
-                    posterior: post,
-                    innovation,
-                });
-                g = post;
-                cur = e.tick;
-            }
-        }
-        let interval = end - cur;
-        let prior = predict(&g, self.cache.get(interval)?, u);
-        let (post, innovation) = update(
-            &prior,
-            &self.cfg.c_analog,
-            y_analog,
-            self.cfg.r_analog,
-            "analog update (eq. 9)",
-        )?;
-        nodes.push(Node {
-            tick: end,
-            kind: NodeKind::Sample,
-            interval_ticks: interval,
-            y: y_analog,
-            prior,
-            posterior: post,
-            innovation,
-        });
-        self.posterior = post;
-        self.tick = end;
-        Ok(())
+        let end = self.tick + u64::from(self.cfg.ticks_per_sample);
+        self.step_interval(u, events, y_analog, end, nodes)
     }
 
     /// Process one interval of arbitrary length ending at `end_tick` (a lab
