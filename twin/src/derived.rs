@@ -5,7 +5,21 @@ use nalgebra::{Complex, SMatrix};
 use twin_estimation::discretise::discretise;
 use twin_estimation::{ContinuousModel, EstimationError};
 
+use std::sync::Arc;
+
 use crate::scene::Scene;
+use crate::stage::{Identified, StageError, StageModel};
+
+/// Why a scene's constants could not be derived.
+#[derive(Debug, thiserror::Error)]
+pub enum DeriveError {
+    /// The model, its discretisation or feedforward failed.
+    #[error(transparent)]
+    Estimation(#[from] EstimationError),
+    /// The stage could not be built or identified.
+    #[error(transparent)]
+    Stage(#[from] StageError),
+}
 
 /// Per-scene constants of a run.
 #[derive(Debug, Clone)]
@@ -40,11 +54,22 @@ pub struct Derived {
     pub initial_cov: SMatrix<f64, 2, 2>,
     /// Peak reference rate [rad/s].
     pub peak_rate_rad_s: f64,
+    /// The six-axis stage the run loop steps (`None`: the modal plant).
+    pub stage: Option<Arc<StageModel>>,
+    /// The rx model identified from the stage (used instead of `[plant]`).
+    pub identified: Option<Identified>,
 }
 
 impl Derived {
-    /// Derive from a validated scene.
-    pub fn new(s: &Scene) -> Result<Self, EstimationError> {
+    /// Derive from a validated scene. For a stage plant (`[stage].plant` =
+    /// `"rapier"` or `"linearised"`) the stage is built and its rx axis
+    /// identified from the twin ([`crate::stage::identify`]); the filter
+    /// model and feedforward then use the identified `f_n, ζ, g` instead of
+    /// `[plant]`'s (still times `1 + filter.model_*_error_fraction`).
+    ///
+    /// # Errors
+    /// [`DeriveError`] if the model or the stage fails.
+    pub fn new(s: &Scene) -> Result<Self, DeriveError> {
         let ts = s.timing.sample_period_s;
         let ns = s.reference.samples_per_cycle as usize;
         let amp = 0.5 * (s.reference.max_rad - s.reference.min_rad);
@@ -58,13 +83,27 @@ impl Derived {
             .map(|k| amp * w_drive * (theta * k as f64).sin())
             .collect();
         let p = &s.plant;
+        let stage = StageModel::from_scene(s)?;
+        let identified = match &stage {
+            Some(m) => Some(crate::stage::identify(
+                m,
+                ts,
+                u64::from(s.timing.ticks_per_sample),
+                amp,
+            )?),
+            None => None,
+        };
+        let (p_fn, p_zeta, p_gain) = match &identified {
+            Some(i) => (i.natural_freq_hz, i.damping_ratio, i.gain_rad_per_v),
+            None => (p.natural_freq_hz, p.damping_ratio, p.gain_rad_per_v),
+        };
         // The model the lab believes (identified, e.g. by a circle fit): the
         // plant's parameters times (1 + error). Feedforward and filter use it.
         let f = &s.filter;
         let (fn_hz, zeta, gain) = (
-            p.natural_freq_hz * (1.0 + f.model_freq_error_fraction),
-            p.damping_ratio * (1.0 + f.model_damping_error_fraction),
-            p.gain_rad_per_v * (1.0 + f.model_gain_error_fraction),
+            p_fn * (1.0 + f.model_freq_error_fraction),
+            p_zeta * (1.0 + f.model_damping_error_fraction),
+            p_gain * (1.0 + f.model_gain_error_fraction),
         );
         let nominal = ContinuousModel::second_order(fn_hz, zeta, gain, 0.0)?;
         let d = discretise(&nominal, ts)?;
@@ -110,6 +149,8 @@ impl Derived {
             filter_input_psd_v2_s: filter_psd,
             initial_cov,
             peak_rate_rad_s: peak_rate,
+            stage: stage.map(Arc::new),
+            identified,
         })
     }
 }

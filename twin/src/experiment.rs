@@ -59,6 +59,11 @@ pub struct Row {
     pub seeds_without_selection: u32,
     /// The phases chosen on the main seeds.
     pub selected_phases: Vec<String>,
+    /// Stage plants: mean over the main seeds of the peak-to-peak motion of
+    /// each axis over the averaged cycles (see
+    /// [`RunOutput::cross_axis_amplitude_rad`]) [rad].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cross_axis_amplitude_rad: Option<[f64; 6]>,
     /// Mean over seeds of the relative error at each threshold event phase [ppm].
     pub threshold_phase_ppm: Vec<PhaseError>,
     /// Mean RMS tracking error `θ − r` over the averaged cycles [rad].
@@ -114,6 +119,42 @@ pub struct Summary {
     pub drive_freq_hz: f64,
     /// Peak reference rate [rad/s].
     pub peak_rate_rad_s: f64,
+    /// Stage plants: the rx model identified from the twin.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub identified: Option<crate::stage::Identified>,
+    /// `[coupling]` scenes: one entry per knob value.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub coupling: Vec<CouplingRow>,
+}
+
+/// One stage variant of a `[coupling]` sweep: the driven axis's accuracy
+/// (first case, primary update model, filter) and the cross-axis motion.
+#[derive(Debug, Clone, Serialize)]
+pub struct CouplingRow {
+    /// The knob swept.
+    pub knob: crate::scene::CouplingKnob,
+    /// Its value.
+    pub value: f64,
+    /// Case reported.
+    pub case: String,
+    /// Update model reported.
+    pub update: UpdateModel,
+    /// Estimator reported.
+    pub estimator: &'static str,
+    /// Mean per-seed best velocity error of rx [ppm].
+    pub best_ppm: f64,
+    /// Held-out (selection-free) best velocity error of rx [ppm].
+    pub heldout_best_ppm: f64,
+    /// Peak-to-peak motion of `[x, y, z, rx, ry, rz]` over the averaged
+    /// cycles, mean over the main seeds; translations divided by half the
+    /// platform's x side [rad].
+    pub cross_axis_amplitude_rad: [f64; 6],
+    /// Largest non-rx entry over the rx entry.
+    pub cross_axis_ratio: f64,
+    /// The identified rx natural frequency of this variant [Hz].
+    pub identified_hz: f64,
+    /// The identified rx damping ratio.
+    pub identified_zeta: f64,
 }
 
 /// Per-phase mean profile of one (case, update, estimator) over the main seeds.
@@ -220,6 +261,117 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
         case: String::new(),
         message: e.to_string(),
     })?;
+    run_scene_with(s, &d, opts)
+}
+
+/// Run a whole scene with its constants already derived (`d` from
+/// [`Derived::new`] of `s`: a stage is identified once), then its
+/// `[coupling]` sweep if any.
+pub fn run_scene_with(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, RunError> {
+    let mut result = run_cases(s, d, opts)?;
+    if let (Some(c), Some(st)) = (&s.coupling, &s.stage) {
+        for &value in &c.values {
+            let variant = Scene {
+                stage: Some(crate::stage::with_knob(st, c.knob, value)),
+                coupling: None,
+                ..s.clone()
+            };
+            let dv = Derived::new(&variant).map_err(|e| RunError::Setup {
+                case: String::new(),
+                message: format!("coupling {} = {value}: {e}", c.knob.name()),
+            })?;
+            let r = run_cases(&variant, &dv, opts)?;
+            let primary = variants(&variant)
+                .get(1)
+                .copied()
+                .unwrap_or(UpdateModel::None);
+            let row = r
+                .summary
+                .rows
+                .iter()
+                .find(|row| row.update == primary && row.estimator == "filter")
+                .ok_or_else(|| RunError::Setup {
+                    case: String::new(),
+                    message: "coupling: no row for the primary update".into(),
+                })?;
+            let amp = row.cross_axis_amplitude_rad.unwrap_or([f64::NAN; 6]);
+            let off = amp
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != 3)
+                .fold(0.0_f64, |m, (_, a)| m.max(*a));
+            let (fn_hz, zeta) = dv.identified.as_ref().map_or((f64::NAN, f64::NAN), |i| {
+                (i.natural_freq_hz, i.damping_ratio)
+            });
+            result.summary.coupling.push(CouplingRow {
+                knob: c.knob,
+                value,
+                case: row.case.clone(),
+                update: row.update,
+                estimator: row.estimator,
+                best_ppm: row.best_ppm,
+                heldout_best_ppm: row.heldout_best_ppm,
+                cross_axis_amplitude_rad: amp,
+                cross_axis_ratio: off / amp[3],
+                identified_hz: fn_hz,
+                identified_zeta: zeta,
+            });
+        }
+    }
+    Ok(result)
+}
+
+/// The coupling sweep as a text table.
+pub fn coupling_table(rows: &[CouplingRow]) -> String {
+    use std::fmt::Write;
+    let mut t = String::new();
+    if rows.is_empty() {
+        return t;
+    }
+    let _ = writeln!(
+        t,
+        "coupling sweep (case {}, update {}, filter; peak-to-peak over the averaged cycles [rad], translations / half the platform's x side):",
+        rows[0].case,
+        crate::record::update_name(rows[0].update)
+    );
+    let _ = writeln!(
+        t,
+        "{:>24} {:>10} {:>10} {:>11} | {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} | {:>9}",
+        rows[0].knob.name(),
+        "best ppm",
+        "held ppm",
+        "f_n id Hz",
+        "x",
+        "y",
+        "z",
+        "rx",
+        "ry",
+        "rz",
+        "max/rx"
+    );
+    for r in rows {
+        let a = r.cross_axis_amplitude_rad;
+        let _ = writeln!(
+            t,
+            "{:>24} {:>10.0} {:>10.0} {:>11.3} | {:>9.2e} {:>9.2e} {:>9.2e} {:>9.2e} {:>9.2e} {:>9.2e} | {:>9.2e}",
+            r.value,
+            r.best_ppm,
+            r.heldout_best_ppm,
+            r.identified_hz,
+            a[0],
+            a[1],
+            a[2],
+            a[3],
+            a[4],
+            a[5],
+            r.cross_axis_ratio
+        );
+    }
+    t
+}
+
+/// Run the cases of a scene (no coupling sweep).
+fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, RunError> {
     let seeds = opts.seeds.unwrap_or(s.seeds).max(1);
     let record_seed = opts.record_seed.unwrap_or(0);
     if record_seed >= u64::from(seeds) {
@@ -237,7 +389,7 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
         let gain = match (case.control, s.control.ilc.gain_v_per_rad) {
             (ControlKind::Ilc, Some(g)) => Some(g),
             (ControlKind::Ilc, None) => {
-                let found = ilc_search(s, &d, case)?.ok_or_else(|| RunError::Setup {
+                let found = ilc_search(s, d, case)?.ok_or_else(|| RunError::Setup {
                     case: case.id.clone(),
                     message: "ILC gain search: every gain of control.ilc.search_fine diverged"
                         .into(),
@@ -287,7 +439,7 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
     std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads)
             .map(|t| {
-                let (jobs, d, vars, ilc_gains, cap) = (&jobs, &d, &vars, &ilc_gains, &cap);
+                let (jobs, vars, ilc_gains, cap) = (&jobs, &vars, &ilc_gains, &cap);
                 scope.spawn(move || {
                     jobs.iter()
                         .enumerate()
@@ -396,6 +548,8 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
             min_separation_fraction: sel.min_separation_fraction,
             drive_freq_hz: d.drive_freq_hz,
             peak_rate_rad_s: d.peak_rate_rad_s,
+            identified: d.identified.clone(),
+            coupling: Vec::new(),
         },
         traces,
         recorded,
@@ -480,6 +634,20 @@ fn reduce(
         tracking_rms_rad: mean(main_runs.iter().map(|r| r.tracking_rms_rad)),
         capacitive_events_per_run: mean(main_runs.iter().map(|r| r.capacitive_events as f64)),
         capacitive_rejected_per_run: mean(main_runs.iter().map(|r| r.capacitive_rejected as f64)),
+        cross_axis_amplitude_rad: main_runs
+            .iter()
+            .map(|r| r.cross_axis_amplitude_rad)
+            .collect::<Option<Vec<_>>>()
+            .filter(|v| !v.is_empty())
+            .map(|v| {
+                let mut m = [0.0; 6];
+                for a in &v {
+                    for (mj, aj) in m.iter_mut().zip(a) {
+                        *mj += aj / v.len() as f64;
+                    }
+                }
+                m
+            }),
     }
 }
 

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
-use twin::experiment::{RunOptions, run_scene};
+use twin::experiment::{RunOptions, run_scene_with};
 
 /// Digital twin of a piezoelectric MEMS microstage for gyroscope calibration.
 #[derive(Debug, Parser)]
@@ -62,6 +62,15 @@ enum Command {
         /// Output folder [default: out/estimate].
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// Print the stage's six modes (linearisation vs rapier free decay,
+    /// numerical damping) and the 6×6 axis participation table.
+    Modes {
+        /// The scene file (TOML) whose [stage] table describes the stage.
+        scene: PathBuf,
+        /// Also write the results as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
     },
     /// Identify one axis's second-order model (f_n, zeta, gain) from a sweep or a free decay.
     Identify {
@@ -156,6 +165,17 @@ fn main() -> anyhow::Result<()> {
                 r.out.display()
             ))
         }
+        Command::Modes { scene, json } => {
+            let s = twin::scene::load(&scene)?;
+            let r = twin::modes::modes(&s)
+                .with_context(|| format!("{}: modal analysis", scene.display()))?;
+            if let Some(path) = json {
+                let text = serde_json::to_string_pretty(&r)?;
+                twin::output::write_atomic(&path, text.as_bytes())
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            print_stdout(&twin::modes::table(&r))
+        }
         Command::Identify { sweep, json } => {
             let ids = twin::lab::identify::identify(&sweep)?;
             if let Some(path) = json {
@@ -185,8 +205,9 @@ fn run(
     let d = twin::derived::Derived::new(&s)
         .with_context(|| format!("{}: deriving the model", scene.display()))?;
     let start = std::time::Instant::now();
-    let result = run_scene(
+    let result = run_scene_with(
         &s,
+        &d,
         &RunOptions {
             threads: threads as usize,
             seeds,
@@ -202,7 +223,22 @@ fn run(
         twin::lab::export::export_recording(export, &s, &d, &result)
             .with_context(|| format!("exporting the recording to {}", export.display()))?;
     }
-    let table = twin::output::table(&result);
+    let mut table = twin::output::table(&result);
+    if let Some(i) = &d.identified {
+        table.push_str(&format!(
+            "identified from the {:?} twin (free decay + 1 V step): f_n = {:.3} ± {:.3} Hz, zeta = {:.5} ± {:.5}, gain = {:.6e} rad/V (linearisation: {:.3} Hz, {:.5}, {:.6e} rad/V)\n",
+            i.plant,
+            i.natural_freq_hz,
+            i.natural_freq_std_hz,
+            i.damping_ratio,
+            i.damping_ratio_std,
+            i.gain_rad_per_v,
+            i.linear_rx_hz,
+            i.linear_rx_zeta,
+            i.linear_gain_rad_per_v
+        ));
+    }
+    table.push_str(&twin::experiment::coupling_table(&result.summary.coupling));
     let primary = twin::experiment::variants(&s)
         .get(1)
         .copied()

@@ -90,6 +90,15 @@ pub struct Scene {
     /// The gyro payload and its calibration.
     #[serde(default)]
     pub gyro: GyroParams,
+    /// The six-axis stage (geometry preset, asymmetry, rapier settings) and
+    /// which true plant the run loop steps. Absent: the modal plant of
+    /// `[plant]`.
+    #[serde(default)]
+    pub stage: Option<StageSection>,
+    /// A sweep of one asymmetry knob of the stage (`twin run` runs the
+    /// scene's cases once per value and summarises the cross-axis motion).
+    #[serde(default)]
+    pub coupling: Option<CouplingSection>,
     /// The cases (rows of Table I).
     #[serde(rename = "case")]
     pub cases: Vec<Case>,
@@ -500,6 +509,133 @@ pub struct Case {
     /// perturbed `C_p`). Default 0.
     #[serde(default)]
     pub analog_gain_error: f64,
+}
+
+/// The true plant the run loop steps.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlantKind {
+    /// The second-order modal axis of `[plant]` (default).
+    #[default]
+    Modal,
+    /// The full rapier simulation of the stage, driven along rx.
+    Rapier,
+    /// The exactly discretised linearisation of the rapier model (12 states).
+    Linearised,
+}
+
+/// A stage geometry preset of `twin_mechanics::stage::StageParams`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StagePreset {
+    /// The simulation study's stage (rx ≈ 1.2 kHz, ζ = 0.05).
+    #[default]
+    PaperSimulation,
+    /// The experimental prototype (rx ≈ 678 Hz, ζ = 0.018).
+    Prototype,
+}
+
+/// `[stage]`: the six-axis stage and the plant selection.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StageSection {
+    /// Which plant the run loop steps. Default `"modal"` (the `[plant]`
+    /// axis; the stage is then used only by `twin modes`).
+    pub plant: PlantKind,
+    /// Geometry and materials. Default `"paper_simulation"`.
+    pub preset: StagePreset,
+    /// Override of the preset's rx damping ratio (in [0, 1)).
+    pub damping_ratio_rx: Option<f64>,
+    /// Override of the compliant joints per beam (2..=64).
+    pub segments_per_beam: Option<usize>,
+    /// Per-leg stiffness multipliers (> 0). Default `[1, 1, 1, 1]`.
+    pub leg_stiffness_scale: [f64; 4],
+    /// Centre-of-mass offset from the platform centre [m]. Default 0.
+    pub com_offset_m: [f64; 3],
+    /// In-plane leg misalignments [rad] (|α| < 0.5). Default 0.
+    pub leg_misalignment_rad: [f64; 4],
+    /// How rapier integrates the stage.
+    pub rapier: StageRapier,
+    /// Free-decay length of `twin modes` [periods of each mode]. Default 12.
+    pub modes_cycles: f64,
+}
+
+impl Default for StageSection {
+    fn default() -> Self {
+        Self {
+            plant: PlantKind::Modal,
+            preset: StagePreset::PaperSimulation,
+            damping_ratio_rx: None,
+            segments_per_beam: None,
+            leg_stiffness_scale: [1.0; 4],
+            com_offset_m: [0.0; 3],
+            leg_misalignment_rad: [0.0; 4],
+            rapier: StageRapier::default(),
+            modes_cycles: 12.0,
+        }
+    }
+}
+
+/// `[stage.rapier]`: rapier settings (defaults of `RapierConfig`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StageRapier {
+    /// Rapier step [s]. Default 10 µs. With `plant = "rapier"` the fast-clock
+    /// tick `T_t = T_s / N` must be a whole number of steps.
+    pub step_s: f64,
+    /// Solver substeps per step. Default 1.
+    pub substeps: usize,
+    /// PGS iterations per substep. Default 8.
+    pub pgs_iterations: usize,
+    /// Compensate the solver's numerical damping. Default true.
+    pub compensate_numerical_damping: bool,
+}
+
+impl Default for StageRapier {
+    fn default() -> Self {
+        Self {
+            step_s: 10.0e-6,
+            substeps: 1,
+            pgs_iterations: 8,
+            compensate_numerical_damping: true,
+        }
+    }
+}
+
+/// An asymmetry knob swept by `[coupling]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CouplingKnob {
+    /// Stiffness multiplier of leg 0 (the (+,+) leg); 1 = symmetric.
+    LegStiffnessScale,
+    /// Centre-of-mass offset along x [m]; 0 = symmetric.
+    ComOffsetXM,
+    /// Centre-of-mass offset along z [m]; 0 = symmetric.
+    ComOffsetZM,
+    /// In-plane misalignment of leg 0 [rad]; 0 = symmetric.
+    LegMisalignmentRad,
+}
+
+impl CouplingKnob {
+    /// The knob's name as spelled in scenes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::LegStiffnessScale => "leg_stiffness_scale",
+            Self::ComOffsetXM => "com_offset_x_m",
+            Self::ComOffsetZM => "com_offset_z_m",
+            Self::LegMisalignmentRad => "leg_misalignment_rad",
+        }
+    }
+}
+
+/// `[coupling]`: sweep one asymmetry knob over stage variants.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CouplingSection {
+    /// The knob, applied on top of `[stage]`.
+    pub knob: CouplingKnob,
+    /// Its values (at least one).
+    pub values: Vec<f64>,
 }
 
 /// Parse and validate a scene file.

@@ -100,6 +100,68 @@ pub struct RunOutput {
     pub capacitive_events: u64,
     /// The full trace, when asked for.
     pub trace: Option<Vec<TraceRow>>,
+    /// Stage plants: peak-to-peak motion of each axis `[x, y, z, rx, ry, rz]`
+    /// over the ticks of the averaged cycles, translations divided by half
+    /// the platform's x side (the tilt-equivalent angle at its edge) [rad].
+    pub cross_axis_amplitude_rad: Option<[f64; 6]>,
+}
+
+/// The true plant of a run: the modal axis, or the rx drive of the stage.
+/// (The modal plant stays inline: it is the hot path of every paper scene.)
+#[derive(Debug)]
+#[allow(clippy::large_enum_variant)]
+enum TruePlant {
+    Modal(ModalPlant),
+    Stage(crate::stage::StageDrive),
+}
+
+impl TruePlant {
+    #[inline]
+    fn apply_hysteresis(&mut self, u: f64) -> f64 {
+        match self {
+            Self::Modal(p) => p.apply_hysteresis(u),
+            Self::Stage(p) => p.apply_hysteresis(u),
+        }
+    }
+    #[inline]
+    fn advance_tick_with<R: rand::Rng + ?Sized>(&mut self, u: f64, rng: &mut R) {
+        match self {
+            Self::Modal(p) => p.advance_tick_with(u, rng),
+            Self::Stage(p) => p.advance(u, rng),
+        }
+    }
+    #[inline]
+    fn angle_rad(&self) -> f64 {
+        match self {
+            Self::Modal(p) => p.angle_rad(),
+            Self::Stage(p) => p.pose()[3],
+        }
+    }
+    #[inline]
+    fn rate_rad_s(&self) -> f64 {
+        match self {
+            Self::Modal(p) => p.rate_rad_s(),
+            Self::Stage(p) => p.velocity()[3],
+        }
+    }
+    #[inline]
+    fn tick(&self) -> u64 {
+        match self {
+            Self::Modal(p) => p.tick(),
+            Self::Stage(p) => p.tick(),
+        }
+    }
+    /// Angular rates `[ωx, ωy, ωz]` the gyro sees (modal: rx only).
+    #[inline]
+    fn gyro_rates(&self) -> [f64; 3] {
+        match self {
+            Self::Modal(p) => [p.rate_rad_s(), 0.0, 0.0],
+            Self::Stage(p) => {
+                let v = p.velocity();
+                [v[3], v[4], v[5]]
+            }
+        }
+    }
 }
 
 /// Random streams of a run. They depend only on the base seed and the seed
@@ -206,16 +268,31 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
         s.disturbance.periodic_fraction * d.peak_input_v,
     )
     .map_err(|e| setup(e.to_string()))?;
-    let mut plant = ModalPlant::new(ModalPlantConfig {
-        axis,
-        tick_s: d.tick_s,
-        random_psd_v2_s: d.true_input_psd_v2_s,
-        hysteresis_v: s.plant.hysteresis_fraction * d.peak_input_v,
-        periodic,
-        initial_angle_rad: d.reference_rad[0],
-        initial_rate_rad_s: 0.0,
-    })
-    .map_err(|e| setup(e.to_string()))?;
+    let hysteresis_v = s.plant.hysteresis_fraction * d.peak_input_v;
+    // Stage plants start at rest at their equilibrium (θ = 0), not at r(0).
+    let mut plant = match &d.stage {
+        None => TruePlant::Modal(
+            ModalPlant::new(ModalPlantConfig {
+                axis,
+                tick_s: d.tick_s,
+                random_psd_v2_s: d.true_input_psd_v2_s,
+                hysteresis_v,
+                periodic,
+                initial_angle_rad: d.reference_rad[0],
+                initial_rate_rad_s: 0.0,
+            })
+            .map_err(|e| setup(e.to_string()))?,
+        ),
+        Some(m) => TruePlant::Stage(
+            m.drive(d.true_input_psd_v2_s, hysteresis_v, periodic)
+                .map_err(|e| setup(e.to_string()))?,
+        ),
+    };
+    let edge_m = d
+        .stage
+        .as_ref()
+        .map_or(1.0, |m| 0.5 * m.params.platform_x_m);
+    let mut span: Option<[(f64, f64); 6]> = None;
     let analog = AnalogSensor::new(1.0 + case.analog_gain_error, d.analog_noise_std_rad)
         .map_err(|e| setup(e.to_string()))?;
     let with_thresholds = update != UpdateModel::None;
@@ -302,14 +379,8 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
     detector.observe(0, plant.angle_rad(), &mut crossings);
     let gyro_err = |e: twin_sensors::SensorError| setup(format!("gyro: {e}"));
     if let Some(g) = gyro.as_mut() {
-        g.observe_tick(
-            0,
-            0.0,
-            [plant.rate_rad_s(), 0.0, 0.0],
-            &mut rng.gyro,
-            &mut gyro_samples,
-        )
-        .map_err(gyro_err)?;
+        g.observe_tick(0, 0.0, plant.gyro_rates(), &mut rng.gyro, &mut gyro_samples)
+            .map_err(gyro_err)?;
     }
 
     for m in 0..total_samples {
@@ -334,6 +405,18 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
             plant.advance_tick_with(u_act, &mut rng.plant);
             let tick = plant.tick();
             truth.push([plant.angle_rad(), plant.rate_rad_s()]);
+            if let TruePlant::Stage(p) = &plant {
+                let c = clock.cycle(tick);
+                if c >= first_kept && c < cycles {
+                    let q = p.pose();
+                    let sp = span.get_or_insert([(f64::INFINITY, f64::NEG_INFINITY); 6]);
+                    for (j, (lo, hi)) in sp.iter_mut().enumerate() {
+                        let v = if j < 3 { q[j] / edge_m } else { q[j] };
+                        *lo = lo.min(v);
+                        *hi = hi.max(v);
+                    }
+                }
+            }
             crossings.clear();
             detector.observe(tick, plant.angle_rad(), &mut crossings);
             events.extend(crossings.iter().map(|c| ThresholdEvent {
@@ -354,7 +437,7 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
                 g.observe_tick(
                     tick,
                     tick as f64 * d.tick_s,
-                    [plant.rate_rad_s(), 0.0, 0.0],
+                    plant.gyro_rates(),
                     &mut rng.gyro,
                     &mut gyro_samples,
                 )
@@ -505,6 +588,7 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
         capacitive_rejected: cap.as_ref().map_or(0, |c| c.rejected),
         capacitive_events: cap.as_ref().map_or(0, |c| c.emitted),
         trace,
+        cross_axis_amplitude_rad: span.map(|sp| sp.map(|(lo, hi)| hi - lo)),
     })
 }
 

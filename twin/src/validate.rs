@@ -278,6 +278,55 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
     )?;
     fraction(m.min_speed_fraction, "metrics.min_speed_fraction")?;
     fraction(m.min_separation_fraction, "metrics.min_separation_fraction")?;
+    if let Some(st) = &s.stage {
+        crate::stage::check_section(st)?;
+        if st.plant == crate::scene::PlantKind::Rapier {
+            let tick_s = t.tick_s();
+            check(
+                crate::stage::steps_per_tick(tick_s, st.rapier.step_s).is_some(),
+                "stage.rapier.step_s",
+                || {
+                    format!(
+                        "with plant = \"rapier\" the fast-clock tick T_t = timing.sample_period_s / timing.ticks_per_sample = {tick_s:e} s must be a whole number of rapier steps (got step_s = {:e} s): e.g. sample_period_s = 1e-4 with ticks_per_sample = 10 and step_s = 1e-5",
+                        st.rapier.step_s
+                    )
+                },
+            )?;
+        }
+    }
+    if let Some(c) = &s.coupling {
+        check(s.stage.is_some(), "coupling", || {
+            "needs a [stage] table".into()
+        })?;
+        check(
+            s.stage
+                .as_ref()
+                .is_some_and(|st| st.plant != crate::scene::PlantKind::Modal),
+            "coupling",
+            || {
+                "needs stage.plant = \"linearised\" or \"rapier\" (the modal plant has no other axes)".into()
+            },
+        )?;
+        check(
+            !c.values.is_empty() && c.values.len() <= 64,
+            "coupling.values",
+            || "must list 1..=64 values".into(),
+        )?;
+        for (i, &v) in c.values.iter().enumerate() {
+            check(v.is_finite(), "coupling.values", || {
+                format!("value {i} = {v} must be finite")
+            })?;
+            if let Some(st) = &s.stage {
+                let variant = crate::stage::with_knob(st, c.knob, v);
+                crate::stage::check_section(&variant).map_err(|(_, m)| {
+                    (
+                        "coupling.values".to_owned(),
+                        format!("value {i} = {v}: {m}"),
+                    )
+                })?;
+            }
+        }
+    }
     check(!s.cases.is_empty(), "case", || {
         "at least one [[case]] is required".into()
     })?;

@@ -23,12 +23,14 @@
 //! (The PZT layer on top breaks `σz` for the actuation only, not for M or K,
 //! since the beam axes are placed on the neutral axis.)
 
+pub mod axis;
 pub mod beam;
 pub mod build;
 pub mod linear;
 pub mod modes;
 pub mod params;
 
+pub use axis::{AxisDrive, AxisDriveConfig, axis_static_gain, rx_pattern};
 pub use build::{RapierConfig, RapierStage};
 pub use linear::{LinearPlant, Linearisation, Mat6x4, RapierPlant};
 pub use modes::{DecayFit, ModalRow, Mode, modal_analysis, modal_table};

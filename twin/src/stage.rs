@@ -1,0 +1,384 @@
+//! The six-axis stage behind a scene's `[stage]` table: building its
+//! parameters and rapier configuration, its linearisation, the rx drive
+//! plants of the run loop, and identifying the rx axis from the twin the way
+//! a lab would (a free decay for `f_n, ζ`, a settled step for the gain).
+
+use serde::Serialize;
+use twin_mechanics::stage::modes::modal_analysis;
+use twin_mechanics::stage::{
+    AxisDrive, AxisDriveConfig, LinearPlant, Linearisation, MultiAxisPlant, RapierConfig,
+    RapierPlant, StageParams, axis_static_gain, rx_pattern,
+};
+use twin_mechanics::{MechanicsError, PeriodicDisturbance};
+
+use crate::scene::{CouplingKnob, PlantKind, Scene, StagePreset, StageRapier, StageSection};
+
+/// A failure to build or identify the stage.
+#[derive(Debug, thiserror::Error)]
+pub enum StageError {
+    /// A stage parameter was rejected by the mechanics crate.
+    #[error("stage: {0}")]
+    Mechanics(#[from] MechanicsError),
+    /// The identification of the rx axis failed.
+    #[error("stage: identifying the rx axis: {0}")]
+    Identify(String),
+}
+
+/// The stage parameters of a `[stage]` table.
+pub fn stage_params(st: &StageSection) -> StageParams {
+    let mut p = match st.preset {
+        StagePreset::PaperSimulation => StageParams::paper_simulation(),
+        StagePreset::Prototype => StageParams::prototype(),
+    };
+    if let Some(z) = st.damping_ratio_rx {
+        p.damping_ratio_rx = z;
+    }
+    if let Some(n) = st.segments_per_beam {
+        p.segments_per_beam = n;
+    }
+    p.asymmetry.leg_stiffness_scale = st.leg_stiffness_scale;
+    p.asymmetry.com_offset_m = st.com_offset_m;
+    p.asymmetry.leg_misalignment_rad = st.leg_misalignment_rad;
+    p
+}
+
+/// The rapier configuration of `[stage.rapier]`, with `steps_per_tick`
+/// steps per fast-clock tick.
+pub fn rapier_config(r: &StageRapier, steps_per_tick: u32) -> RapierConfig {
+    RapierConfig {
+        step_s: r.step_s,
+        steps_per_tick,
+        substeps: r.substeps,
+        pgs_iterations: r.pgs_iterations,
+        compensate_numerical_damping: r.compensate_numerical_damping,
+        ..RapierConfig::default()
+    }
+}
+
+/// Rapier steps per fast-clock tick `tick_s / step_s` if it is a whole
+/// number (to 1e-9), else `None`.
+pub fn steps_per_tick(tick_s: f64, step_s: f64) -> Option<u32> {
+    let r = tick_s / step_s;
+    let n = r.round();
+    ((r - n).abs() <= 1e-9 * n.max(1.0) && n >= 1.0 && n <= f64::from(u32::MAX)).then_some(n as u32)
+}
+
+/// A stage variant with one asymmetry knob set to `value`.
+pub fn with_knob(st: &StageSection, knob: CouplingKnob, value: f64) -> StageSection {
+    let mut v = st.clone();
+    match knob {
+        CouplingKnob::LegStiffnessScale => v.leg_stiffness_scale[0] = value,
+        CouplingKnob::ComOffsetXM => v.com_offset_m[0] = value,
+        CouplingKnob::ComOffsetZM => v.com_offset_m[2] = value,
+        CouplingKnob::LegMisalignmentRad => v.leg_misalignment_rad[0] = value,
+    }
+    v
+}
+
+/// Checks a `[stage]` table: `(dotted key, message)` of the first bad value.
+pub fn check_section(st: &StageSection) -> Result<(), (String, String)> {
+    let bad = |key: &str, message: String| Err((format!("stage.{key}"), message));
+    let p = stage_params(st);
+    if let Err(MechanicsError::InvalidParameter {
+        name,
+        value,
+        requirement,
+    }) = p.validate()
+    {
+        let key = match name {
+            "asymmetry.leg_stiffness_scale" => "leg_stiffness_scale",
+            "asymmetry.com_offset_m" => "com_offset_m",
+            "asymmetry.leg_misalignment_rad" => "leg_misalignment_rad",
+            other => other,
+        };
+        return bad(key, format!("must be {requirement} (got {value})"));
+    }
+    let r = &st.rapier;
+    if !(r.step_s.is_finite() && r.step_s > 0.0 && r.step_s <= 1e-3) {
+        return bad(
+            "rapier.step_s",
+            format!("must be in (0, 1e-3] s (got {})", r.step_s),
+        );
+    }
+    if !(1..=64).contains(&r.substeps) {
+        return bad(
+            "rapier.substeps",
+            format!("must be an integer in 1..=64 (got {})", r.substeps),
+        );
+    }
+    if !(1..=256).contains(&r.pgs_iterations) {
+        return bad(
+            "rapier.pgs_iterations",
+            format!("must be an integer in 1..=256 (got {})", r.pgs_iterations),
+        );
+    }
+    if !(st.modes_cycles.is_finite() && st.modes_cycles >= 3.0 && st.modes_cycles <= 1000.0) {
+        return bad(
+            "modes_cycles",
+            format!("must be in [3, 1000] (got {})", st.modes_cycles),
+        );
+    }
+    Ok(())
+}
+
+/// The stage a scene runs on: parameters, rapier settings, linearisation
+/// and the rx drive pattern.
+#[derive(Debug, Clone)]
+pub struct StageModel {
+    /// Which plant the run loop steps (`Rapier` or `Linearised`).
+    pub kind: PlantKind,
+    /// Stage parameters.
+    pub params: StageParams,
+    /// Rapier configuration (tick = the scene's `T_t`).
+    pub config: RapierConfig,
+    /// The linearisation about rest.
+    pub lin: Linearisation,
+    /// Per-leg voltage per volt of the rx input.
+    pub pattern: [f64; 4],
+    /// Static displacement per volt of the rx input, all six axes `K⁻¹Bp`.
+    pub static_gain: [f64; 6],
+    /// The linearisation's rx mode `(f_n [Hz], ζ)`.
+    pub rx_mode: (f64, f64),
+    /// Fast-clock tick [s].
+    pub tick_s: f64,
+}
+
+impl StageModel {
+    /// The stage of a scene whose `[stage].plant` is not `"modal"`
+    /// (`None` for the modal plant).
+    ///
+    /// # Errors
+    /// [`StageError`] if the stage cannot be built or linearised.
+    pub fn from_scene(s: &Scene) -> Result<Option<Self>, StageError> {
+        let Some(st) = s.stage.as_ref() else {
+            return Ok(None);
+        };
+        if st.plant == PlantKind::Modal {
+            return Ok(None);
+        }
+        let tick_s = s.timing.tick_s();
+        let spt = match st.plant {
+            PlantKind::Rapier => steps_per_tick(tick_s, st.rapier.step_s).unwrap_or(1),
+            _ => 1,
+        };
+        Self::build(st, tick_s, spt).map(Some)
+    }
+
+    /// Builds the stage of `st` stepped every `tick_s` with `spt` rapier
+    /// steps per tick.
+    ///
+    /// # Errors
+    /// [`StageError`] if the stage cannot be built or linearised.
+    pub fn build(st: &StageSection, tick_s: f64, spt: u32) -> Result<Self, StageError> {
+        let params = stage_params(st);
+        let lin_config = rapier_config(&st.rapier, 1);
+        let config = rapier_config(&st.rapier, spt);
+        let lin = Linearisation::new(&params, &lin_config)?;
+        let pattern = rx_pattern(&lin)?;
+        let static_gain = axis_static_gain(&lin, &pattern)?;
+        let modes = modal_analysis(&lin)?;
+        let rx = modes[3];
+        Ok(Self {
+            kind: st.plant,
+            params,
+            config,
+            lin,
+            pattern,
+            static_gain,
+            rx_mode: (rx.freq_hz, rx.damping_ratio),
+            tick_s,
+        })
+    }
+
+    /// The rx drive of this stage, at rest, with the given disturbances.
+    ///
+    /// # Errors
+    /// [`StageError`] if the plant cannot be built.
+    pub fn drive(
+        &self,
+        random_psd_v2_s: f64,
+        hysteresis_v: f64,
+        periodic: PeriodicDisturbance,
+    ) -> Result<StageDrive, StageError> {
+        let cfg = AxisDriveConfig {
+            pattern: self.pattern,
+            tick_s: self.tick_s,
+            random_psd_v2_s,
+            hysteresis_v,
+            periodic,
+        };
+        Ok(match self.kind {
+            PlantKind::Rapier => StageDrive::Rapier(Box::new(AxisDrive::new(
+                RapierPlant::new(&self.params, &self.config)?,
+                cfg,
+            )?)),
+            _ => StageDrive::Linear(Box::new(AxisDrive::new(
+                LinearPlant::new(&self.lin, self.tick_s)?,
+                cfg,
+            )?)),
+        })
+    }
+}
+
+/// The rx drive of a stage plant.
+#[derive(Debug)]
+pub enum StageDrive {
+    /// The linearised plant.
+    Linear(Box<AxisDrive<LinearPlant>>),
+    /// The full rapier plant.
+    Rapier(Box<AxisDrive<RapierPlant>>),
+}
+
+impl StageDrive {
+    /// Applies hysteresis to a nominal input (once per control update).
+    pub fn apply_hysteresis(&mut self, u: f64) -> f64 {
+        match self {
+            Self::Linear(p) => p.apply_hysteresis(u),
+            Self::Rapier(p) => p.apply_hysteresis(u),
+        }
+    }
+    /// Advances one tick.
+    #[inline]
+    pub fn advance<R: rand::Rng + ?Sized>(&mut self, u: f64, rng: &mut R) {
+        match self {
+            Self::Linear(p) => p.advance_tick_with(u, rng),
+            Self::Rapier(p) => p.advance_tick_with(u, rng),
+        }
+    }
+    /// Pose, six axes.
+    pub fn pose(&self) -> [f64; 6] {
+        match self {
+            Self::Linear(p) => p.pose(),
+            Self::Rapier(p) => p.pose(),
+        }
+    }
+    /// Velocity, six axes.
+    pub fn velocity(&self) -> [f64; 6] {
+        match self {
+            Self::Linear(p) => p.velocity(),
+            Self::Rapier(p) => p.velocity(),
+        }
+    }
+    /// Ticks advanced.
+    pub fn tick(&self) -> u64 {
+        match self {
+            Self::Linear(p) => p.plant().tick(),
+            Self::Rapier(p) => p.plant().tick(),
+        }
+    }
+}
+
+/// The rx axis identified from the twin.
+#[derive(Debug, Clone, Serialize)]
+pub struct Identified {
+    /// The plant identified.
+    pub plant: PlantKind,
+    /// Natural frequency from the free decay [Hz].
+    pub natural_freq_hz: f64,
+    /// Its jackknife standard deviation [Hz].
+    pub natural_freq_std_hz: f64,
+    /// Damping ratio from the free decay.
+    pub damping_ratio: f64,
+    /// Its jackknife standard deviation.
+    pub damping_ratio_std: f64,
+    /// Static gain from a settled 1 V step [rad/V].
+    pub gain_rad_per_v: f64,
+    /// The linearisation's rx mode, for comparison [Hz].
+    pub linear_rx_hz: f64,
+    /// The linearisation's rx damping ratio, for comparison.
+    pub linear_rx_zeta: f64,
+    /// The linearisation's static rx gain `(K⁻¹Bp)_rx`, for comparison [rad/V].
+    pub linear_gain_rad_per_v: f64,
+    /// Free-decay samples fitted (at the slow rate).
+    pub decay_samples: usize,
+    /// Step length before the gain was read [s].
+    pub step_settle_s: f64,
+}
+
+/// Identifies the rx axis of `model` from the twin itself: a free decay
+/// from an initial rx rate (platform velocity along rx only, legs at rest:
+/// what a tap does), recorded at the slow rate `sample_period_s` and fitted
+/// with `twin_estimation::identify::free_decay`; then a 1 V step held for
+/// 12 time constants `1/(ζω_n)` of the fitted model, its gain read as the
+/// mean rx angle over the last 20 % of the step divided by 1 V. No noise or
+/// disturbance is applied (a lab averages those out).
+///
+/// # Errors
+/// [`StageError`] if a plant cannot be built or the fit fails.
+pub fn identify(
+    model: &StageModel,
+    sample_period_s: f64,
+    ticks_per_sample: u64,
+    amplitude_rad: f64,
+) -> Result<Identified, StageError> {
+    let (f_lin, z_lin) = model.rx_mode;
+    let w_lin = std::f64::consts::TAU * f_lin;
+    // Free decay: until the envelope has fallen by 1e3 or 200 periods.
+    let decay_s = (1e3_f64.ln() / (z_lin.max(1e-4) * w_lin)).min(200.0 / f_lin);
+    let samples = (decay_s / sample_period_s).ceil() as usize + 1;
+    let mut rate0 = [0.0; 6];
+    rate0[3] = amplitude_rad.abs().max(1e-6) * w_lin;
+    let mut y = Vec::with_capacity(samples);
+    match model.kind {
+        PlantKind::Rapier => {
+            let mut p = RapierPlant::new(&model.params, &model.config)?;
+            p.set_velocity_with_shapes(&model.lin, &rate0);
+            record(&mut p, &[0.0; 4], samples, ticks_per_sample, &mut y);
+        }
+        _ => {
+            let mut p = LinearPlant::new(&model.lin, model.tick_s)?;
+            p.set_state(&[0.0; 6], &rate0);
+            record(&mut p, &[0.0; 4], samples, ticks_per_sample, &mut y);
+        }
+    }
+    let fit = twin_estimation::identify::free_decay(&y, sample_period_s)
+        .map_err(|e| StageError::Identify(e.to_string()))?;
+    let (fn_hz, zeta) = (fit.natural_freq_hz.value, fit.damping_ratio.value);
+    if !(fn_hz.is_finite() && fn_hz > 0.0 && zeta.is_finite() && zeta > 0.0 && zeta < 1.0) {
+        return Err(StageError::Identify(format!(
+            "the free decay gave f_n = {fn_hz} Hz, zeta = {zeta}"
+        )));
+    }
+    let settle_s = 12.0 / (zeta * std::f64::consts::TAU * fn_hz);
+    let step_samples = (settle_s / sample_period_s).ceil() as usize + 1;
+    let u = model.pattern;
+    let mut ys = Vec::with_capacity(step_samples);
+    match model.kind {
+        PlantKind::Rapier => {
+            let mut p = RapierPlant::new(&model.params, &model.config)?;
+            record(&mut p, &u, step_samples, ticks_per_sample, &mut ys);
+        }
+        _ => {
+            let mut p = LinearPlant::new(&model.lin, model.tick_s)?;
+            record(&mut p, &u, step_samples, ticks_per_sample, &mut ys);
+        }
+    }
+    let tail = &ys[ys.len() - (ys.len() / 5).max(1)..];
+    let gain = tail.iter().sum::<f64>() / tail.len() as f64;
+    Ok(Identified {
+        plant: model.kind,
+        natural_freq_hz: fn_hz,
+        natural_freq_std_hz: fit.natural_freq_hz.std,
+        damping_ratio: zeta,
+        damping_ratio_std: fit.damping_ratio.std,
+        gain_rad_per_v: gain,
+        linear_rx_hz: f_lin,
+        linear_rx_zeta: z_lin,
+        linear_gain_rad_per_v: model.static_gain[3],
+        decay_samples: y.len(),
+        step_settle_s: (step_samples - 1) as f64 * sample_period_s,
+    })
+}
+
+/// Records the rx angle of `p` every `n` ticks, `count` samples from now,
+/// with the leg voltages `v` held.
+fn record<P: MultiAxisPlant>(p: &mut P, v: &[f64; 4], count: usize, n: u64, out: &mut Vec<f64>) {
+    for k in 0..count {
+        if k > 0 {
+            for _ in 0..n {
+                p.advance_tick(v);
+            }
+        }
+        out.push(p.pose()[3]);
+    }
+}
