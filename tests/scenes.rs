@@ -725,3 +725,56 @@ fn capacitive_and_gyro_keys_are_checked() {
     let text = format!("{base}[gyro]\nenabled = \"yes\"\n\n{cases}");
     expect_parse_error(&text, "enabled", Some(base.lines().count() + 2));
 }
+
+/// `twin electrodes`: the JSON names the documented keys, each array's peak
+/// sits at its threshold level, and the peak moves by less than 1 µrad for a
+/// 10 % gap change and for a 0.1° tilt (the property that makes a symmetric
+/// electrode array a threshold sensor, paper Fig. 2).
+#[test]
+fn electrodes_command_reports_peak_invariance() {
+    let tmp = tempfile::tempdir().unwrap();
+    let json = tmp.path().join("e.json");
+    let out = twin_run(&[
+        "electrodes",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/paper/table1.toml"),
+        "--json",
+        json.to_str().unwrap(),
+        "--points",
+        "201",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        stdout.lines().filter(|l| !l.starts_with('#')).count(),
+        202,
+        "header + 201 CSV rows"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let peaks = v["peak_angles_rad"].as_array().unwrap();
+    let levels = [0.2_f64.to_radians(), 0.65_f64.to_radians()];
+    assert_eq!(peaks.len(), 2);
+    for (p, l) in peaks.iter().zip(levels) {
+        let p = p.as_f64().unwrap();
+        assert!(
+            (p - l).abs() < 1e-6,
+            "peak {p} rad should sit at the level {l} rad"
+        );
+    }
+    let gap = v["peak_shift_rad_per_gap_fraction"].as_f64().unwrap()
+        * v["gap_fraction"].as_f64().unwrap();
+    let tilt = v["peak_shift_rad_per_tilt_rad"].as_f64().unwrap() * v["tilt_rad"].as_f64().unwrap();
+    assert!((v["gap_fraction"].as_f64().unwrap() - 0.1).abs() < 1e-12);
+    assert!((v["tilt_rad"].as_f64().unwrap() - 0.1_f64.to_radians()).abs() < 1e-15);
+    assert!(
+        gap.abs() < 1e-6,
+        "peak moves {gap} rad for a 10 % gap change"
+    );
+    assert!(
+        tilt.abs() < 1e-6,
+        "peak moves {tilt} rad for a 0.1 deg tilt"
+    );
+}

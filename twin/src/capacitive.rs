@@ -62,6 +62,36 @@ impl CapacitanceTable {
     }
 }
 
+/// The electrode arrays of a scene: one per threshold level, its peak at
+/// the level, geometry from `[thresholds.capacitive]`.
+pub fn arrays(s: &Scene) -> Result<Vec<ElectrodeArray>, String> {
+    let c = &s.thresholds.capacitive;
+    s.thresholds
+        .levels_rad
+        .iter()
+        .map(|&level| {
+            let array = ElectrodeArray {
+                sector_count: c.sector_count as usize,
+                sector_width_rad: c.sector_width_rad,
+                inner_radius_m: c.inner_radius_m,
+                outer_radius_m: c.outer_radius_m,
+                gap_m: c.gap_m,
+                peak_angle_rad: level,
+                ..ElectrodeArray::default()
+            };
+            array.validate().map_err(|e| e.to_string())?;
+            Ok(array)
+        })
+        .collect()
+}
+
+/// The angles the tables cover: the reference range plus a quarter of it on
+/// each side [rad].
+pub fn angle_range(s: &Scene) -> (f64, f64) {
+    let margin = 0.25 * (s.reference.max_rad - s.reference.min_rad);
+    (s.reference.min_rad - margin, s.reference.max_rad + margin)
+}
+
 /// Per-scene tables of every array (shared by all runs).
 #[derive(Debug, Clone)]
 pub struct CapacitiveSetup {
@@ -72,26 +102,10 @@ pub struct CapacitiveSetup {
 impl CapacitiveSetup {
     /// Tabulate the arrays of a scene (one per level, peak at the level).
     pub fn new(s: &Scene) -> Result<Arc<Self>, String> {
-        let c = &s.thresholds.capacitive;
-        let margin = 0.25 * (s.reference.max_rad - s.reference.min_rad);
-        let (lo, hi) = (s.reference.min_rad - margin, s.reference.max_rad + margin);
-        let tables = s
-            .thresholds
-            .levels_rad
+        let (lo, hi) = angle_range(s);
+        let tables = arrays(s)?
             .iter()
-            .map(|&level| {
-                let array = ElectrodeArray {
-                    sector_count: c.sector_count as usize,
-                    sector_width_rad: c.sector_width_rad,
-                    inner_radius_m: c.inner_radius_m,
-                    outer_radius_m: c.outer_radius_m,
-                    gap_m: c.gap_m,
-                    peak_angle_rad: level,
-                    ..ElectrodeArray::default()
-                };
-                array.validate().map_err(|e| e.to_string())?;
-                CapacitanceTable::new(&array, lo, hi)
-            })
+            .map(|array| CapacitanceTable::new(array, lo, hi))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Arc::new(Self { tables }))
     }

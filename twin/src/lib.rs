@@ -7,6 +7,7 @@
 pub mod calibrate;
 pub mod capacitive;
 pub mod derived;
+pub mod electrodes;
 pub mod experiment;
 pub mod lab;
 pub mod modes;

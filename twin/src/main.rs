@@ -72,6 +72,18 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// The capacitance curves of a scene's threshold electrodes (CSV on stdout,
+    /// sensitivities as `#` lines) and the peak's invariance to gap and tilt.
+    Electrodes {
+        /// The scene file (TOML); its [thresholds] levels and [thresholds.capacitive] geometry.
+        scene: PathBuf,
+        /// Also write the sensitivities as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Angles at which the curves are printed.
+        #[arg(long, default_value_t = 1001, value_parser = clap::value_parser!(u32).range(2..=1_000_000))]
+        points: u32,
+    },
     /// Identify one axis's second-order model (f_n, zeta, gain) from a sweep or a free decay.
     Identify {
         /// CSV `freq_hz,h_re_rad_per_v,h_im_rad_per_v` (a frequency response) or `time_s,y_rad` (a free decay).
@@ -175,6 +187,21 @@ fn main() -> anyhow::Result<()> {
                     .with_context(|| format!("writing {}", path.display()))?;
             }
             print_stdout(&twin::modes::table(&r))
+        }
+        Command::Electrodes {
+            scene,
+            json,
+            points,
+        } => {
+            let s = twin::scene::load(&scene)?;
+            let (r, csv) = twin::electrodes::electrodes(&s, points as usize)
+                .map_err(|e| anyhow::anyhow!("{}: electrodes: {e}", scene.display()))?;
+            if let Some(path) = json {
+                let text = serde_json::to_string_pretty(&r)?;
+                twin::output::write_atomic(&path, text.as_bytes())
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            print_stdout(&format!("{}{csv}", twin::electrodes::header(&r)))
         }
         Command::Identify { sweep, json } => {
             let ids = twin::lab::identify::identify(&sweep)?;
