@@ -668,10 +668,10 @@ fn profile(
                         .filter_map(|s| s.iter().find(|q| q.key == p.key))
                         .collect();
                     let angle = first
-                        .phase_angles_rad
+                        .phase_extra
                         .iter()
                         .find(|(k, _)| *k == p.key)
-                        .map_or(f64::NAN, |(_, a)| *a);
+                        .map_or(f64::NAN, |(_, x)| x.angle_sum);
                     (
                         p.key,
                         angle,

@@ -88,9 +88,8 @@ pub struct RunOutput {
     pub smoother_phases: Vec<PhaseStat>,
     /// RMS of `θ − r` over the slow samples of the averaged cycles [rad].
     pub tracking_rms_rad: f64,
-    /// Mean true angle at each phase of the averaged cycles [rad] (Fig. 4's abscissa).
-    pub phase_angles_rad: Vec<(PhaseKey, f64)>,
-    /// Per-phase means of angle, estimator variances and gyro output.
+    /// Per-phase means of the true angle (Fig. 4's abscissa), estimator
+    /// variances and gyro output.
     pub phase_extra: Vec<(PhaseKey, PhaseExtra)>,
     /// Gyro samples taken.
     pub gyro_samples: usize,
@@ -582,7 +581,6 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
         filter_phases: acc_f.finish(),
         smoother_phases: acc_s.finish(),
         tracking_rms_rad: (tracking_sq / tracking_n.max(1) as f64).sqrt(),
-        phase_angles_rad: phase_extra.iter().map(|(k, x)| (*k, x.angle_sum)).collect(),
         phase_extra,
         gyro_samples: gyro_samples.len(),
         capacitive_rejected: cap.as_ref().map_or(0, |c| c.rejected),
