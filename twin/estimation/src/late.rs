@@ -58,19 +58,28 @@ impl<const NX: usize, const NU: usize> LateEventFilter<NX, NU> {
     /// those already known for it.
     pub fn step(&mut self, u: &SVector<f64, NU>, events: &[ThresholdEvent], y: f64) -> Result<()> {
         let (start, start_tick) = self.kf.posterior();
+        // Reuse the oldest period's event buffer once the horizon is full:
+        // no allocation per period on the hot path.
+        let mut buf = if self.history.len() >= self.horizon_periods {
+            self.history
+                .pop_front()
+                .map(|p| p.events)
+                .unwrap_or_default()
+        } else {
+            Vec::new()
+        };
+        buf.clear();
+        buf.extend_from_slice(events);
         let period = Period {
             start: *start,
             start_tick,
             u: *u,
-            events: events.to_vec(),
+            events: buf,
             y,
             first_node: self.nodes.len(),
         };
         self.kf.step(u, events, y, &mut self.nodes)?;
         self.history.push_back(period);
-        if self.history.len() > self.horizon_periods {
-            self.history.pop_front();
-        }
         Ok(())
     }
 
