@@ -348,3 +348,190 @@ fn compensated_unstable_step_is_refused() {
         "uncompensated is unconditionally stable"
     );
 }
+
+/// The modal form against the dense Van Loan plant and against a third
+/// computation, the Padé exponential of the balanced `D A D⁻¹` (per tick and
+/// once over a whole free run), all compared in energy units (`linear`
+/// module docs; in SI the dense plant was 1.9e-11 off per tick, 4e-10 over
+/// the forced run below, before its exponential was balanced).
+#[test]
+fn modal_linear_plant_matches_dense_plant() {
+    use twin_mechanics::stage::ModalLinearPlant;
+    let lin = Linearisation::new(&asymmetric(), &RapierConfig::default()).expect("lin");
+    let tick_s = 1.0e-6;
+    let (a, _) = lin.state_space().expect("A");
+    let mut dense = LinearPlant::new(&lin, tick_s).expect("dense");
+    let mut modal = ModalLinearPlant::new(&lin, tick_s).expect("modal");
+    // Per-tick maps in energy-balanced units (q_i·√K_ii, q̇_i·√M_ii, each
+    // √J), so that metres, radians and their rates compare.
+    let (phi_d, gam_d) = dense.transition();
+    let (phi_m, gam_m) = modal.transition(1);
+    let sc = |i: usize| {
+        if i < 6 {
+            lin.stiffness[(i, i)].sqrt()
+        } else {
+            lin.mass[(i - 6, i - 6)].sqrt()
+        }
+    };
+    // Third computation: Padé exponential of the balanced D A D⁻¹ T.
+    let a_bal = nalgebra::SMatrix::<f64, 12, 12>::from_fn(|r, c| a[(r, c)] * sc(r) / sc(c));
+    let phi_ref = (a_bal * tick_s).exp();
+    let balanced_diff = |phi: &nalgebra::SMatrix<f64, 12, 12>| {
+        let mut d = 0.0_f64;
+        for r in 0..12 {
+            for c in 0..12 {
+                d = d.max((phi[(r, c)] * sc(r) / sc(c) - phi_ref[(r, c)]).abs());
+            }
+        }
+        d
+    };
+    let (d_modal, d_dense) = (balanced_diff(&phi_m), balanced_diff(phi_d));
+    let d_gam = (gam_d - gam_m).amax() / gam_d.amax();
+    println!(
+        "one tick, max |ΔΦ| in energy units vs e^(DAD⁻¹T): modal {d_modal:.2e}, dense {d_dense:.2e}; \
+         |Γ_modal − Γ_dense|/|Γ| {d_gam:.2e}"
+    );
+    assert!(
+        d_modal < 1e-13 && d_gam < 1e-13,
+        "modal ΔΦ {d_modal:e}, ΔΓ {d_gam:e}: both maps O(1) in energy units, rounding ~1e-15"
+    );
+    assert!(
+        d_dense < 1e-13,
+        "dense ΔΦ {d_dense:e}: the same balanced Padé exponential"
+    );
+
+    // Free run against one exponential over the whole run.
+    let x0 = [1e-7, -2e-7, 3e-7, 1e-5, -2e-5, 3e-6];
+    let v0 = [1e-3, 0.0, -2e-3, 0.1, 0.05, -0.2];
+    dense.set_state(&x0, &v0);
+    modal.set_state(&x0, &v0);
+    let ticks = 200_000_u64;
+    for _ in 0..ticks {
+        dense.advance_tick(&[0.0; 4]);
+        modal.advance_tick(&[0.0; 4]);
+    }
+    let x0v = nalgebra::SVector::<f64, 12>::from_fn(|i, _| if i < 6 { x0[i] } else { v0[i - 6] });
+    // Reference in energy units: one balanced exponential over the whole run.
+    let exact_bal = (a_bal * (ticks as f64 * tick_s)).exp()
+        * nalgebra::SVector::<f64, 12>::from_fn(|i, _| x0v[i] * sc(i));
+    let exact = nalgebra::SVector::<f64, 12>::from_fn(|i, _| exact_bal[i] / sc(i));
+    let rel = |x: [f64; 12]| {
+        (0..12)
+            .map(|i| (x[i] - exact[i]).abs() * sc(i))
+            .fold(0.0_f64, f64::max)
+            / (0..12)
+                .map(|i| exact[i].abs() * sc(i))
+                .fold(0.0_f64, f64::max)
+    };
+    let dense_x: [f64; 12] = std::array::from_fn(|i| {
+        if i < 6 {
+            dense.pose()[i]
+        } else {
+            dense.velocity()[i - 6]
+        }
+    });
+    let (e_dense, e_modal) = (rel(dense_x), rel(modal.state()));
+    println!(
+        "free run of {ticks} ticks vs e^(DAD⁻¹t), energy units: dense {e_dense:.2e}, modal {e_modal:.2e}"
+    );
+    assert!(
+        e_modal < 1e-12,
+        "modal free run {e_modal:e} off e^(At): closed-form blocks, rounding ~1e-16 per tick"
+    );
+    assert!(
+        e_dense < 1e-10,
+        "dense free run {e_dense:e} off e^(At): at most ~ε per tick over 2e5 ticks (4e-11)"
+    );
+
+    // Forced run: per tick, and 50-tick held intervals with a mid-interval probe.
+    let mut per_tick = ModalLinearPlant::new(&lin, tick_s).expect("modal");
+    let mut interval = per_tick.clone();
+    let mut dense = LinearPlant::new(&lin, tick_s).expect("dense");
+    let drive = |k: u64| {
+        let s = ((k / 50).wrapping_mul(2_654_435_761) % 1000) as f64 / 500.0 - 1.0;
+        [s, -0.5 * s, 0.3, -s]
+    };
+    // Errors in energy units relative to the run's largest energy-unit state.
+    let mut peak = 0.0_f64;
+    let (mut worst_interval, mut worst_dense, mut worst_probe) = (0.0_f64, 0.0_f64, 0.0_f64);
+    let mut probes = Vec::new();
+    for k in 0..ticks {
+        let u = drive(k);
+        if k % 50 == 0 {
+            probes.push((k + 17, interval.component_after(3, 17, &u)));
+            interval.advance_ticks(50, &u);
+        }
+        per_tick.advance_tick(&u);
+        dense.advance_tick(&u);
+        let x = per_tick.state();
+        for (i, xi) in x.iter().enumerate() {
+            peak = peak.max(xi.abs() * sc(i));
+        }
+        if probes.last().is_some_and(|p| p.0 == k + 1) {
+            let (_, y) = probes[probes.len() - 1];
+            worst_probe = worst_probe.max((y - x[3]).abs() * sc(3) / peak);
+        }
+        let xd: Vec<f64> = dense.pose().into_iter().chain(dense.velocity()).collect();
+        for i in 0..12 {
+            worst_dense = worst_dense.max((xd[i] - x[i]).abs() * sc(i) / peak);
+        }
+        if k % 50 == 49 {
+            let xi = interval.state();
+            for i in 0..12 {
+                worst_interval = worst_interval.max((xi[i] - x[i]).abs() * sc(i) / peak);
+            }
+        }
+    }
+    println!(
+        "forced run, energy units relative to the peak: 50-tick intervals {worst_interval:.2e}, \
+         mid-interval probe {worst_probe:.2e}, dense plant {worst_dense:.2e}"
+    );
+    assert_eq!(interval.tick(), ticks);
+    assert!(
+        worst_interval < 1e-12 && worst_probe < 1e-12,
+        "intervals {worst_interval:e}, probe {worst_probe:e}: the same closed form over 50 ticks"
+    );
+    assert!(
+        worst_dense < 1e-12,
+        "dense {worst_dense:e}: two exact discretisations, rounding only"
+    );
+}
+
+/// The modal form of an undamped model is a product of exact rotations:
+/// E = ½q̇ᵀMq̇ + ½qᵀKq stays constant to rounding, per tick and over long
+/// multi-tick steps.
+#[test]
+fn undamped_modal_plant_conserves_energy() {
+    use twin_mechanics::stage::ModalLinearPlant;
+    let lin = Linearisation::new(&asymmetric(), &RapierConfig::default()).expect("lin");
+    let undamped = Linearisation::from_matrices(
+        lin.mass,
+        lin.stiffness,
+        nalgebra::Matrix6::zeros(),
+        lin.actuation,
+    );
+    let energy = |p: &ModalLinearPlant| {
+        let q = nalgebra::Vector6::from_column_slice(&p.pose());
+        let v = nalgebra::Vector6::from_column_slice(&p.velocity());
+        0.5 * (v.dot(&(undamped.mass * v)) + q.dot(&(undamped.stiffness * q)))
+    };
+    let mut per_tick = ModalLinearPlant::new(&undamped, 1.0e-5).expect("plant");
+    let mut jumps = per_tick.clone();
+    for p in [&mut per_tick, &mut jumps] {
+        p.set_state(&[1e-7, -2e-7, 3e-7, 1e-5, -2e-5, 3e-6], &[0.0; 6]);
+    }
+    let e0 = energy(&per_tick);
+    for _ in 0..100_000 {
+        per_tick.advance_tick(&[0.0; 4]);
+    }
+    for _ in 0..1000 {
+        jumps.advance_ticks(997, &[0.0; 4]);
+    }
+    let d_tick = (energy(&per_tick) / e0 - 1.0).abs();
+    let d_jump = (energy(&jumps) / e0 - 1.0).abs();
+    println!("energy drift: 1e5 ticks {d_tick:.2e}, 1e3 × 997-tick steps {d_jump:.2e}");
+    assert!(
+        d_tick < 1e-9 && d_jump < 1e-9,
+        "drift {d_tick:e} / {d_jump:e}: each block is a rotation to ~1e-16"
+    );
+}

@@ -28,7 +28,12 @@
 //! # The linear plant
 //! `x = [q; q̇]`, `ẋ = A x + B_c u` with `A = [[0, I], [−M⁻¹K, −M⁻¹C]]`,
 //! `B_c = [[0], [M⁻¹B]]`, `u` the four leg voltages held over a tick (ZOH):
-//! `[Φ Γ; 0 I] = exp([[A, B_c], [0, 0]] T_t)` (Van Loan), evaluated once.
+//! `[Φ Γ; 0 I] = exp([[A, B_c], [0, 0]] T_t)` (Van Loan), evaluated once,
+//! in energy units (`x_b = D x`, `D = diag(√K_ii, √M_ii)`, so that every
+//! state entry is in √J): in SI the entries of `A` span ~1e7 (`√K_zz` vs
+//! `√I_z`) and the Padé exponential's rounding, relative to the largest
+//! entry, was measured at 1.9e-11 per tick in energy units (balanced:
+//! 5.6e-16, `tests/stage.rs` `modal_linear_plant_matches_dense_plant`).
 
 use nalgebra::{DMatrix, Matrix3, Matrix6, SMatrix, SVector, Vector3};
 use rapier3d_f64::prelude::*;
@@ -350,6 +355,24 @@ impl Linearisation {
     }
 }
 
+/// Energy-unit scaling of the state `[q; q̇]`: `√K_ii` for `q_i`, `√M_ii`
+/// for `q̇_i` (each scaled entry is in √J, so metres, radians and their
+/// rates compare); 1 where a diagonal entry is not positive.
+pub(crate) fn energy_scale(lin: &Linearisation) -> [f64; 12] {
+    std::array::from_fn(|i| {
+        let v = if i < 6 {
+            lin.stiffness[(i, i)]
+        } else {
+            lin.mass[(i - 6, i - 6)]
+        };
+        if v.is_finite() && v > 0.0 {
+            v.sqrt()
+        } else {
+            1.0
+        }
+    })
+}
+
 /// The exactly discretised (ZOH) 12-state linear plant: the fast path for
 /// Monte Carlo, with the rapier model's coupling.
 #[derive(Debug, Clone)]
@@ -369,13 +392,15 @@ impl LinearPlant {
     pub fn new(lin: &Linearisation, tick_s: f64) -> Result<Self> {
         require_positive("tick_s", tick_s)?;
         let (a, b) = lin.state_space()?;
+        // Balanced (module docs): x_b = D x.
+        let d = energy_scale(lin);
         let mut aug = DMatrix::<f64>::zeros(16, 16);
         for i in 0..12 {
             for j in 0..12 {
-                aug[(i, j)] = a[(i, j)] * tick_s;
+                aug[(i, j)] = a[(i, j)] * tick_s * d[i] / d[j];
             }
             for j in 0..4 {
-                aug[(i, 12 + j)] = b[(i, j)] * tick_s;
+                aug[(i, 12 + j)] = b[(i, j)] * tick_s * d[i];
             }
         }
         let e = aug.exp();
@@ -383,10 +408,10 @@ impl LinearPlant {
         let mut gamma = SMatrix::<f64, 12, 4>::zeros();
         for i in 0..12 {
             for j in 0..12 {
-                phi[(i, j)] = e[(i, j)];
+                phi[(i, j)] = e[(i, j)] * d[j] / d[i];
             }
             for j in 0..4 {
-                gamma[(i, j)] = e[(i, 12 + j)];
+                gamma[(i, j)] = e[(i, 12 + j)] / d[i];
             }
         }
         if !phi.iter().chain(gamma.iter()).all(|v| v.is_finite()) {

@@ -7,6 +7,8 @@
 //! * [`build`] — the rapier model ([`RapierStage`]), in scaled internal units.
 //! * [`linear`] — finite-difference linearisation (M, K, C, B) and the
 //!   exactly discretised 12-state [`LinearPlant`]; [`RapierPlant`].
+//! * [`modal_form`] — [`ModalLinearPlant`]: the same linear plant in real
+//!   modal coordinates (six 2×2 blocks), with exact multi-tick steps.
 //! * [`modes`] — eigen-analysis, participation, free-decay identification.
 //!
 //! DOF convention everywhere: `q = [x, y, z, θx, θy, θz]` of the platform's
@@ -27,17 +29,20 @@ pub mod axis;
 pub mod beam;
 pub mod build;
 pub mod linear;
+pub mod modal_form;
 pub mod modes;
 pub mod params;
 
 pub use axis::{AxisDrive, AxisDriveConfig, axis_static_gain, rx_pattern};
 pub use build::{RapierConfig, RapierStage};
 pub use linear::{LinearPlant, Linearisation, Mat6x4, RapierPlant};
+pub use modal_form::ModalLinearPlant;
 pub use modes::{DecayFit, ModalRow, Mode, modal_analysis, modal_table};
 pub use params::{Asymmetry, BeamSection, Layer, StageParams};
 
 /// A six-axis plant advanced one fast-clock tick at a time, input held
-/// (ZOH). Implemented by [`RapierPlant`] and [`LinearPlant`].
+/// (ZOH). Implemented by [`RapierPlant`], [`LinearPlant`] and
+/// [`ModalLinearPlant`].
 pub trait MultiAxisPlant {
     /// Advances one tick with the four leg voltages \[V\] held.
     fn advance_tick(&mut self, leg_voltages_v: &[f64; 4]);
