@@ -34,12 +34,23 @@ use super::MultiAxisPlant;
 use super::linear::{Linearisation, energy_scale};
 use crate::{MechanicsError, Result, require_positive};
 
-/// `(1 − e^{σt} cos ωt, e^{σt} sin ωt)` per mode: `P(t) = I − [[c, −s], [s, c]]`.
-type Blocks = [[f64; 2]; 6];
+type V6 = SVector<f64, 6>;
+type M6 = SMatrix<f64, 6, 6>;
+type M6x4 = SMatrix<f64, 6, 4>;
+
+/// Per mode `c = 1 − e^{σt} cos ωt`, `s = e^{σt} sin ωt`:
+/// `P(t) = I − [[c, −s], [s, c]]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Blocks {
+    c: V6,
+    s: V6,
+}
 
 /// The exactly discretised 12-state linear plant in real modal coordinates
 /// (module docs). Same physics as [`super::LinearPlant`] (agreement to
-/// rounding is tested), faster per tick and with multi-tick steps.
+/// rounding is tested), with exact multi-tick steps. The modal coordinates
+/// are kept as two 6-vectors (`z₁`, `z₂` of every mode) so that the block
+/// update and the reconstruction are plain 6-wide vector operations.
 #[derive(Debug, Clone)]
 pub struct ModalLinearPlant {
     /// Per mode `(σ, ω)` of `λ = σ + iω` \[1/s, rad/s\].
@@ -49,35 +60,49 @@ pub struct ModalLinearPlant {
     /// Cached blocks for `cached_n` ticks.
     cached_n: u64,
     cached_blocks: Blocks,
-    /// Modal equilibrium per volt, `T⁻¹ [K⁻¹B; 0]`.
-    eq_per_v: SMatrix<f64, 12, 4>,
-    /// Reconstruction `x = T z` (SI state `[q; q̇]`).
-    basis: SMatrix<f64, 12, 12>,
+    /// Modal equilibrium per volt, `T⁻¹ [K⁻¹B; 0]`, `z₁` and `z₂` rows.
+    eq1: M6x4,
+    eq2: M6x4,
+    /// Equilibrium of the last input, and that input.
+    last_u: [f64; 4],
+    z_eq1: V6,
+    z_eq2: V6,
+    /// Reconstruction `[q; q̇] = T z`, split by rows (q, q̇) and by the
+    /// modal coordinate (`z₁`, `z₂`).
+    q1: M6,
+    q2: M6,
+    v1: M6,
+    v2: M6,
     /// `z = T⁻¹ x`.
     inv_basis: SMatrix<f64, 12, 12>,
-    z: SVector<f64, 12>,
+    z1: V6,
+    z2: V6,
     tick: u64,
     tick_s: f64,
 }
 
 fn blocks(poles: &[(f64, f64); 6], t_s: f64) -> Blocks {
-    poles.map(|(sigma, omega)| {
+    let mut b = Blocks {
+        c: V6::zeros(),
+        s: V6::zeros(),
+    };
+    for (m, (sigma, omega)) in poles.iter().enumerate() {
         let em1 = (sigma * t_s).exp_m1();
         let (sn, cs) = (omega * t_s).sin_cos();
         let half = (0.5 * omega * t_s).sin();
-        [2.0 * half * half - em1 * cs, (1.0 + em1) * sn]
-    })
+        b.c[m] = 2.0 * half * half - em1 * cs;
+        b.s[m] = (1.0 + em1) * sn;
+    }
+    b
 }
 
 /// `z + (P − I)(z − z_eq)` per mode (module docs).
 #[inline]
-fn relax(z: &mut SVector<f64, 12>, z_eq: &SVector<f64, 12>, b: &Blocks) {
-    for (m, [c, s]) in b.iter().enumerate() {
-        let d1 = z[2 * m] - z_eq[2 * m];
-        let d2 = z[2 * m + 1] - z_eq[2 * m + 1];
-        z[2 * m] += s * d2 - c * d1;
-        z[2 * m + 1] -= s * d1 + c * d2;
-    }
+fn relax(z1: &mut V6, z2: &mut V6, e1: &V6, e2: &V6, b: &Blocks) {
+    let d1 = *z1 - e1;
+    let d2 = *z2 - e2;
+    *z1 += b.s.component_mul(&d2) - b.c.component_mul(&d1);
+    *z2 -= b.s.component_mul(&d1) + b.c.component_mul(&d2);
 }
 
 impl ModalLinearPlant {
@@ -196,20 +221,31 @@ impl ModalLinearPlant {
             .iter()
             .chain(inv_basis.iter())
             .chain(eq_per_v.iter())
-            .chain(tick_blocks.iter().flatten())
+            .chain(tick_blocks.c.iter())
+            .chain(tick_blocks.s.iter())
             .all(|v| v.is_finite());
         if !all_finite {
             return Err(not_modal("real modal form", f64::NAN));
         }
+        let rows = |r0: usize, odd: usize| M6::from_fn(|r, c| basis[(r0 + r, 2 * c + odd)]);
+        let eq = |odd: usize| M6x4::from_fn(|r, c| eq_per_v[(2 * r + odd, c)]);
         Ok(Self {
             poles,
             tick_blocks,
             cached_n: 1,
             cached_blocks: tick_blocks,
-            eq_per_v,
-            basis,
+            eq1: eq(0),
+            eq2: eq(1),
+            last_u: [0.0; 4],
+            z_eq1: V6::zeros(),
+            z_eq2: V6::zeros(),
+            q1: rows(0, 0),
+            q2: rows(0, 1),
+            v1: rows(6, 0),
+            v2: rows(6, 1),
             inv_basis,
-            z: SVector::zeros(),
+            z1: V6::zeros(),
+            z2: V6::zeros(),
             tick: 0,
             tick_s,
         })
@@ -228,17 +264,32 @@ impl ModalLinearPlant {
         let b = blocks(&self.poles, n as f64 * self.tick_s);
         // I − P per block: [[c, −s], [s, c]].
         let mut i_minus_p = SMatrix::<f64, 12, 12>::zeros();
-        for (m, [c, s]) in b.iter().enumerate() {
-            i_minus_p[(2 * m, 2 * m)] = *c;
+        for m in 0..6 {
+            let (c, s) = (b.c[m], b.s[m]);
+            i_minus_p[(2 * m, 2 * m)] = c;
             i_minus_p[(2 * m, 2 * m + 1)] = -s;
-            i_minus_p[(2 * m + 1, 2 * m)] = *s;
-            i_minus_p[(2 * m + 1, 2 * m + 1)] = *c;
+            i_minus_p[(2 * m + 1, 2 * m)] = s;
+            i_minus_p[(2 * m + 1, 2 * m + 1)] = c;
         }
+        let basis = SMatrix::<f64, 12, 12>::from_fn(|r, c| {
+            let m = if c % 2 == 0 {
+                if r < 6 { &self.q1 } else { &self.v1 }
+            } else if r < 6 {
+                &self.q2
+            } else {
+                &self.v2
+            };
+            m[(r % 6, c / 2)]
+        });
+        let eq = SMatrix::<f64, 12, 4>::from_fn(|r, c| {
+            if r % 2 == 0 {
+                self.eq1[(r / 2, c)]
+            } else {
+                self.eq2[(r / 2, c)]
+            }
+        });
         let p = SMatrix::<f64, 12, 12>::identity() - i_minus_p;
-        (
-            self.basis * p * self.inv_basis,
-            self.basis * i_minus_p * self.eq_per_v,
-        )
+        (basis * p * self.inv_basis, basis * i_minus_p * eq)
     }
 
     /// Fast-clock tick \[s\].
@@ -253,26 +304,44 @@ impl ModalLinearPlant {
             x[i] = pose[i];
             x[6 + i] = velocity[i];
         }
-        self.z = self.inv_basis * x;
+        let z = self.inv_basis * x;
+        for m in 0..6 {
+            self.z1[m] = z[2 * m];
+            self.z2[m] = z[2 * m + 1];
+        }
     }
 
     /// The state `[q; q̇]` (SI).
     pub fn state(&self) -> [f64; 12] {
-        let x = self.basis * self.z;
-        std::array::from_fn(|i| x[i])
+        let (q, v) = (self.pose(), self.velocity());
+        std::array::from_fn(|i| if i < 6 { q[i] } else { v[i - 6] })
     }
 
     /// One state component `[q; q̇][row]` (`row < 12`; 12 products); NaN for
     /// a row out of range.
     pub fn component(&self, row: usize) -> f64 {
-        if row >= 12 {
-            return f64::NAN;
-        }
-        self.basis.row(row).dot(&self.z.transpose())
+        self.component_of(row, &self.z1, &self.z2)
     }
 
-    fn equilibrium(&self, leg_voltages_v: &[f64; 4]) -> SVector<f64, 12> {
-        self.eq_per_v * SVector::<f64, 4>::from_column_slice(leg_voltages_v)
+    fn component_of(&self, row: usize, z1: &V6, z2: &V6) -> f64 {
+        let (a, b) = match row {
+            0..6 => (&self.q1, &self.q2),
+            6..12 => (&self.v1, &self.v2),
+            _ => return f64::NAN,
+        };
+        let r = row % 6;
+        a.row(r).transpose().dot(z1) + b.row(r).transpose().dot(z2)
+    }
+
+    /// The modal equilibrium of `u`, cached for the last input.
+    #[inline]
+    fn update_equilibrium(&mut self, leg_voltages_v: &[f64; 4]) {
+        if *leg_voltages_v != self.last_u {
+            let u = SVector::<f64, 4>::from_column_slice(leg_voltages_v);
+            self.z_eq1 = self.eq1 * u;
+            self.z_eq2 = self.eq2 * u;
+            self.last_u = *leg_voltages_v;
+        }
     }
 
     /// Advances `n` ticks with the voltages held: exactly `n` calls of
@@ -283,16 +352,17 @@ impl ModalLinearPlant {
         if n == 0 {
             return;
         }
-        let z_eq = self.equilibrium(leg_voltages_v);
-        if n == 1 {
-            relax(&mut self.z, &z_eq, &self.tick_blocks);
+        self.update_equilibrium(leg_voltages_v);
+        let b = if n == 1 {
+            &self.tick_blocks
         } else {
             if n != self.cached_n {
                 self.cached_blocks = blocks(&self.poles, n as f64 * self.tick_s);
                 self.cached_n = n;
             }
-            relax(&mut self.z, &z_eq, &self.cached_blocks);
-        }
+            &self.cached_blocks
+        };
+        relax(&mut self.z1, &mut self.z2, &self.z_eq1, &self.z_eq2, b);
         self.tick += n;
     }
 
@@ -301,30 +371,35 @@ impl ModalLinearPlant {
     /// be the cached one): for locating a threshold crossing inside a held
     /// interval. NaN for a row out of range.
     pub fn component_after(&self, row: usize, n: u64, leg_voltages_v: &[f64; 4]) -> f64 {
-        if row >= 12 {
-            return f64::NAN;
-        }
-        let z_eq = self.equilibrium(leg_voltages_v);
-        let mut z = self.z;
-        relax(&mut z, &z_eq, &blocks(&self.poles, n as f64 * self.tick_s));
-        self.basis.row(row).dot(&z.transpose())
+        let u = SVector::<f64, 4>::from_column_slice(leg_voltages_v);
+        let (e1, e2) = (self.eq1 * u, self.eq2 * u);
+        let (mut z1, mut z2) = (self.z1, self.z2);
+        let b = blocks(&self.poles, n as f64 * self.tick_s);
+        relax(&mut z1, &mut z2, &e1, &e2, &b);
+        self.component_of(row, &z1, &z2)
     }
 }
 
 impl MultiAxisPlant for ModalLinearPlant {
     fn advance_tick(&mut self, leg_voltages_v: &[f64; 4]) {
-        let z_eq = self.equilibrium(leg_voltages_v);
-        relax(&mut self.z, &z_eq, &self.tick_blocks);
+        self.update_equilibrium(leg_voltages_v);
+        relax(
+            &mut self.z1,
+            &mut self.z2,
+            &self.z_eq1,
+            &self.z_eq2,
+            &self.tick_blocks,
+        );
         self.tick += 1;
     }
 
     fn pose(&self) -> [f64; 6] {
-        let q = self.basis.fixed_rows::<6>(0) * self.z;
+        let q = self.q1 * self.z1 + self.q2 * self.z2;
         std::array::from_fn(|i| q[i])
     }
 
     fn velocity(&self) -> [f64; 6] {
-        let v = self.basis.fixed_rows::<6>(6) * self.z;
+        let v = self.v1 * self.z1 + self.v2 * self.z2;
         std::array::from_fn(|i| v[i])
     }
 
