@@ -65,16 +65,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let t0 = Instant::now();
     let rows = modal_table(&params, &config, &lin, 12.0)?;
     println!("modal table ({:.1} s):", t0.elapsed().as_secs_f64());
-    println!("axis  linear_hz  linear_zeta  sim_hz  sim_zeta  numerical_zeta  (sim/lin-1)");
+    println!(
+        "(numerical ζ before compensation: free decay with physical damping and compensation \
+         off; after: sim_zeta − linear_zeta under the config, compensation {})",
+        if config.compensate_numerical_damping {
+            "on"
+        } else {
+            "off"
+        }
+    );
+    println!(
+        "axis  linear_hz  linear_zeta  sim_hz  sim_zeta  num_zeta_uncomp  num_zeta_left  (sim/lin-1)"
+    );
     for r in rows {
         println!(
-            "{:>4} {:10.3} {:10.5} {:10.3} {:10.5} {:10.5} {:+.2e}",
+            "{:>4} {:10.3} {:10.5} {:10.3} {:10.5} {:10.5} {:+10.5} {:+.2e}",
             AXIS_NAMES[r.axis],
             r.linear_hz,
             r.linear_zeta,
             r.sim_hz,
             r.sim_zeta,
             r.numerical_zeta,
+            r.residual_numerical_zeta,
             r.sim_hz / r.linear_hz - 1.0
         );
     }

@@ -193,14 +193,19 @@ fn rapier_and_linear_plants_are_deterministic() {
 
 /// The rapier free decay of every mode against the linearisation of the
 /// same joints (two independent computations: rapier's time stepping vs FD
-/// Jacobians + exact static condensation + a symmetric eigensolve). rx
-/// (the paper's axis), z and ry — the out-of-plane modes — within 1 % in
-/// frequency and damping ratio: the compensated scheme's own errors are
-/// `(ωh)²/24 ≈ 2.3e-4` and `ζωh ≈ 4e-3` at rx (h = 10 µs), and the
-/// loop-closure splitting measured −0.18 % (examples/stage_damping.rs). The
-/// in-plane modes x, y, rz load the loop closures in their coupled in-plane
-/// rows, which converge more slowly: measured −1.4 %, −3.6 %, −5.2 % in
-/// frequency and −0.8 %, −4.0 %, −7.2 % in ζ; held to 10 % here.
+/// Jacobians + exact static condensation + a symmetric eigensolve), at the
+/// default config (10 µs step, 1 substep, 8 PGS iterations). rx (the
+/// paper's axis), z and ry — the out-of-plane modes — within 1 % in
+/// frequency and damping ratio. The in-plane modes x, y, rz are off by
+/// −1.4 %, −3.6 %, −5.2 % in frequency and −0.8 %, −4.0 %, −7.2 % in ζ at
+/// this config, for two measured reasons (`examples/mode_convergence.rs`):
+/// 8 PGS iterations do not converge their loop closures (32 do: −0.44 %,
+/// −0.88 %, −3.9 %; 128 give the same), and the remaining error is first
+/// order in the substep, ≈ −0.4…0.5 ζ ω h in both f and ζ (rz: ζ = 0.25,
+/// ωh = 0.38), present only with the physical damping on (off, the error
+/// is the backward-Euler `−(5/24)(ωh)²`). Held to 10 % here;
+/// [`all_six_modes_within_one_percent_at_1us_substep`] checks all six at
+/// 1 %.
 #[test]
 fn rapier_rotation_mode_matches_linearisation() {
     let params = StageParams::paper_simulation();
@@ -226,6 +231,39 @@ fn rapier_rotation_mode_matches_linearisation() {
             m.freq_hz,
             m.damping_ratio
         );
+    }
+}
+
+/// All six modes of both presets, rapier free decay against the
+/// linearisation, within 1 % in frequency and damping ratio at a 1 µs
+/// substep (2 µs steps, 2 substeps, 8 PGS iterations; 0.03× real time).
+/// The first-order error ≈ −0.5 ζ ω h (see above) predicts ≤ 0.5 % for rz
+/// of the simulation preset (ζ ω h = 9.7e-3); measured worst −0.52 % (rz
+/// frequency), prototype −0.19 %.
+#[test]
+fn all_six_modes_within_one_percent_at_1us_substep() {
+    let cfg = RapierConfig {
+        step_s: 2.0e-6,
+        substeps: 2,
+        pgs_iterations: 8,
+        ..RapierConfig::default()
+    };
+    for params in [StageParams::paper_simulation(), StageParams::prototype()] {
+        let lin = Linearisation::new(&params, &cfg).expect("lin");
+        for m in &modal_analysis(&lin).expect("modes") {
+            let fit = rapier_free_decay(&params, &cfg, &lin, m, 8.0).expect("fit");
+            let df = fit.freq_hz / m.freq_hz - 1.0;
+            let dz = fit.damping_ratio / m.damping_ratio - 1.0;
+            println!(
+                "{}: linear {:.2} Hz ζ {:.5}, rapier {:.2} Hz ζ {:.5} ({df:+.2e}, {dz:+.2e})",
+                AXIS_NAMES[m.axis], m.freq_hz, m.damping_ratio, fit.freq_hz, fit.damping_ratio
+            );
+            assert!(
+                df.abs() < 0.01 && dz.abs() < 0.01,
+                "{}: Δf/f {df:e}, Δζ/ζ {dz:e} at h = 1 µs",
+                AXIS_NAMES[m.axis]
+            );
+        }
     }
 }
 

@@ -60,6 +60,26 @@
 //! `h (h − 2β) ω² ≤ 4` for all `ω`. [`RapierStage::new`] refuses a
 //! compensated model that violates it.
 //!
+//! # Measured against the linearisation (`examples/mode_convergence.rs`)
+//! * Physical damping off, uncompensated: the fitted ζ is `ω_n h / 2` to
+//!   0.1 % for all six modes at `h ≤ 2 µs` (to 4 % at 10 µs for rz, ωh =
+//!   0.38) and the frequency error is second order, backward Euler's
+//!   `−(5/24)(ωh)²` (rz: −2.8 % at 10 µs, −0.12 % at 2 µs, −0.03 % at 1 µs).
+//! * Physical damping on, compensated, PGS converged: the error is first
+//!   order, ≈ −(0.4…0.5) ζ ω h in both frequency and ζ for every mode
+//!   (the compensated scheme alone would give `O((ωh)²)` in frequency and
+//!   `−ζωh` in ζ), so it is the damped loop closures split from the
+//!   multibody solve, and it matters where ζ ω is large: the stiff in-plane
+//!   modes (stiffness-proportional damping makes ζ ∝ ω; rz: ζ = 0.25).
+//!   Simulation preset, rz: −3.9 % at 10 µs, −2.2 % at 5 µs, −0.92 % at
+//!   2 µs, −0.47 % at 1 µs. All six modes of both presets are within 1 %
+//!   in frequency and ζ at `h = 1 µs` (test
+//!   `all_six_modes_within_one_percent_at_1us_substep`), at ≈ 0.03× real
+//!   time.
+//! * PGS: at 10 µs, 8 iterations leave the in-plane closures unconverged
+//!   (x, y, rz: −1.4 %, −3.6 %, −5.2 % in frequency; 32 iterations:
+//!   −0.44 %, −0.88 %, −3.9 %, the same as 128).
+//!
 //! # Piezo actuation
 //! A PZT layer on a beam under voltage `V` is a uniform internal bending
 //! moment `M_p V` about the width axis `e₂`. On the chain it is a
@@ -102,11 +122,12 @@ pub enum LegJoints {
 pub struct RapierConfig {
     /// Rapier time step `dt` \[s\]. Default 10 µs (1 substep, so
     /// `h = 10 µs`): the compensated scheme is stable for `h ≤ 2β` (27 µs
-    /// for the simulation preset, 17 µs for the prototype); the rx free decay
-    /// is within 0.2 % of the linearisation in frequency and ζ (the error
-    /// grows ∝ h, from the loop closures' splitting against the multibody
-    /// solve: −0.04 % at 2 µs, −0.14 % at 8 µs); the rate is ≈ 0.24× real time
-    /// (41 µs per step, `benches/stage.rs`; 8 µs steps give 0.19×).
+    /// for the simulation preset, 17 µs for the prototype); the out-of-plane
+    /// free decays (z, rx, ry) are within 0.35 % of the linearisation in
+    /// frequency and ζ, the in-plane ones (x, y, rz) within 1.4 %, 4.0 %,
+    /// 7.2 % (the error grows ∝ ζωh, module docs: a 1 µs substep puts all
+    /// six within 1 %); the rate is ≈ 0.2–0.29× real time
+    /// (`benches/stage.rs`).
     pub step_s: f64,
     /// Rapier steps per fast-clock tick of the [`super::MultiAxisPlant`]
     /// interface (`tick = steps_per_tick · step_s`); default 1.
@@ -118,7 +139,10 @@ pub struct RapierConfig {
     /// PGS iterations per substep (`num_internal_pgs_iterations`) for the
     /// loop-closing impulse joints; default 8 (rx frequency error at 8 µs steps:
     /// −4.0 % with 1, −0.36 % with 4, −0.14 % with 8, −0.14 % with 32;
-    /// `examples/stage_damping.rs`).
+    /// `examples/stage_damping.rs`). The in-plane closures need more at
+    /// 10 µs (x, y, rz: −1.4 %, −3.6 %, −5.2 % with 8; −0.44 %, −0.88 %,
+    /// −3.9 % with 32, converged; 0.29× → 0.23× real time), fewer at
+    /// smaller steps (8 suffice at h = 1 µs; `examples/mode_convergence.rs`).
     pub pgs_iterations: usize,
     /// Unbiased (stabilisation) PGS passes per substep
     /// (`num_internal_stabilization_iterations`); default 1.

@@ -270,9 +270,19 @@ pub struct ModalRow {
     /// Rapier free decay under the given config: damping ratio (physical +
     /// whatever numerical damping the config leaves).
     pub sim_zeta: f64,
-    /// Numerical damping ratio alone: free decay with physical damping off
-    /// and no compensation, same step and substeps.
+    /// Uncompensated numerical damping ratio: the damping ratio fitted to a
+    /// rapier free decay with the physical damping off and
+    /// `compensate_numerical_damping` off, same step, substeps and PGS
+    /// iterations; i.e. what backward Euler adds (theory `ω_n h / 2`,
+    /// measured within 0.1 % of it for all six modes at h ≤ 2 µs and within
+    /// 4 % at 10 µs: `examples/mode_convergence.rs`). It does not depend on
+    /// whether the given config compensates.
     pub numerical_zeta: f64,
+    /// Numerical damping left under the given config: `sim_zeta −
+    /// linear_zeta` (after compensation when the config compensates; then it
+    /// is the compensated scheme's residual, theory `−ζ² ω_n h`, plus the
+    /// loop closures' splitting error, see `build` module docs).
+    pub residual_numerical_zeta: f64,
 }
 
 /// The modal table (one row per axis) of `params` under `config`.
@@ -302,6 +312,7 @@ pub fn modal_table(
             sim_hz: sim.freq_hz,
             sim_zeta: sim.damping_ratio,
             numerical_zeta: num.damping_ratio,
+            residual_numerical_zeta: sim.damping_ratio - m.damping_ratio,
         });
     }
     Ok(rows)
