@@ -22,11 +22,17 @@
 //! block. `I − P` is formed as `1 − e^{σt} cos ωt = 2 sin²(ωt/2) −
 //! expm1(σt) cos ωt`, so short ticks (`ωT ≈ 3e-3`) lose no digits.
 //!
-//! One tick costs `E u` (12×4) plus six 2×2 blocks; `n` ticks with the
-//! input held cost the same once the blocks for `n` ticks are formed (cached
-//! for the last `n` used); the state at any tick inside a held interval is
-//! one `exp`/`sin_cos` per mode ([`ModalLinearPlant::component_after`]), for
-//! threshold-crossing searches.
+//! One tick costs six 2×2 blocks (as 6-wide vector operations) plus `E u`
+//! (6×4 twice) when the input changed; the pose is reconstructed on demand
+//! (6×12), one component in 12 products ([`ModalLinearPlant::component`]).
+//! `n` ticks with the input held cost the same as one once the blocks for
+//! `n` ticks are formed (cached for the last `n` used); the state at any
+//! tick inside a held interval costs one `exp_m1`/`sin_cos` per mode
+//! ([`ModalLinearPlant::component_after`]), for threshold-crossing
+//! searches. Measured (`benches/stage.rs`, 2-core machine under load): at a
+//! 1 µs tick 31 ns per tick with the pose (dense [`super::LinearPlant`]:
+//! 47 ns), 16 ns with one component, 24 ns per 50-tick interval (≈ 2100×
+//! real time), 160 ns per probe.
 
 use nalgebra::{Complex, DMatrix, DVector, SMatrix, SVector};
 
