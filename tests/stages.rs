@@ -151,6 +151,7 @@ fn modes_writes_documented_json() {
             "sim_hz",
             "sim_zeta",
             "numerical_zeta",
+            "residual_numerical_zeta",
         ] {
             assert!(m[k].as_f64().unwrap().is_finite(), "{k}: {m}");
         }

@@ -23,9 +23,13 @@ pub struct ModeRow {
     pub sim_hz: f64,
     /// Rapier free decay: damping ratio (physical + residual numerical).
     pub sim_zeta: f64,
-    /// Rapier free decay without physical damping or compensation: the
-    /// solver's numerical damping ratio alone.
+    /// Rapier free decay with physical damping and its compensation both
+    /// off: the solver's numerical damping ratio alone, uncompensated
+    /// (≈ ω·h/2 for h = step / substeps).
     pub numerical_zeta: f64,
+    /// `sim_zeta − linear_zeta`: the numerical damping left in the
+    /// scene's configuration (after compensation, when it is on).
+    pub residual_numerical_zeta: f64,
 }
 
 /// The report of `twin modes`.
@@ -59,6 +63,7 @@ pub fn modes(s: &Scene) -> Result<ModesReport, StageError> {
                 sim_hz: r.sim_hz,
                 sim_zeta: r.sim_zeta,
                 numerical_zeta: r.numerical_zeta,
+                residual_numerical_zeta: r.residual_numerical_zeta,
             })
             .collect(),
         participation: participation_table(&m),
@@ -71,19 +76,27 @@ pub fn table(r: &ModesReport) -> String {
     let mut t = String::new();
     let _ = writeln!(
         t,
-        "{:>4} {:>11} {:>11} {:>11} {:>11} {:>14} {:>10}",
-        "axis", "linear_hz", "linear_zeta", "sim_hz", "sim_zeta", "numerical_zeta", "sim/lin-1"
+        "{:>4} {:>11} {:>11} {:>11} {:>11} {:>14} {:>15} {:>10}",
+        "axis",
+        "linear_hz",
+        "linear_zeta",
+        "sim_hz",
+        "sim_zeta",
+        "numerical_zeta",
+        "residual_zeta",
+        "sim/lin-1"
     );
     for m in &r.modes {
         let _ = writeln!(
             t,
-            "{:>4} {:>11.3} {:>11.5} {:>11.3} {:>11.5} {:>14.5} {:>+10.2e}",
+            "{:>4} {:>11.3} {:>11.5} {:>11.3} {:>11.5} {:>14.5} {:>+15.2e} {:>+10.2e}",
             m.axis,
             m.linear_hz,
             m.linear_zeta,
             m.sim_hz,
             m.sim_zeta,
             m.numerical_zeta,
+            m.residual_numerical_zeta,
             m.sim_hz / m.linear_hz - 1.0
         );
     }
