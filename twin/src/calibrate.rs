@@ -49,8 +49,13 @@ pub struct CalibrationRow {
     pub seeds: usize,
 }
 
+/// `"filter"` and `"augmented_filter"` are forward filters; the rest smoothers.
+fn is_filter(estimator: &str) -> bool {
+    estimator.ends_with("filter")
+}
+
 fn stats<'a>(r: &'a RunOutput, estimator: &str) -> &'a [PhaseStat] {
-    if estimator == "filter" {
+    if is_filter(estimator) {
         &r.filter_phases
     } else {
         &r.smoother_phases
@@ -61,7 +66,7 @@ fn stats<'a>(r: &'a RunOutput, estimator: &str) -> &'a [PhaseStat] {
 fn point(r: &RunOutput, estimator: &str, key: PhaseKey) -> Option<(f64, f64, f64)> {
     let p = stats(r, estimator).iter().find(|p| p.key == key)?;
     let x = r.phase_extra.iter().find(|(k, _)| *k == key)?.1;
-    let var = if estimator == "filter" {
+    let var = if is_filter(estimator) {
         x.rate_var_filter_sum
     } else {
         x.rate_var_smoother_sum

@@ -9,7 +9,7 @@ use twin_estimation::metrics::{PhaseKey, PhaseStat, Selection, best_two, evaluat
 use crate::capacitive::CapacitiveSetup;
 use crate::derived::Derived;
 use crate::scene::{Case, ControlKind, Scene, ThresholdSensor, UpdateModel};
-use crate::sim::{RunError, RunOutput, RunSpec, run_one};
+use crate::sim::{FilterKind, RunError, RunOutput, RunSpec, run_one, run_with};
 
 /// Run options that do not change results.
 #[derive(Debug, Clone, Copy)]
@@ -72,6 +72,39 @@ pub struct Row {
     pub capacitive_events_per_run: f64,
     /// Capacitive thresholds: mean maxima rejected (turnarounds) per run.
     pub capacitive_rejected_per_run: f64,
+    /// Augmented-filter rows (`filter.estimate_analog_gain`): the online
+    /// estimate of the analog sensor's gain and offset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub analog_gain: Option<GainRow>,
+}
+
+/// The augmented filter's final gain and offset estimates of one (case,
+/// update), over all `2S` seeds (main and held-out: no phase is selected, so
+/// there is no selection bias to guard against).
+#[derive(Debug, Clone, Serialize)]
+pub struct GainRow {
+    /// Runs summarised.
+    pub runs: u32,
+    /// The true analog gain `1 + analog_gain_error`.
+    pub true_gain: f64,
+    /// Mean final `γ̂`.
+    pub mean_gain: f64,
+    /// Mean of `γ̂ − γ` [ppm].
+    pub mean_gain_error_ppm: f64,
+    /// RMS over runs of `γ̂ − γ` [ppm].
+    pub rms_gain_error_ppm: f64,
+    /// Mean of the filter's `σ_γ` [ppm].
+    pub mean_gain_std_ppm: f64,
+    /// Mean of `((γ̂ − γ)/σ_γ)²`: 1 for a consistent filter.
+    pub gain_nees: f64,
+    /// Runs with `|γ̂ − γ| < 3 σ_γ`.
+    pub gain_within_3sigma: u32,
+    /// RMS over runs of `β̂` (the true offset is 0) [rad].
+    pub rms_offset_rad: f64,
+    /// Mean of the filter's `σ_β` [rad].
+    pub mean_offset_std_rad: f64,
+    /// Mean of `(β̂/σ_β)²`.
+    pub offset_nees: f64,
 }
 
 /// The error at one named phase.
@@ -424,12 +457,27 @@ fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, R
     } else {
         None
     };
-    // Jobs: case × variant × seed (main seeds 0..S, held-out S..2S).
+    // Jobs: case × variant × seed (main seeds 0..S, held-out S..2S), then
+    // with `filter.estimate_analog_gain` the same for the augmented filter
+    // and every threshold variant.
     let mut jobs = Vec::new();
     for ci in 0..s.cases.len() {
         for (vi, _) in vars.iter().enumerate() {
             for seed in 0..2 * u64::from(seeds) {
-                jobs.push((ci, vi, seed));
+                jobs.push((ci, vi, seed, FilterKind::TwoState));
+            }
+        }
+    }
+    let augmented = s.filter.estimate_analog_gain;
+    if augmented {
+        for ci in 0..s.cases.len() {
+            for (vi, u) in vars.iter().enumerate() {
+                if *u == UpdateModel::None {
+                    continue;
+                }
+                for seed in 0..2 * u64::from(seeds) {
+                    jobs.push((ci, vi, seed, FilterKind::AugmentedGain));
+                }
             }
         }
     }
@@ -445,15 +493,16 @@ fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, R
                         .enumerate()
                         .skip(t)
                         .step_by(threads)
-                        .map(|(i, &(ci, vi, seed))| {
+                        .map(|(i, &(ci, vi, seed, kind))| {
+                            let two = kind == FilterKind::TwoState;
                             let spec = RunSpec {
                                 update: vars[vi],
                                 seed_index: seed,
                                 ilc_gain_v_per_rad: ilc_gains[ci],
-                                keep_trace: seed == 0 || seed == record_seed,
+                                keep_trace: two && (seed == 0 || seed == record_seed),
                                 capacitive: cap.clone(),
                             };
-                            let r = run_one(s, d, &s.cases[ci], &spec);
+                            let r = run_with(s, d, &s.cases[ci], &spec, kind);
                             (i, r)
                         })
                         .collect::<Vec<_>>()
@@ -493,10 +542,19 @@ fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, R
     let mut traces = Vec::new();
     let mut recorded = Vec::new();
     let mut calibration = Vec::new();
+    let two_state_runs = s.cases.len() * vars.len() * per_seed;
+    let mut aug_outputs = outputs
+        .split_off(two_state_runs.min(outputs.len()))
+        .into_iter();
     let mut outputs = outputs.into_iter();
     for (ci, case) in s.cases.iter().enumerate() {
         for &update in &vars {
             let runs: Vec<RunOutput> = outputs.by_ref().take(per_seed).collect();
+            let aug_runs: Vec<RunOutput> = if augmented && update != UpdateModel::None {
+                aug_outputs.by_ref().take(per_seed).collect()
+            } else {
+                Vec::new()
+            };
             for estimator in ["filter", "smoother"] {
                 let stats: Vec<Vec<PhaseStat>> = runs
                     .iter()
@@ -525,6 +583,39 @@ fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, R
                     &sel,
                 ));
                 profiles.push(profile(case, update, estimator, main, &runs[0]));
+            }
+            if !aug_runs.is_empty() {
+                for estimator in ["augmented_filter", "augmented_smoother"] {
+                    let stats: Vec<Vec<PhaseStat>> = aug_runs
+                        .iter()
+                        .map(|r| {
+                            if estimator == "augmented_filter" {
+                                r.filter_phases.clone()
+                            } else {
+                                r.smoother_phases.clone()
+                            }
+                        })
+                        .collect();
+                    let (main, held) = stats.split_at(seeds as usize);
+                    if s.gyro.enabled {
+                        let (m, h) = aug_runs.split_at(seeds as usize);
+                        calibration.extend(crate::calibrate::calibrate(
+                            s, &case.id, update, estimator, m, h, &sel,
+                        ));
+                    }
+                    let mut row = reduce(
+                        case,
+                        update,
+                        estimator,
+                        main,
+                        held,
+                        &aug_runs[..seeds as usize],
+                        &sel,
+                    );
+                    row.analog_gain = gain_row(&aug_runs);
+                    rows.push(row);
+                    profiles.push(profile(case, update, estimator, main, &aug_runs[0]));
+                }
             }
             let mut runs = runs;
             if record_seed != 0 {
@@ -564,6 +655,26 @@ fn mean(v: impl IntoIterator<Item = f64>) -> f64 {
         .into_iter()
         .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
     if n == 0 { f64::NAN } else { s / n as f64 }
+}
+
+/// The gain and offset estimates of the augmented runs of one (case, update).
+fn gain_row(runs: &[RunOutput]) -> Option<GainRow> {
+    let g: Vec<_> = runs.iter().filter_map(|r| r.analog_gain).collect();
+    let first = g.first()?;
+    let err = |e: &crate::sim::AnalogGainEstimate| e.gain - e.true_gain;
+    Some(GainRow {
+        runs: g.len() as u32,
+        true_gain: first.true_gain,
+        mean_gain: mean(g.iter().map(|e| e.gain)),
+        mean_gain_error_ppm: 1e6 * mean(g.iter().map(err)),
+        rms_gain_error_ppm: 1e6 * mean(g.iter().map(|e| err(e).powi(2))).sqrt(),
+        mean_gain_std_ppm: 1e6 * mean(g.iter().map(|e| e.gain_std)),
+        gain_nees: mean(g.iter().map(|e| (err(e) / e.gain_std).powi(2))),
+        gain_within_3sigma: g.iter().filter(|e| err(e).abs() < 3.0 * e.gain_std).count() as u32,
+        rms_offset_rad: mean(g.iter().map(|e| e.offset_rad.powi(2))).sqrt(),
+        mean_offset_std_rad: mean(g.iter().map(|e| e.offset_std_rad)),
+        offset_nees: mean(g.iter().map(|e| (e.offset_rad / e.offset_std_rad).powi(2))),
+    })
 }
 
 fn reduce(
@@ -648,6 +759,7 @@ fn reduce(
                 }
                 m
             }),
+        analog_gain: None,
     }
 }
 

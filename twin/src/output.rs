@@ -196,21 +196,31 @@ pub fn write_all(dir: &Path, s: &Scene, d: &Derived, r: &SceneResult) -> std::io
 /// The table in the shape of Table I.
 pub fn table(r: &SceneResult) -> String {
     let mut t = String::new();
+    // The estimator column widens only for the augmented rows' longer names.
+    let w = r
+        .summary
+        .rows
+        .iter()
+        .map(|row| row.estimator.len())
+        .fold(8, usize::max);
     let _ = writeln!(
         t,
-        "{:<4} {:<28} {:<13} {:<8} | {:>9} {:>9} {:>9} | {:>9} {:>9}",
+        "{:<4} {:<28} {:<13} {:<w$} | {:>9} {:>9} {:>9} | {:>9} {:>9}",
         "case", "label", "thresholds", "estim.", "best", "2nd", "implied", "ho-best", "ho-impl"
     );
     let _ = writeln!(
         t,
-        "{:<65} | {:>29} | {:>19}",
-        "", "(ppm, mean over seeds)", "(held-out seeds)"
+        "{:<pad$} | {:>29} | {:>19}",
+        "",
+        "(ppm, mean over seeds)",
+        "(held-out seeds)",
+        pad = 57 + w
     );
     for row in &r.summary.rows {
         let label: String = row.label.chars().take(28).collect();
         let _ = writeln!(
             t,
-            "{:<4} {:<28} {:<13} {:<8} | {:>9.0} {:>9.0} {:>9.0} | {:>9.0} {:>9.0}",
+            "{:<4} {:<28} {:<13} {:<w$} | {:>9.0} {:>9.0} {:>9.0} | {:>9.0} {:>9.0}",
             row.case,
             label,
             update_name(row.update),
@@ -222,16 +232,65 @@ pub fn table(r: &SceneResult) -> String {
             row.heldout_implied_scale_ppm
         );
     }
-    if !r.summary.calibration.is_empty() {
+    let gains: Vec<_> = r
+        .summary
+        .rows
+        .iter()
+        .filter(|row| row.estimator == "augmented_filter")
+        .filter_map(|row| row.analog_gain.as_ref().map(|g| (row, g)))
+        .collect();
+    if !gains.is_empty() {
         let _ = writeln!(
             t,
-            "\ngyro calibration (true errors, RMS over seeds)\n{:<4} {:<13} {:<8} {:<18} | {:>12} {:>12} {:>12}",
+            "\nanalog gain estimated online (augmented filter, final posterior, all {} runs per row)\n{:<4} {:<13} | {:>9} {:>10} {:>10} {:>10} {:>10} {:>6} {:>7} | {:>11} {:>11}",
+            gains[0].1.runs,
+            "case",
+            "thresholds",
+            "true γ",
+            "mean γ̂",
+            "bias ppm",
+            "rms ppm",
+            "σ_γ ppm",
+            "NEES",
+            "<3σ",
+            "rms β rad",
+            "σ_β rad"
+        );
+        for (row, g) in gains {
+            let _ = writeln!(
+                t,
+                "{:<4} {:<13} | {:>9.4} {:>10.6} {:>10.0} {:>10.0} {:>10.0} {:>6.2} {:>3}/{:<3} | {:>11.3e} {:>11.3e}",
+                row.case,
+                update_name(row.update),
+                g.true_gain,
+                g.mean_gain,
+                g.mean_gain_error_ppm,
+                g.rms_gain_error_ppm,
+                g.mean_gain_std_ppm,
+                g.gain_nees,
+                g.gain_within_3sigma,
+                g.runs,
+                g.rms_offset_rad,
+                g.mean_offset_std_rad
+            );
+        }
+    }
+    if !r.summary.calibration.is_empty() {
+        let w = r
+            .summary
+            .calibration
+            .iter()
+            .map(|c| c.estimator.len())
+            .fold(8, usize::max);
+        let _ = writeln!(
+            t,
+            "\ngyro calibration (true errors, RMS over seeds)\n{:<4} {:<13} {:<w$} {:<18} | {:>12} {:>12} {:>12}",
             "case", "thresholds", "estim.", "method", "gain [ppm]", "bias [mV]", "eq.23/σ [ppm]"
         );
         for c in &r.summary.calibration {
             let _ = writeln!(
                 t,
-                "{:<4} {:<13} {:<8} {:<18} | {:>12.0} {:>12.3} {:>12.0}",
+                "{:<4} {:<13} {:<w$} {:<18} | {:>12.0} {:>12.3} {:>12.0}",
                 c.case,
                 update_name(c.update),
                 c.estimator,

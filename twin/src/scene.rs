@@ -382,6 +382,25 @@ pub struct FilterParams {
     pub model_damping_error_fraction: f64,
     /// Relative error of the believed static gain. Default 0.
     pub model_gain_error_fraction: f64,
+    /// Beyond the paper: also run every threshold update with the
+    /// gain-augmented filter (state `[θ, θ̇, γ, β]`, the analog sensor's gain
+    /// and offset estimated online from the threshold events; see
+    /// `twin_estimation::augmented`), reported as the extra estimators
+    /// `augmented_filter` / `augmented_smoother` next to the 2-state rows on
+    /// the same seeds. Needs at least two threshold levels. Default false.
+    pub estimate_analog_gain: bool,
+    /// Augmented filter: initial standard deviation of the gain `γ` around
+    /// its nominal 1. Default 0.05 (five times the 1 % of Table I's
+    /// perturbed cases).
+    pub initial_gain_std: f64,
+    /// Augmented filter: initial standard deviation of the offset `β` around
+    /// 0, as a fraction of the amplitude. Default 0.1.
+    pub initial_offset_std_fraction: f64,
+    /// Augmented filter: random-walk PSD of `γ` [1/s]. Default 0 (the twin's
+    /// analog gain is constant; set it for a drifting sensor).
+    pub gain_walk_psd_per_s: f64,
+    /// Augmented filter: random-walk PSD of `β` [rad²/s]. Default 0.
+    pub offset_walk_psd_rad2_per_s: f64,
 }
 
 impl Default for FilterParams {
@@ -394,6 +413,11 @@ impl Default for FilterParams {
             model_freq_error_fraction: 0.0,
             model_damping_error_fraction: 0.0,
             model_gain_error_fraction: 0.0,
+            estimate_analog_gain: false,
+            initial_gain_std: 0.05,
+            initial_offset_std_fraction: 0.1,
+            gain_walk_psd_per_s: 0.0,
+            offset_walk_psd_rad2_per_s: 0.0,
         }
     }
 }

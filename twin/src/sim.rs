@@ -9,6 +9,7 @@
 use nalgebra::{SVector, Vector2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use twin_estimation::augmented::{AugmentedConfig, AugmentedKalman, NA};
 use twin_estimation::control::{Ilc, Pd};
 use twin_estimation::kalman::{Gaussian, Row};
 use twin_estimation::late::LateEventFilter;
@@ -103,6 +104,129 @@ pub struct RunOutput {
     /// over the ticks of the averaged cycles, translations divided by half
     /// the platform's x side (the tilt-equivalent angle at its edge) [rad].
     pub cross_axis_amplitude_rad: Option<[f64; 6]>,
+    /// Augmented-filter runs: the final estimate of the analog sensor's gain
+    /// and offset.
+    pub analog_gain: Option<AnalogGainEstimate>,
+}
+
+/// Which estimator a run uses.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum FilterKind {
+    /// The paper's 2-state `[θ, θ̇]` filter, which believes the analog gain is 1.
+    #[default]
+    TwoState,
+    /// The 4-state `[θ, θ̇, γ, β]` filter that estimates the analog sensor's
+    /// gain and offset online (`twin_estimation::augmented`).
+    AugmentedGain,
+}
+
+/// The augmented filter's final posterior of the analog sensor's gain and
+/// offset (= the smoothed value: the end of the run has seen all the data).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AnalogGainEstimate {
+    /// The true gain `1 + analog_gain_error`.
+    pub true_gain: f64,
+    /// `γ̂`.
+    pub gain: f64,
+    /// `√P_γγ`.
+    pub gain_std: f64,
+    /// `β̂` [rad] (the true offset is 0).
+    pub offset_rad: f64,
+    /// `√P_ββ` [rad].
+    pub offset_std_rad: f64,
+}
+
+/// The filter in the loop, with late-event support for either kind.
+#[allow(clippy::large_enum_variant)]
+enum RunFilter {
+    Two(LateEventFilter<2, 1>),
+    Aug(LateEventFilter<NA, 1, AugmentedKalman>),
+}
+
+/// The angle–rate part of an augmented estimate.
+fn head(g: &Gaussian<NA>) -> Gaussian<2> {
+    Gaussian {
+        x: g.x.fixed_rows::<2>(0).into_owned(),
+        p: g.p.fixed_view::<2, 2>(0, 0).into_owned(),
+    }
+}
+
+/// Nodes (projected on `[θ, θ̇]`), their smoothed estimates, and the gain.
+type Finished = (Vec<Node<2>>, Vec<Gaussian<2>>, Option<AnalogGainEstimate>);
+
+impl RunFilter {
+    /// `(θ̂, θ̂̇)` of the current posterior and its tick.
+    #[inline]
+    fn estimate(&self) -> (f64, f64, u64) {
+        match self {
+            Self::Two(f) => {
+                let (g, t) = f.filter().posterior();
+                (g.x[0], g.x[1], t)
+            }
+            Self::Aug(f) => {
+                let (g, t) = f.filter().posterior();
+                (g.x[0], g.x[1], t)
+            }
+        }
+    }
+    #[inline]
+    fn step(&mut self, u: f64, events: &[ThresholdEvent], y: f64) -> Result<(), EstimationError> {
+        let u = SVector::<f64, 1>::new(u);
+        match self {
+            Self::Two(f) => f.step(&u, events, y),
+            Self::Aug(f) => f.step(&u, events, y),
+        }
+    }
+    fn late_event(&mut self, e: ThresholdEvent) -> Result<(), EstimationError> {
+        match self {
+            Self::Two(f) => f.late_event(e),
+            Self::Aug(f) => f.late_event(e),
+        }
+    }
+    /// The a priori angle of the last node (the ILC's measurement).
+    fn last_prior_angle(&self) -> Option<f64> {
+        match self {
+            Self::Two(f) => f.nodes().last().map(|n| n.prior.x[0]),
+            Self::Aug(f) => f.nodes().last().map(|n| n.prior.x[0]),
+        }
+    }
+    /// Smooth the run (RTS over all nodes, eqs. 17–18).
+    fn finish(self, true_gain: f64) -> Result<Finished, EstimationError> {
+        match self {
+            Self::Two(f) => {
+                let cache = f.filter().cache().clone();
+                let nodes = f.into_nodes();
+                let smoothed = rts_smooth(&nodes, &cache)?;
+                Ok((nodes, smoothed, None))
+            }
+            Self::Aug(f) => {
+                let cache = f.filter().cache().clone();
+                let end = *f.filter().posterior().0;
+                let nodes = f.into_nodes();
+                let smoothed = rts_smooth(&nodes, &cache)?;
+                let gain = AnalogGainEstimate {
+                    true_gain,
+                    gain: end.x[2],
+                    gain_std: end.p[(2, 2)].max(0.0).sqrt(),
+                    offset_rad: end.x[3],
+                    offset_std_rad: end.p[(3, 3)].max(0.0).sqrt(),
+                };
+                let nodes = nodes
+                    .iter()
+                    .map(|n| Node {
+                        tick: n.tick,
+                        kind: n.kind,
+                        interval_ticks: n.interval_ticks,
+                        y: n.y,
+                        prior: head(&n.prior),
+                        posterior: head(&n.posterior),
+                        innovation: n.innovation,
+                    })
+                    .collect();
+                Ok((nodes, smoothed.iter().map(head).collect(), Some(gain)))
+            }
+        }
+    }
 }
 
 /// The true plant of a run: the modal axis, or the rx drive of the stage.
@@ -239,8 +363,50 @@ pub struct RunSpec {
     pub capacitive: Option<Arc<CapacitiveSetup>>,
 }
 
-/// Run one case with one update model and one seed.
+/// The gain-augmented filter's configuration of a scene.
+pub fn augmented_config(s: &Scene, d: &Derived, update: UpdateModel) -> AugmentedConfig {
+    AugmentedConfig {
+        axis: d.filter_model,
+        gain_walk_psd_per_s: s.filter.gain_walk_psd_per_s,
+        offset_walk_psd_rad2_per_s: s.filter.offset_walk_psd_rad2_per_s,
+        tick_s: d.tick_s,
+        ticks_per_sample: s.timing.ticks_per_sample,
+        r_analog: d.analog_noise_std_rad.powi(2),
+        update: threshold_update(update),
+    }
+}
+
+/// The augmented filter's initial state: [`initial_estimate`] with the
+/// nominal gain 1 and offset 0, `σ_γ = filter.initial_gain_std`,
+/// `σ_β = filter.initial_offset_std_fraction` × amplitude, uncorrelated.
+pub fn initial_augmented(s: &Scene, d: &Derived) -> Gaussian<NA> {
+    let two = initial_estimate(d);
+    let mut x = SVector::<f64, NA>::zeros();
+    x[0] = two.x[0];
+    x[1] = two.x[1];
+    x[2] = 1.0;
+    let mut p = nalgebra::SMatrix::<f64, NA, NA>::zeros();
+    p.fixed_view_mut::<2, 2>(0, 0).copy_from(&two.p);
+    p[(2, 2)] = s.filter.initial_gain_std.powi(2);
+    p[(3, 3)] = (s.filter.initial_offset_std_fraction * d.amplitude_rad).powi(2);
+    Gaussian { x, p }
+}
+
+/// Run one case with one update model and one seed (the 2-state filter).
 pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<RunOutput, RunError> {
+    run_with(s, d, case, spec, FilterKind::TwoState)
+}
+
+/// Run one case with one update model and one seed, with the given filter.
+/// The same seed gives the same plant, disturbance and sensor noise for
+/// either filter (open loop: the same data; closed loop: the same noise).
+pub fn run_with(
+    s: &Scene,
+    d: &Derived,
+    case: &Case,
+    spec: &RunSpec,
+    kind: FilterKind,
+) -> Result<RunOutput, RunError> {
     let (update, seed_index) = (spec.update, spec.seed_index);
     let setup = |message: String| RunError::Setup {
         case: case.id.clone(),
@@ -330,11 +496,20 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
     } else {
         None
     };
-    let kf =
-        ThresholdKalman::new(filter_config(s, d, update), initial_estimate(d), 0).map_err(est)?;
-    let mut filter =
-        LateEventFilter::new(kf, s.thresholds.capacitive.late_horizon_periods as usize)
-            .map_err(est)?;
+    let horizon = s.thresholds.capacitive.late_horizon_periods as usize;
+    let mut filter = match kind {
+        FilterKind::TwoState => {
+            let kf = ThresholdKalman::new(filter_config(s, d, update), initial_estimate(d), 0)
+                .map_err(est)?;
+            RunFilter::Two(LateEventFilter::new(kf, horizon).map_err(est)?)
+        }
+        FilterKind::AugmentedGain => {
+            let kf =
+                AugmentedKalman::new(augmented_config(s, d, update), initial_augmented(s, d), 0)
+                    .map_err(est)?;
+            RunFilter::Aug(LateEventFilter::new(kf, horizon).map_err(est)?)
+        }
+    };
 
     let n = d.ticks_per_sample;
     let ns = d.samples_per_cycle;
@@ -384,8 +559,7 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
 
     for m in 0..total_samples {
         let k = (m % ns as u64) as usize;
-        let (post, start_tick) = filter.filter().posterior();
-        let (x_hat, v_hat) = (post.x[0], post.x[1]);
+        let (x_hat, v_hat, start_tick) = filter.estimate();
         let u_nom = match case.control {
             ControlKind::None => d.feedforward_v[k],
             ControlKind::Pd => pd.input_v(
@@ -453,17 +627,15 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
             });
         }
         let y = analog.sample(angle, &mut rng.analog);
-        filter
-            .step(&SVector::<f64, 1>::new(u_nom), &events, y)
-            .map_err(est)?;
+        filter.step(u_nom, &events, y).map_err(est)?;
         for e in &late {
             filter.late_event(*e).map_err(est)?;
         }
         inputs.push(u_nom);
         if let Some(c) = ilc.as_mut() {
             let next = (k + 1) % ns;
-            if let Some(last) = filter.nodes().last() {
-                c.record(k, d.reference_rad[next], last.prior.x[0]);
+            if let Some(last) = filter.last_prior_angle() {
+                c.record(k, d.reference_rad[next], last);
             }
             if next == 0 {
                 c.end_iteration();
@@ -477,9 +649,8 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
         }
     }
 
-    let cache = filter.filter().cache().clone();
-    let nodes = filter.into_nodes();
-    let smoothed = rts_smooth(&nodes, &cache).map_err(est)?;
+    let (nodes, smoothed, analog_gain) =
+        filter.finish(1.0 + case.analog_gain_error).map_err(est)?;
     let node_truth = |node: &Node<2>| {
         truth
             .get(node.tick as usize)
@@ -587,6 +758,7 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
         capacitive_events: cap.as_ref().map_or(0, |c| c.emitted),
         trace,
         cross_axis_amplitude_rad: span.map(|sp| sp.map(|(lo, hi)| hi - lo)),
+        analog_gain,
     })
 }
 

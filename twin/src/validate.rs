@@ -236,6 +236,26 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
     if let Some(fc) = f.lowpass_hz {
         positive(fc, "filter.lowpass_hz")?;
     }
+    positive(f.initial_gain_std, "filter.initial_gain_std")?;
+    positive(
+        f.initial_offset_std_fraction,
+        "filter.initial_offset_std_fraction",
+    )?;
+    non_negative(f.gain_walk_psd_per_s, "filter.gain_walk_psd_per_s")?;
+    non_negative(
+        f.offset_walk_psd_rad2_per_s,
+        "filter.offset_walk_psd_rad2_per_s",
+    )?;
+    check(
+        !f.estimate_analog_gain || th.levels_rad.len() >= 2,
+        "filter.estimate_analog_gain",
+        || {
+            format!(
+                "needs at least two threshold levels in thresholds.levels_rad (got {}): one level pins the angle at one value only, so the analog gain and offset cannot be told apart",
+                th.levels_rad.len()
+            )
+        },
+    )?;
     let pd = &s.control.pd;
     check(
         pd.kp_v_per_rad.is_finite(),

@@ -120,6 +120,18 @@ impl AugmentedKalman {
         (&self.posterior, self.tick)
     }
 
+    /// The configuration.
+    pub fn config(&self) -> &AugmentedConfig {
+        &self.cfg
+    }
+
+    /// Restore a stored posterior (roll back to re-run a period, see
+    /// [`crate::late::LateEventFilter`]).
+    pub fn restore(&mut self, posterior: Gaussian<NA>, tick: u64) {
+        self.posterior = posterior;
+        self.tick = tick;
+    }
+
     /// The discretisation cache (for the smoother).
     pub fn cache(&self) -> &TickCache<NA, 1> {
         &self.cache

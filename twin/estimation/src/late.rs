@@ -6,14 +6,82 @@
 //! posterior of its period and re-runs every period since, with the event
 //! inserted in time order. Nothing is dropped: an event older than the kept
 //! horizon is an error, not a silent loss.
+//!
+//! Any filter that processes one slow period at a time and can be rolled back
+//! ([`PeriodFilter`]) can be wrapped: the 2-state [`ThresholdKalman`] and the
+//! gain-augmented [`AugmentedKalman`](crate::augmented::AugmentedKalman).
 
 use std::collections::VecDeque;
 
 use nalgebra::SVector;
 
+use crate::augmented::{AugmentedKalman, NA};
 use crate::kalman::Gaussian;
 use crate::threshold::{Node, ThresholdEvent, ThresholdKalman};
 use crate::{EstimationError, Result};
+
+/// A filter that processes one slow period at a time and can be rolled back
+/// to a stored posterior: what [`LateEventFilter`] needs to re-run periods.
+pub trait PeriodFilter<const NX: usize, const NU: usize> {
+    /// Ticks per slow period `N`.
+    fn ticks_per_sample(&self) -> u32;
+    /// The current posterior and its tick.
+    fn posterior(&self) -> (&Gaussian<NX>, u64);
+    /// Restore a stored posterior (roll back to re-run a period).
+    fn restore(&mut self, posterior: Gaussian<NX>, tick: u64);
+    /// One slow period: the input held over it, its events in time order
+    /// and the analog sample at its end; appends one node per event and one
+    /// for the sample.
+    fn step(
+        &mut self,
+        u: &SVector<f64, NU>,
+        events: &[ThresholdEvent],
+        y: f64,
+        nodes: &mut Vec<Node<NX>>,
+    ) -> Result<()>;
+}
+
+impl<const NX: usize, const NU: usize> PeriodFilter<NX, NU> for ThresholdKalman<NX, NU> {
+    fn ticks_per_sample(&self) -> u32 {
+        self.config().ticks_per_sample
+    }
+    fn posterior(&self) -> (&Gaussian<NX>, u64) {
+        ThresholdKalman::posterior(self)
+    }
+    fn restore(&mut self, posterior: Gaussian<NX>, tick: u64) {
+        ThresholdKalman::restore(self, posterior, tick);
+    }
+    fn step(
+        &mut self,
+        u: &SVector<f64, NU>,
+        events: &[ThresholdEvent],
+        y: f64,
+        nodes: &mut Vec<Node<NX>>,
+    ) -> Result<()> {
+        ThresholdKalman::step(self, u, events, y, nodes)
+    }
+}
+
+impl PeriodFilter<NA, 1> for AugmentedKalman {
+    fn ticks_per_sample(&self) -> u32 {
+        self.config().ticks_per_sample
+    }
+    fn posterior(&self) -> (&Gaussian<NA>, u64) {
+        AugmentedKalman::posterior(self)
+    }
+    fn restore(&mut self, posterior: Gaussian<NA>, tick: u64) {
+        AugmentedKalman::restore(self, posterior, tick);
+    }
+    fn step(
+        &mut self,
+        u: &SVector<f64, 1>,
+        events: &[ThresholdEvent],
+        y: f64,
+        nodes: &mut Vec<Node<NA>>,
+    ) -> Result<()> {
+        AugmentedKalman::step(self, u[0], events, y, nodes)
+    }
+}
 
 /// One processed slow period, enough to re-run it.
 #[derive(Debug, Clone)]
@@ -28,17 +96,17 @@ struct Period<const NX: usize, const NU: usize> {
 
 /// A threshold filter that accepts events after their period was processed.
 #[derive(Debug, Clone)]
-pub struct LateEventFilter<const NX: usize, const NU: usize> {
-    kf: ThresholdKalman<NX, NU>,
+pub struct LateEventFilter<const NX: usize, const NU: usize, F = ThresholdKalman<NX, NU>> {
+    kf: F,
     history: VecDeque<Period<NX, NU>>,
     horizon_periods: usize,
     nodes: Vec<Node<NX>>,
     rollbacks: u64,
 }
 
-impl<const NX: usize, const NU: usize> LateEventFilter<NX, NU> {
+impl<const NX: usize, const NU: usize, F: PeriodFilter<NX, NU>> LateEventFilter<NX, NU, F> {
     /// Wrap a filter; events up to `horizon_periods` periods late are accepted.
-    pub fn new(kf: ThresholdKalman<NX, NU>, horizon_periods: usize) -> Result<Self> {
+    pub fn new(kf: F, horizon_periods: usize) -> Result<Self> {
         if horizon_periods == 0 {
             return Err(EstimationError::InvalidParameter {
                 name: "horizon_periods",
@@ -54,7 +122,7 @@ impl<const NX: usize, const NU: usize> LateEventFilter<NX, NU> {
         })
     }
 
-    /// Process one slow period (see [`ThresholdKalman::step`]); `events` are
+    /// Process one slow period (see [`PeriodFilter::step`]); `events` are
     /// those already known for it.
     pub fn step(&mut self, u: &SVector<f64, NU>, events: &[ThresholdEvent], y: f64) -> Result<()> {
         let (start, start_tick) = self.kf.posterior();
@@ -77,7 +145,7 @@ impl<const NX: usize, const NU: usize> LateEventFilter<NX, NU> {
     /// Deliver an event whose period may already have been processed: roll
     /// back to that period's stored posterior and re-run to the present.
     pub fn late_event(&mut self, e: ThresholdEvent) -> Result<()> {
-        let n = u64::from(self.kf.config().ticks_per_sample);
+        let n = u64::from(self.kf.ticks_per_sample());
         let (_, now) = self.kf.posterior();
         let Some(first) = self.history.front() else {
             return Err(EstimationError::EventOutOfPeriod {
@@ -120,7 +188,7 @@ impl<const NX: usize, const NU: usize> LateEventFilter<NX, NU> {
     }
 
     /// The wrapped filter.
-    pub fn filter(&self) -> &ThresholdKalman<NX, NU> {
+    pub fn filter(&self) -> &F {
         &self.kf
     }
 
