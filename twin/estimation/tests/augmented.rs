@@ -107,3 +107,79 @@ fn two_thresholds_make_the_analog_gain_observable() {
         g_none.p[(2, 2)].sqrt()
     );
 }
+
+/// Late events (capacitive peak detection) through the generic
+/// `LateEventFilter`: delivering every event 5 periods late must give the
+/// on-time augmented estimates bit for bit, with no event dropped.
+#[test]
+fn augmented_late_events_equal_on_time_bit_for_bit() {
+    use twin_estimation::late::LateEventFilter;
+    use twin_estimation::threshold::NodeKind;
+    let mut rng = ChaCha8Rng::seed_from_u64(91);
+    let x0 = SVector::<f64, 2>::new(8e-3, 0.0);
+    let periods = common::simulate(
+        &mut rng,
+        &model(Q),
+        N,
+        &row(1.0, 0.0),
+        &LEVELS,
+        300,
+        x0,
+        common::drive_v,
+    );
+    let total: usize = periods.iter().map(|p| p.events.len()).sum();
+    assert!(total >= 10, "the run must contain events: {total}");
+    for update in [ThresholdUpdate::Perfect, ThresholdUpdate::TimingAware] {
+        let make = || {
+            let cfg = AugmentedConfig {
+                axis: model(Q),
+                gain_walk_psd_per_s: 1e-6,
+                offset_walk_psd_rad2_per_s: 1e-12,
+                tick_s: common::TS / f64::from(N),
+                ticks_per_sample: N,
+                r_analog: R_ANALOG,
+                update,
+            };
+            let mut p0 = SMatrix::<f64, NA, NA>::zeros();
+            p0[(0, 0)] = 4e-6;
+            p0[(1, 1)] = 400.0;
+            p0[(2, 2)] = 0.05 * 0.05;
+            p0[(3, 3)] = 1e-3 * 1e-3;
+            let init = Gaussian {
+                x: SVector::<f64, NA>::new(8e-3, 0.0, 1.0, 0.0),
+                p: p0,
+            };
+            LateEventFilter::new(AugmentedKalman::new(cfg, init, 0).unwrap(), 16).unwrap()
+        };
+        let (mut on_time, mut late) = (make(), make());
+        let mut pending = Vec::new();
+        for (k, p) in periods.iter().enumerate() {
+            let u = SVector::<f64, 1>::new(p.u);
+            let y = GAMMA * p.truth_sample[0] + BETA_RAD + (p.y - p.truth_sample[0]);
+            on_time.step(&u, &p.events, y).unwrap();
+            late.step(&u, &[], y).unwrap();
+            pending.extend(p.events.iter().map(|e| (k + 5, *e)));
+            while let Some(&(due, e)) = pending.first() {
+                if due > k {
+                    break;
+                }
+                late.late_event(e).unwrap();
+                pending.remove(0);
+            }
+        }
+        for (_, e) in pending.drain(..) {
+            late.late_event(e).unwrap();
+        }
+        let (a, b) = (on_time.nodes(), late.nodes());
+        assert_eq!(a.len(), b.len(), "{update:?}: node counts differ");
+        assert_eq!(
+            b.iter().filter(|n| n.kind != NodeKind::Sample).count(),
+            total,
+            "no event dropped"
+        );
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert_eq!(x, y, "{update:?}: node {i} differs (late vs on time)");
+        }
+        assert_eq!(on_time.filter().posterior(), late.filter().posterior());
+    }
+}
