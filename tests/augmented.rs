@@ -133,8 +133,11 @@ fn gain_uncertainty_shrinks_as_one_over_root_run_length() {
 fn option_off_changes_nothing_and_on_only_adds_rows() {
     let off = run(&case2(30, false), 2);
     let on = run(&case2(30, true), 2);
-    assert!(off.rows.iter().all(|r| r.analog_gain.is_none()
-        && !r.estimator.starts_with("augmented")));
+    assert!(
+        off.rows
+            .iter()
+            .all(|r| r.analog_gain.is_none() && !r.estimator.starts_with("augmented"))
+    );
     let text = serde_json::to_string(&off).unwrap();
     assert!(!text.contains("augmented") && !text.contains("analog_gain"));
     let two_state: Vec<String> = on
@@ -172,8 +175,9 @@ fn estimate_analog_gain_needs_two_threshold_levels() {
         .unwrap()
         + 1;
     assert!(
-        shown.starts_with(&format!("bad.toml:{line}: key `filter.estimate_analog_gain`"))
-            && shown.contains("two threshold levels"),
+        shown.starts_with(&format!(
+            "bad.toml:{line}: key `filter.estimate_analog_gain`"
+        )) && shown.contains("two threshold levels"),
         "{shown}"
     );
     for (key, value) in [

@@ -7,12 +7,19 @@ Runs the `twin` binary on a reduced Table I scene, reads OUT/run.rrd with
   * the truth, estimate and smoothed series equal the run's trace CSVs to the
     last bit (the CSVs print floats in shortest round-trip form);
   * `--record-seed 1` records seed 1 only (equal to its trace, not seed 0's);
-  * `--no-record` writes no recording.
+  * `--no-record` writes no recording;
+  * sensors (scenes/twin/calibrate.toml, reduced: gyro + capacitive thresholds):
+    `gyro/{x,y,z}/vout` follows the gyro model (bias + K * true rate, fitted
+    against the trace's true rate) and `sensors/electrodes/<i>/capacitance`
+    holds one readout per tick of the averaged cycles;
+  * stage plants (scenes/twin/stage.toml, reduced): `stage/pose/rx` equals
+    the trace's true angle at every slow sample, bit for bit.
 Usage: python3 tests/rrd_check.py [path/to/twin]
 Prints 'N passed, M failed' and exits non-zero on any failure.
 """
 import csv
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -38,6 +45,109 @@ def small_scene(d):
     p = os.path.join(d, "small.toml")
     open(p, "w").write(text)
     return p
+
+
+def reduced(name, d, seeds, cycles, averaged):
+    text = open(os.path.join(ROOT, "scenes", "twin", name)).read()
+    for key, v in (("seeds", seeds), ("cycles", cycles), ("averaged_cycles", averaged)):
+        text, n = re.subn(rf"^{key} = \d+", f"{key} = {v}", text, flags=re.M)
+        assert n == 1, (name, key)
+    p = os.path.join(d, name)
+    open(p, "w").write(text)
+    return p
+
+
+def timed_series(chunks, entity):
+    """[(sim_time ns, tick, value)] of a Scalars entity."""
+    import pyarrow as pa
+    out = []
+    for c in chunks:
+        if c.entity_path != "/" + entity or c.is_static:
+            continue
+        rb = c.to_record_batch()
+        ns = rb.column(rb.schema.get_field_index("sim_time")).cast(pa.int64()).to_pylist()
+        ticks = rb.column(rb.schema.get_field_index("tick")).to_pylist()
+        values = rb.column(rb.schema.get_field_index("Scalars:scalars")).to_pylist()
+        for t, k, v in zip(ns, ticks, values):
+            for x in v or []:
+                out.append((int(t), int(k), float(x)))
+    return sorted(out)
+
+
+def check_sensors(d):
+    scene = reduced("calibrate.toml", d, seeds=2, cycles=20, averaged=5)
+    out = os.path.join(d, "cal")
+    run(scene, "--out", out)
+    store = load_chunks(os.path.join(out, "run.rrd"))
+    paths = entity_paths(store)
+    expected, absent = [], []
+    for case in ["2", "3"]:
+        for u in ["none", "perfect", "timing_aware"]:
+            p = f"cases/{case}/{u}"
+            expected += [f"{p}/gyro/{a}/vout" for a in ("x", "y", "z")]
+            el = [f"{p}/sensors/electrodes/{i}/capacitance" for i in (0, 1)]
+            (expected if u != "none" else absent).extend(el)
+    missing = [e for e in expected if e not in paths]
+    check("gyro and electrode entity paths exist", not missing, f"missing {missing[:5]}")
+    check("no electrodes without thresholds", not any(a in paths for a in absent))
+    # One readout per tick of the averaged cycles: 5 cycles x 20 samples x 50 ticks.
+    per_cycle = 20 * 50
+    for i in (0, 1):
+        got = timed_series(store, f"cases/2/perfect/sensors/electrodes/{i}/capacitance")
+        ticks = [k for _, k, _ in got]
+        want = list(range(15 * per_cycle + 1, 20 * per_cycle + 1))
+        check(f"electrode {i}: one readout per tick of the averaged cycles", ticks == want,
+              f"{len(ticks)} readouts, first {ticks[:2]}, want {len(want)} from {want[0]}")
+        check(f"electrode {i}: capacitances finite and > 0",
+              all(0.0 < v < 1.0 for _, _, v in got))
+    # The gyro: K = 0.091 V/(rad/s), bias 1.35 V on every axis, x sees the
+    # rate; fit V_x against the trace's true rate at the common instants.
+    trace = os.path.join(out, "2", "trace_perfect.csv")
+    with open(trace) as f:
+        truth = {round(float(r["time_s"]) * 1e9): float(r["v_true"])
+                 for r in csv.DictReader(f) if r["kind"] == "sample"}
+    gx = timed_series(store, "cases/2/perfect/gyro/x/vout")
+    check("gyro samples at 40 kHz over the run", len(gx) == 20 * 20 * 2 + 1, f"{len(gx)} samples")
+    pts = [(truth[t], v) for t, _, v in gx if t in truth]
+    n = len(pts)
+    mx = sum(p[0] for p in pts) / n
+    my = sum(p[1] for p in pts) / n
+    k = sum((p[0] - mx) * (p[1] - my) for p in pts) / sum((p[0] - mx) ** 2 for p in pts)
+    b = my - k * mx
+    # Output noise: white of density 2.2e-5 V/sqrt(Hz) through the first-order
+    # 1 MHz bandwidth: sigma = density * sqrt(pi/2 * f_c) (independent samples at 40 kHz).
+    sigma = 2.2e-5 * (3.141592653589793 / 2 * 1.0e6) ** 0.5
+    sxx = sum((p[0] - mx) ** 2 for p in pts)
+    tol_k = 4 * sigma / sxx ** 0.5
+    tol_b = 4 * sigma * (1 / n + mx * mx / sxx) ** 0.5
+    check(f"gyro x follows K * rate + bias ({n} points: K = {k:.6f} +- {tol_k / 4:.6f}, "
+          f"bias = {b:.5f} +- {tol_b / 4:.5f} V)",
+          n > 300 and abs(k - 0.091) < tol_k and abs(b - 1.35) < tol_b, f"K {k}, bias {b}")
+    for a in ("y", "z"):
+        v = [x for _, _, x in timed_series(store, f"cases/2/perfect/gyro/{a}/vout")]
+        m = sum(v) / len(v)
+        sd = (sum((x - m) ** 2 for x in v) / len(v)) ** 0.5
+        check(f"gyro {a} (no rate on the modal plant): bias 1.35 V, band-limited noise "
+              f"(mean {m:.5f} V, std {1e3 * sd:.2f} mV vs {1e3 * sigma:.2f} mV closed form)",
+              abs(m - 1.35) < 4 * sigma / len(v) ** 0.5 and abs(sd / sigma - 1) < 0.12)
+
+
+def check_stage_pose(d):
+    scene = reduced("stage.toml", d, seeds=1, cycles=10, averaged=5)
+    out = os.path.join(d, "stage")
+    run(scene, "--out", out)
+    store = load_chunks(os.path.join(out, "run.rrd"))
+    paths = entity_paths(store)
+    expected = [f"cases/{c}/{u}/stage/pose/{a}" for c in ("1", "2", "3", "5")
+                for u in ("none", "perfect", "timing_aware")
+                for a in ("x", "y", "z", "rx", "ry", "rz")]
+    missing = [e for e in expected if e not in paths]
+    check("stage pose entity paths exist", not missing, f"missing {missing[:5]}")
+    for c in ("1", "3"):
+        got = scalar_series(store, f"cases/{c}/perfect/stage/pose/rx")
+        want = trace_series(os.path.join(out, c, "trace_perfect.csv"), "x_true", kinds=("sample",))
+        check(f"case {c} stage/pose/rx == trace.csv x_true at samples (bit-exact, {len(want)})",
+              same_bits(got, want), f"{len(got)} recorded vs {len(want)}")
 
 
 def run(*args):
@@ -130,6 +240,8 @@ def main():
         c = os.path.join(d, "c")
         run(scene, "--out", c, "--no-record")
         check("--no-record writes no .rrd", not any(f.endswith(".rrd") or ".rrd." in f for f in os.listdir(c)))
+        check_sensors(d)
+        check_stage_pose(d)
     print(f"{len(PASSED)} passed, {len(FAILED)} failed")
     sys.exit(1 if FAILED else 0)
 

@@ -111,6 +111,27 @@ impl CapacitiveSetup {
     }
 }
 
+/// The noisy capacitance readout of every array over a window of
+/// consecutive ticks (kept for recording only).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CapacitanceReadout {
+    /// Tick of the first value.
+    pub first_tick: u64,
+    /// Per array (threshold level), one readout per tick from `first_tick` [F].
+    pub values_f: Vec<Vec<f64>>,
+    /// Window ticks past the cap that were not kept.
+    pub dropped: u64,
+}
+
+/// Which ticks to keep.
+#[derive(Debug)]
+struct ReadoutWindow {
+    from_tick: u64,
+    to_tick: u64,
+    max_samples: usize,
+    readout: CapacitanceReadout,
+}
+
 /// The readout and detectors of one run.
 #[derive(Debug)]
 pub struct CapacitiveThresholds {
@@ -122,6 +143,7 @@ pub struct CapacitiveThresholds {
     pub rejected: u64,
     /// Events emitted.
     pub emitted: u64,
+    window: Option<ReadoutWindow>,
 }
 
 impl CapacitiveThresholds {
@@ -156,7 +178,33 @@ impl CapacitiveThresholds {
             outcomes: Vec::new(),
             rejected: 0,
             emitted: 0,
+            window: None,
         })
+    }
+
+    /// Keep the readout of the ticks `from_tick..to_tick`, at most
+    /// `max_samples` per array (the first ones; the rest are counted in
+    /// [`CapacitanceReadout::dropped`]), for [`take_readout`](Self::take_readout).
+    pub fn keep_readout(&mut self, from_tick: u64, to_tick: u64, max_samples: usize) {
+        let n = self.detectors.len();
+        let len = usize::try_from(to_tick.saturating_sub(from_tick))
+            .unwrap_or(usize::MAX)
+            .min(max_samples);
+        self.window = Some(ReadoutWindow {
+            from_tick,
+            to_tick,
+            max_samples,
+            readout: CapacitanceReadout {
+                first_tick: from_tick,
+                values_f: (0..n).map(|_| Vec::with_capacity(len)).collect(),
+                dropped: 0,
+            },
+        });
+    }
+
+    /// The readout kept since [`keep_readout`](Self::keep_readout).
+    pub fn take_readout(&mut self) -> Option<CapacitanceReadout> {
+        self.window.take().map(|w| w.readout)
     }
 
     /// Read every array at `tick` (true angle `angle_rad`; `aux_rad`, an angle
@@ -174,6 +222,17 @@ impl CapacitiveThresholds {
         for (i, det) in self.detectors.iter_mut().enumerate() {
             let xi: f64 = rng.sample(StandardNormal);
             let c = self.setup.tables[i].at(angle_rad) + self.noise_std_f[i] * xi;
+            if let Some(w) = self.window.as_mut()
+                && tick >= w.from_tick
+                && tick < w.to_tick
+            {
+                let v = &mut w.readout.values_f[i];
+                if v.len() < w.max_samples {
+                    v.push(c);
+                } else if i == 0 {
+                    w.readout.dropped += 1;
+                }
+            }
             self.outcomes.clear();
             det.observe(tick, c, aux_rad, &mut self.outcomes);
             for o in &self.outcomes {

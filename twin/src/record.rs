@@ -11,6 +11,14 @@
 //! * `cases/<case>/<update>/events/threshold` — one point per event at its
 //!   own tick (value: the level), `.../events/log` with sensor and direction;
 //! * `cases/<case>/<update>/control/rx/u`, `.../control/ilc/iteration`;
+//! * `cases/<case>/<update>/gyro/{x,y,z}/vout` — every sample of the virtual
+//!   gyro on its own clock (`[gyro] enabled`), sim_time from its own time,
+//!   `tick` = the last stage tick at or before it;
+//! * `cases/<case>/<update>/sensors/electrodes/<i>/capacitance` — capacitive
+//!   thresholds: the noisy readout of array `i` (level `i`) at every tick of
+//!   the averaged cycles [F];
+//! * `cases/<case>/<update>/stage/pose/{x,y,z,rx,ry,rz}` — stage plants: the
+//!   platform pose at every slow sample [m, rad];
 //! * `results/table` — the printed table as a markdown document.
 //!
 //! Timelines: `sim_time` (duration, from the integer tick: exact whenever the
@@ -91,15 +99,43 @@ pub fn blueprint(s: &Scene, primary: UpdateModel) -> Blueprint {
         ]);
         let input = TimeSeriesView::new("input [V]").with_contents([format!("{p}/control/**")]);
         let stage = Spatial3DView::new("stage").with_origin("stage");
-        let tab = Vertical::new([
+        let mut rows = vec![
             ContainerLike::from(Horizontal::new([stage.into(), rate.into()])),
             ContainerLike::from(Horizontal::new([
                 error.into(),
                 sensors.into(),
                 input.into(),
             ])),
-        ])
-        .with_name(format!("case {}: {}", case.id, case.label));
+        ];
+        let mut more: Vec<ContainerLike> = Vec::new();
+        if s.gyro.enabled {
+            more.push(
+                TimeSeriesView::new("gyro output [V]")
+                    .with_contents([format!("{p}/gyro/**")])
+                    .into(),
+            );
+        }
+        if s.thresholds.sensor == crate::scene::ThresholdSensor::Capacitive {
+            more.push(
+                TimeSeriesView::new("electrode capacitance [F]")
+                    .with_contents([format!("{p}/sensors/electrodes/**")])
+                    .into(),
+            );
+        }
+        if s.stage
+            .as_ref()
+            .is_some_and(|st| st.plant != crate::scene::PlantKind::Modal)
+        {
+            more.push(
+                TimeSeriesView::new("platform pose [m, rad]")
+                    .with_contents([format!("{p}/stage/pose/**")])
+                    .into(),
+            );
+        }
+        if !more.is_empty() {
+            rows.push(Horizontal::new(more).into());
+        }
+        let tab = Vertical::new(rows).with_name(format!("case {}: {}", case.id, case.label));
         tabs.push(tab.into());
     }
     tabs.push(
@@ -132,6 +168,101 @@ fn time_columns(rows: &[&TraceRow], tick_s: f64) -> [rerun::TimeColumn; 2] {
         rerun::TimeColumn::new_duration_nanos("sim_time", nanos),
         rerun::TimeColumn::new_sequence("tick", rows.iter().map(|r| r.node.tick as i64)),
     ]
+}
+
+/// `sim_time` and `tick` columns of explicit ticks.
+fn tick_columns(ticks: &[u64], tick_s: f64) -> [rerun::TimeColumn; 2] {
+    let ns_per_tick = tick_s * 1e9;
+    let exact = ns_per_tick.fract() == 0.0 && ns_per_tick < i64::MAX as f64;
+    let nanos: Vec<i64> = ticks
+        .iter()
+        .map(|&t| {
+            if exact {
+                (t as i64).saturating_mul(ns_per_tick as i64)
+            } else {
+                (t as f64 * ns_per_tick).round() as i64
+            }
+        })
+        .collect();
+    [
+        rerun::TimeColumn::new_duration_nanos("sim_time", nanos),
+        rerun::TimeColumn::new_sequence("tick", ticks.iter().map(|&t| t as i64)),
+    ]
+}
+
+/// Send one scalar series at explicit ticks, in chunks.
+fn send_at_ticks(
+    rec: &RecordingStream,
+    path: &str,
+    ticks: &[u64],
+    values: &[f64],
+    tick_s: f64,
+    stats: &mut RecordStats,
+) -> Result<(), RecordError> {
+    for (t, v) in ticks.chunks(CHUNK_ROWS).zip(values.chunks(CHUNK_ROWS)) {
+        stats.scalars += v.len() as u64;
+        rec.send_columns(
+            path,
+            tick_columns(t, tick_s),
+            rerun::Scalars::new(v.iter().copied()).columns_of_unit_batches()?,
+        )?;
+    }
+    Ok(())
+}
+
+/// The gyro's samples, capacitance readouts and stage pose of a run.
+fn record_sensors(
+    rec: &RecordingStream,
+    prefix: &str,
+    log: &crate::sim::SensorLog,
+    tick_s: f64,
+    stats: &mut RecordStats,
+) -> Result<(), RecordError> {
+    const AXES: [&str; 3] = ["x", "y", "z"];
+    const COLOURS: [[u8; 3]; 3] = [[214, 39, 40], [44, 160, 44], [31, 119, 180]];
+    for (j, axis) in AXES.iter().enumerate() {
+        if log.gyro.is_empty() {
+            break;
+        }
+        let p = format!("{prefix}/gyro/{axis}/vout");
+        style(rec, &p, &format!("gyro {axis} [V]"), COLOURS[j])?;
+        for chunk in log.gyro.chunks(CHUNK_ROWS) {
+            let values: Vec<f64> = chunk.iter().map(|g| g.vout_v[j]).collect();
+            stats.scalars += values.len() as u64;
+            rec.send_columns(
+                p.as_str(),
+                [
+                    rerun::TimeColumn::new_duration_nanos(
+                        "sim_time",
+                        chunk.iter().map(|g| (g.time_s * 1e9).round() as i64),
+                    ),
+                    rerun::TimeColumn::new_sequence(
+                        "tick",
+                        chunk.iter().map(|g| g.last_tick as i64),
+                    ),
+                ],
+                rerun::Scalars::new(values).columns_of_unit_batches()?,
+            )?;
+        }
+    }
+    if let Some(c) = &log.capacitance {
+        for (i, values) in c.values_f.iter().enumerate() {
+            let p = format!("{prefix}/sensors/electrodes/{i}/capacitance");
+            style(rec, &p, &format!("electrode array {i} [F]"), [23, 190, 207])?;
+            let ticks: Vec<u64> = (0..values.len() as u64).map(|k| c.first_tick + k).collect();
+            send_at_ticks(rec, &p, &ticks, values, tick_s, stats)?;
+        }
+    }
+    if !log.pose.is_empty() {
+        let ticks: Vec<u64> = log.pose.iter().map(|(t, _)| *t).collect();
+        for (j, axis) in ["x", "y", "z", "rx", "ry", "rz"].iter().enumerate() {
+            let p = format!("{prefix}/stage/pose/{axis}");
+            style(rec, &p, axis, [127, 127, 127])?;
+            let values: Vec<f64> = log.pose.iter().map(|(_, q)| q[j]).collect();
+            send_at_ticks(rec, &p, &ticks, &values, tick_s, stats)?;
+        }
+    }
+    Ok(())
 }
 
 /// Send one scalar series (one value per row) in chunks.
@@ -287,6 +418,9 @@ pub fn record_run(
             .with_colors([rerun::Color::from_rgb(214, 39, 40)]),
     )?;
     send_series(rec, &p, &events, tick_s, |r| r.node.y, stats)?;
+    if let Some(sensors) = &run.sensor_log {
+        record_sensors(rec, prefix, sensors, tick_s, stats)?;
+    }
     let log = format!("{prefix}/events/log");
     for r in &events {
         if let NodeKind::Event { sensor, direction } = r.node.kind {

@@ -107,6 +107,25 @@ pub struct RunOutput {
     /// Augmented-filter runs: the final estimate of the analog sensor's gain
     /// and offset.
     pub analog_gain: Option<AnalogGainEstimate>,
+    /// The sensor streams for recording (runs with `keep_trace` only).
+    pub sensor_log: Option<SensorLog>,
+}
+
+/// Most capacitance readouts kept per array and run for recording (8 MiB).
+pub const MAX_READOUT_SAMPLES: usize = 1 << 20;
+
+/// Sensor streams of a run kept for the Rerun recording (`keep_trace` runs
+/// only, so the other runs do not pay for them).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SensorLog {
+    /// Every sample of the virtual gyro (`[gyro] enabled`), on its own clock.
+    pub gyro: Vec<GyroSample>,
+    /// Capacitive thresholds: the noisy readout of every array at every tick
+    /// of the averaged cycles (at most [`MAX_READOUT_SAMPLES`] per array).
+    pub capacitance: Option<crate::capacitive::CapacitanceReadout>,
+    /// Stage plants: `(tick, [x, y, z, rx, ry, rz])` of the platform at
+    /// every slow sample [m, rad].
+    pub pose: Vec<(u64, [f64; 6])>,
 }
 
 /// Which estimator a run uses.
@@ -470,7 +489,19 @@ pub fn run_with(
     let mut detector = ThresholdDetector::new(levels).map_err(|e| setup(e.to_string()))?;
     let mut cap = match (&spec.capacitive, capacitive) {
         (Some(tables), true) => {
-            Some(CapacitiveThresholds::new(s, Arc::clone(tables)).map_err(setup)?)
+            let mut c = CapacitiveThresholds::new(s, Arc::clone(tables)).map_err(setup)?;
+            if spec.keep_trace {
+                let per_cycle = d.ticks_per_sample * d.samples_per_cycle as u64;
+                let cycles = u64::from(s.metrics.cycles);
+                let first = cycles - u64::from(s.metrics.averaged_cycles);
+                // The ticks of the averaged cycles, (first, last] periods.
+                c.keep_readout(
+                    first * per_cycle + 1,
+                    cycles * per_cycle + 1,
+                    MAX_READOUT_SAMPLES,
+                );
+            }
+            Some(c)
         }
         (None, true) => {
             return Err(setup(
@@ -550,6 +581,7 @@ pub fn run_with(
     let mut late: Vec<ThresholdEvent> = Vec::new();
     let mut tracking_sq = 0.0;
     let mut tracking_n = 0u64;
+    let mut pose_log: Vec<(u64, [f64; 6])> = Vec::new();
     detector.observe(0, plant.angle_rad(), &mut crossings);
     let gyro_err = |e: twin_sensors::SensorError| setup(format!("gyro: {e}"));
     if let Some(g) = gyro.as_mut() {
@@ -616,6 +648,11 @@ pub fn run_with(
                 )
                 .map_err(gyro_err)?;
             }
+        }
+        if spec.keep_trace
+            && let TruePlant::Stage(p) = &plant
+        {
+            pose_log.push((p.tick(), p.pose()));
         }
         let angle = plant.angle_rad();
         if !angle.is_finite() || angle.abs() > divergence_limit_rad {
@@ -759,6 +796,11 @@ pub fn run_with(
         trace,
         cross_axis_amplitude_rad: span.map(|sp| sp.map(|(lo, hi)| hi - lo)),
         analog_gain,
+        sensor_log: spec.keep_trace.then(|| SensorLog {
+            gyro: gyro_samples,
+            capacitance: cap.as_mut().and_then(CapacitiveThresholds::take_readout),
+            pose: pose_log,
+        }),
     })
 }
 
