@@ -1,5 +1,6 @@
 //! Virtual gyro: exact K ω + V_b at its own sample times, axis errors,
-//! the low-pass against its closed-form ramp response, noise statistics.
+//! the low-pass against its closed-form ramp and sine responses, noise
+//! statistics.
 #![allow(clippy::needless_range_loop)] // axis index i runs over parallel arrays
 
 use rand::SeedableRng;
@@ -113,6 +114,43 @@ fn low_pass_matches_the_closed_form_ramp_response() {
                     * (w0 + slope * t - tau * slope * (1.0 - (-t / tau).exp()));
             assert!(
                 (s.vout_v[i] - want).abs() < 1e-12,
+                "t = {t}: {} vs {want}",
+                s.vout_v[i]
+            );
+        }
+    }
+}
+
+#[test]
+fn low_pass_matches_the_closed_form_sine_response() {
+    // The 1 kHz drive through the 2 kHz first-order bandwidth, from rest
+    // (y(0) = u(0) = 0): y(t) = K W |H| (sin(ωt + φ) − sin φ · e^{−t/τ}),
+    // |H| = 1/√(1 + (f/B)²) = 0.894, φ = −atan(f/B) = −26.57°. The input is
+    // interpolated linearly between 1 µs ticks, an error ≤ (ω T_t)²/8 ≈ 5e-6
+    // of the amplitude.
+    let g = Gyro3 {
+        bandwidth_hz: 2000.0,
+        sample_rate_hz: 40_000.0,
+        clock_offset_s: 0.0,
+        clock_ppm: 0.0,
+        ..noiseless()
+    };
+    let (w_amp, f_hz) = (10.0, 1000.0);
+    let w = std::f64::consts::TAU * f_hz;
+    let tau = 1.0 / (std::f64::consts::TAU * g.bandwidth_hz);
+    let ratio = f_hz / g.bandwidth_hz;
+    let (gain, phase) = (1.0 / (1.0 + ratio * ratio).sqrt(), -ratio.atan());
+    assert!((phase.to_degrees() + 26.565).abs() < 1e-3);
+    let out = run(g, 5000, |t| [w_amp * (w * t).sin(); 3], 6);
+    assert_eq!(out.len(), 200);
+    for s in &out {
+        let t = s.time_s;
+        for i in 0..3 {
+            let k = g.scale_v_per_rad_s[i];
+            let want = g.bias_v[i]
+                + k * w_amp * gain * ((w * t + phase).sin() - phase.sin() * (-t / tau).exp());
+            assert!(
+                (s.vout_v[i] - want).abs() < 1e-5 * k * w_amp,
                 "t = {t}: {} vs {want}",
                 s.vout_v[i]
             );
