@@ -343,6 +343,15 @@ pub struct GyroParams {
     pub sample_rate_hz: f64,
     /// Its clock error [ppm]. Default 0.
     pub clock_ppm: f64,
+    /// Cross-axis sensitivities `S_ij`: output `i`'s response to the rate
+    /// about `j` as a fraction of `K` (rows x, y, z; the diagonal must be 0).
+    /// Default 0. On a stage plant the payload sees all three platform rates,
+    /// so `S_xy`, `S_xz` let the stage's cross-axis motion into the
+    /// calibrated x output.
+    pub cross_axis: [[f64; 3]; 3],
+    /// Misalignment of the gyro's sensing frame from the platform's [rad]
+    /// (axis-angle vector). Default 0.
+    pub misalignment_rad: [f64; 3],
 }
 
 impl Default for GyroParams {
@@ -355,6 +364,8 @@ impl Default for GyroParams {
             bandwidth_hz: 20_000.0,
             sample_rate_hz: 40_000.0,
             clock_ppm: 0.0,
+            cross_axis: [[0.0; 3]; 3],
+            misalignment_rad: [0.0; 3],
         }
     }
 }

@@ -520,6 +520,8 @@ pub fn run_with(
                 bandwidth_hz: g.bandwidth_hz,
                 sample_rate_hz: g.sample_rate_hz,
                 clock_ppm: g.clock_ppm,
+                cross_axis: g.cross_axis,
+                misalignment_rad: g.misalignment_rad,
                 ..Gyro3::default()
             })
             .map_err(|e| setup(e.to_string()))?,

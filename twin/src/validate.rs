@@ -205,6 +205,31 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
         "gyro.clock_ppm",
         || "must be finite with |ppm| < 100000".into(),
     )?;
+    for (i, row) in g.cross_axis.iter().enumerate() {
+        for (j, &v) in row.iter().enumerate() {
+            check(
+                v.is_finite() && v.abs() < 0.5 && (i != j || v == 0.0),
+                "gyro.cross_axis",
+                || {
+                    format!(
+                        "entry [{i}][{j}] = {v}: must be finite with |S| < 0.5, and 0 on the diagonal (the scale is gyro.scale_v_per_rad_s)"
+                    )
+                },
+            )?;
+        }
+    }
+    check(
+        g.misalignment_rad
+            .iter()
+            .all(|m| m.is_finite() && m.abs() < 0.5),
+        "gyro.misalignment_rad",
+        || {
+            format!(
+                "must be finite with |m| < 0.5 rad (got {:?})",
+                g.misalignment_rad
+            )
+        },
+    )?;
     let f = &s.filter;
     positive(f.input_noise_fraction, "filter.input_noise_fraction")?;
     positive(
