@@ -27,6 +27,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 use twin::experiment::{RunOptions, run_scene};
+use twin_estimation::augmented::{AugmentedConfig, AugmentedKalman, NA};
 use twin_estimation::discretise::{ContinuousModel, Discrete, discretise};
 use twin_estimation::kalman::{self, Gaussian, Row};
 use twin_estimation::smoother::{rts_smooth, smoother_gain};
@@ -253,6 +254,61 @@ fn benches(c: &mut Criterion) {
             });
         });
     }
+
+    // 2b. The same periods through the gain-augmented 4-state filter
+    // (`filter.estimate_analog_gain`): EKF analog update, perfect event.
+    for (name, with_event) in [
+        ("augmented_no_event", false),
+        ("augmented_with_event", true),
+    ] {
+        let cfg = AugmentedConfig {
+            axis: model(),
+            gain_walk_psd_per_s: 0.0,
+            offset_walk_psd_rad2_per_s: 0.0,
+            tick_s: TS / f64::from(N_TICKS),
+            ticks_per_sample: N_TICKS,
+            r_analog: r_analog(),
+            update: ThresholdUpdate::Perfect,
+        };
+        let two = initial();
+        let mut x = SVector::<f64, NA>::zeros();
+        x.fixed_rows_mut::<2>(0).copy_from(&two.x);
+        x[2] = 1.0;
+        let mut p0 = SMatrix::<f64, NA, NA>::zeros();
+        p0.fixed_view_mut::<2, 2>(0, 0).copy_from(&two.p);
+        p0[(2, 2)] = 0.05 * 0.05;
+        p0[(3, 3)] = 1e-6;
+        let start = Gaussian { x, p: p0 };
+        let mut f = AugmentedKalman::new(cfg, start, 0).expect("augmented filter");
+        let mut out: Vec<Node<NA>> = Vec::with_capacity(8);
+        let mut i = 0usize;
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                if i == 0 {
+                    f.restore(start, 0);
+                }
+                let p = &seq[i];
+                i = (i + 1) % seq.len();
+                out.clear();
+                let (_, tick) = f.posterior();
+                let ev = [ThresholdEvent {
+                    tick: tick + u64::from(N_TICKS / 2),
+                    sensor: 0,
+                    level: p.theta_mid,
+                    direction: 1,
+                }];
+                let events: &[ThresholdEvent] = if with_event { &ev } else { &[] };
+                f.step(
+                    black_box(p.u[0]),
+                    black_box(events),
+                    black_box(p.y),
+                    black_box(&mut out),
+                )
+                .expect("augmented step");
+                black_box(out.last().map(|n| n.posterior.x[0]))
+            });
+        });
+    }
     g.finish();
 
     // 3. The RTS smoother over a stored run, per node, and its gain alone.
@@ -322,11 +378,17 @@ fn benches(c: &mut Criterion) {
         .sampling_mode(SamplingMode::Flat)
         .warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(1));
-    for (name, threads) in [("table1", 2), ("table1_1thread", 1)] {
+    let mut augmented = scene.clone();
+    augmented.filter.estimate_analog_gain = true;
+    for (name, threads, sc) in [
+        ("table1", 2, &scene),
+        ("table1_1thread", 1, &scene),
+        ("table1_augmented_1thread", 1, &augmented),
+    ] {
         g.bench_function(name, |b| {
             b.iter(|| {
                 run_scene(
-                    black_box(&scene),
+                    black_box(sc),
                     &RunOptions {
                         threads,
                         seeds: None,
