@@ -205,6 +205,31 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
         "gyro.clock_ppm",
         || "must be finite with |ppm| < 100000".into(),
     )?;
+    for (i, row) in g.cross_axis.iter().enumerate() {
+        for (j, &v) in row.iter().enumerate() {
+            check(
+                v.is_finite() && v.abs() < 0.5 && (i != j || v == 0.0),
+                "gyro.cross_axis",
+                || {
+                    format!(
+                        "entry [{i}][{j}] = {v}: must be finite with |S| < 0.5, and 0 on the diagonal (the scale is gyro.scale_v_per_rad_s)"
+                    )
+                },
+            )?;
+        }
+    }
+    check(
+        g.misalignment_rad
+            .iter()
+            .all(|m| m.is_finite() && m.abs() < 0.5),
+        "gyro.misalignment_rad",
+        || {
+            format!(
+                "must be finite with |m| < 0.5 rad (got {:?})",
+                g.misalignment_rad
+            )
+        },
+    )?;
     let f = &s.filter;
     positive(f.input_noise_fraction, "filter.input_noise_fraction")?;
     positive(
@@ -236,6 +261,26 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
     if let Some(fc) = f.lowpass_hz {
         positive(fc, "filter.lowpass_hz")?;
     }
+    positive(f.initial_gain_std, "filter.initial_gain_std")?;
+    positive(
+        f.initial_offset_std_fraction,
+        "filter.initial_offset_std_fraction",
+    )?;
+    non_negative(f.gain_walk_psd_per_s, "filter.gain_walk_psd_per_s")?;
+    non_negative(
+        f.offset_walk_psd_rad2_per_s,
+        "filter.offset_walk_psd_rad2_per_s",
+    )?;
+    check(
+        !f.estimate_analog_gain || th.levels_rad.len() >= 2,
+        "filter.estimate_analog_gain",
+        || {
+            format!(
+                "needs at least two threshold levels in thresholds.levels_rad (got {}): one level pins the angle at one value only, so the analog gain and offset cannot be told apart",
+                th.levels_rad.len()
+            )
+        },
+    )?;
     let pd = &s.control.pd;
     check(
         pd.kp_v_per_rad.is_finite(),
