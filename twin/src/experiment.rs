@@ -125,6 +125,9 @@ pub struct Summary {
     /// `[coupling]` scenes: one entry per knob value.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub coupling: Vec<CouplingRow>,
+    /// `[six_axis]` scenes: the six-axis estimation study.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub six_axis: Option<crate::sixaxis::SixAxisSummary>,
 }
 
 /// One stage variant of a `[coupling]` sweep: the driven axis's accuracy
@@ -269,6 +272,15 @@ pub fn run_scene(s: &Scene, opts: &RunOptions) -> Result<SceneResult, RunError> 
 /// `[coupling]` sweep if any.
 pub fn run_scene_with(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, RunError> {
     let mut result = run_cases(s, d, opts)?;
+    if let (true, Some(m)) = (s.six_axis.enabled, &d.stage) {
+        let seeds = opts.seeds.unwrap_or(s.seeds).max(1);
+        result.summary.six_axis = Some(crate::sixaxis::run(s, m, seeds, opts.threads).map_err(
+            |e| RunError::Setup {
+                case: String::new(),
+                message: e.to_string(),
+            },
+        )?);
+    }
     if let (Some(c), Some(st)) = (&s.coupling, &s.stage) {
         for &value in &c.values {
             let variant = Scene {
@@ -550,6 +562,7 @@ fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, R
             peak_rate_rad_s: d.peak_rate_rad_s,
             identified: d.identified.clone(),
             coupling: Vec::new(),
+            six_axis: None,
         },
         traces,
         recorded,

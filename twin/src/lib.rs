@@ -15,5 +15,6 @@ pub mod output;
 pub mod record;
 pub mod scene;
 pub mod sim;
+pub mod sixaxis;
 pub mod stage;
 pub mod validate;

@@ -266,6 +266,9 @@ fn run(
         ));
     }
     table.push_str(&twin::experiment::coupling_table(&result.summary.coupling));
+    if let Some(x) = &result.summary.six_axis {
+        table.push_str(&twin::sixaxis::table(x));
+    }
     let primary = twin::experiment::variants(&s)
         .get(1)
         .copied()

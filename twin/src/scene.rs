@@ -102,6 +102,9 @@ pub struct Scene {
     /// The cases (rows of Table I).
     #[serde(rename = "case")]
     pub cases: Vec<Case>,
+    /// The six-axis estimation study (`crate::sixaxis`). Default: off.
+    #[serde(default)]
+    pub six_axis: crate::sixaxis::SixAxisSection,
 }
 
 fn default_seeds() -> u32 {

@@ -362,6 +362,7 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
             )?;
         }
     }
+    crate::sixaxis::check_section(s)?;
     Ok(())
 }
 

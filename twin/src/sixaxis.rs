@@ -1,0 +1,1543 @@
+//! Six-axis estimation (`[six_axis] enabled = true`): the stage driven on its
+//! drivable axes at once, an analog sensor and threshold sensors on every one
+//! of its six axes, and two estimators on the SAME recorded samples:
+//!
+//! * six per-axis threshold filters (the spine's 2-state [`ThresholdKalman`]),
+//!   each with a second-order model identified from the twin per axis (a tap
+//!   free decay for `f_n, ζ`, a settled 1 V step along the axis's drive
+//!   pattern for the gain), and
+//! * one coupled 12-state threshold filter on the linearisation
+//!   (`Linearisation::state_space`), the paper's future work one step further.
+//!
+//! # Which axes can be driven
+//! The stage has four leg voltages, so at most four independent drive
+//! patterns. In modal coordinates (M-normalised shapes `φ_n`, `ω_n`) the
+//! static response of mode `n` per leg volt is `H_nk = s_n φ_n,n (φ_nᵀ B)_k / ω_n²`
+//! (`s_n = 1` for rotations, `1 / (platform_x / 2)` for translations: the
+//! tilt-equivalent angle at the platform edge, rad per V). With `H⁺` its
+//! pseudo-inverse (singular values below `1e-6 σ_max` dropped), the
+//! least-squares pattern for mode `n` is `p_n = H⁺ e_n` (scaled so the largest
+//! leg voltage is 1 V per volt of axis input) and its *reach* is
+//! `(H H⁺)_nn ∈ [0, 1]`: the fraction of a pure mode-`n` motion the four legs
+//! can produce. An axis is drivable if its reach is at least
+//! [`MIN_REACH`]. (On the symmetric stage this generalises `rx_pattern`: the
+//! rx pattern is `±1` per leg.)
+//!
+//! # Units
+//! Every axis works in "axis units": rad for rotations, metres divided by
+//! half the platform's x side for translations (as the coupling sweep).
+//!
+//! # Undriven axes
+//! An axis with no drive of its own has a per-axis filter with zero input:
+//! its motion (cross-coupling from the driven axes) is, to that filter,
+//! process noise. Its scale `a_j` (for the analog noise and threshold levels)
+//! is the steady-state amplitude the linearisation predicts for the nominal
+//! drive, floored at `undriven_floor_fraction` times the smallest drive
+//! amplitude; its filter's process noise is the same input-noise fraction of
+//! an equivalent gain `a_j / U` (`U`: the largest peak drive voltage).
+//! The coupled filter models the coupling, so it needs no such stand-in, but
+//! it gets the same process noise on every axis (same disturbance model).
+
+use nalgebra::{Complex, DMatrix, SMatrix, SVector, Vector2};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+use twin_estimation::discretise::{TickCache, discretise};
+use twin_estimation::kalman::{Gaussian, Innovation, Row, predict, update as kalman_update};
+use twin_estimation::metrics::{
+    PhaseAccumulator, PhaseClock, PhaseKey, PhaseStat, Selection, best_two, evaluate, select_phases,
+};
+use twin_estimation::threshold::AxisFilterConfig;
+use twin_estimation::{
+    ContinuousModel, EstimationError, Node, NodeKind, ThresholdEvent, ThresholdKalman,
+    ThresholdUpdate,
+};
+use twin_mechanics::PeriodicDisturbance;
+use twin_mechanics::stage::modes::AXIS_NAMES;
+use twin_mechanics::stage::{
+    LinearPlant, Linearisation, MultiAxisPlant, RapierPlant, modal_analysis,
+};
+use twin_sensors::{AnalogSensor, Crossing, Direction, ThresholdDetector};
+
+use crate::scene::{PlantKind, Scene, UpdateModel};
+use crate::stage::StageModel;
+
+/// Smallest reach `(H H⁺)_nn` of a drivable axis (module docs).
+pub const MIN_REACH: f64 = 0.99;
+
+/// An axis of the platform, as spelled in scenes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AxisName {
+    /// Translation x.
+    X,
+    /// Translation y.
+    Y,
+    /// Translation z.
+    Z,
+    /// Rotation about x.
+    Rx,
+    /// Rotation about y.
+    Ry,
+    /// Rotation about z.
+    Rz,
+}
+
+impl AxisName {
+    /// Index in `[x, y, z, rx, ry, rz]`.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// `[six_axis]`: the six-axis estimation study (module docs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SixAxisSection {
+    /// Run the study (needs `stage.plant = "linearised"` or `"rapier"`).
+    /// Default false.
+    pub enabled: bool,
+    /// The drives, one per drivable axis (at least one when enabled).
+    pub drive: Vec<SixAxisDrive>,
+    /// Threshold levels of every axis, as fractions of its range
+    /// `[−a, a]`: level `−a + 2a f` (each `f` in (0, 1), distinct). Default
+    /// `[0.2, 0.65]`, the paper's (Fig. 4: 0.2 and 0.65 of its range).
+    pub threshold_fractions: Vec<f64>,
+    /// Analog gain error of every axis's sensor (finite, > −1). Default 0.01.
+    pub analog_gain_error: f64,
+    /// Scale floor of an undriven axis, as a fraction of the smallest drive
+    /// amplitude (in (0, 1]). Default 1e-3.
+    pub undriven_floor_fraction: f64,
+    /// Also run the coupled 12-state filter. Default true.
+    pub coupled: bool,
+}
+
+impl Default for SixAxisSection {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            drive: Vec::new(),
+            threshold_fractions: vec![0.2, 0.65],
+            analog_gain_error: 0.01,
+            undriven_floor_fraction: 1e-3,
+            coupled: true,
+        }
+    }
+}
+
+/// `[[six_axis.drive]]`: one driven axis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SixAxisDrive {
+    /// `"x"`, `"y"`, `"z"`, `"rx"`, `"ry"` or `"rz"` (a drivable one).
+    pub axis: AxisName,
+    /// Motion amplitude `a` (the axis moves in `[−a, a]`) in axis units
+    /// (module docs) [rad].
+    pub amplitude_rad: f64,
+    /// Slow samples per drive period (drive frequency `1 / (N_s T_s)`).
+    /// Default `reference.samples_per_cycle`.
+    #[serde(default)]
+    pub samples_per_cycle: Option<u32>,
+}
+
+/// Checks `[six_axis]`: `(dotted key, message)` of the first bad value.
+pub fn check_section(s: &Scene) -> Result<(), (String, String)> {
+    let x = &s.six_axis;
+    let bad = |key: &str, message: String| Err((format!("six_axis.{key}"), message));
+    if !x.enabled {
+        return Ok(());
+    }
+    if !s
+        .stage
+        .as_ref()
+        .is_some_and(|st| st.plant != PlantKind::Modal)
+    {
+        return bad(
+            "enabled",
+            "needs a [stage] table with plant = \"linearised\" or \"rapier\"".into(),
+        );
+    }
+    if s.coupling.is_some() {
+        return bad(
+            "enabled",
+            "cannot be combined with [coupling]: set the stage's asymmetry in [stage]".into(),
+        );
+    }
+    if x.drive.is_empty() || x.drive.len() > 4 {
+        return bad(
+            "drive",
+            format!(
+                "must list 1..=4 [[six_axis.drive]] tables (four leg voltages: at most four patterns; got {})",
+                x.drive.len()
+            ),
+        );
+    }
+    let mut seen = Vec::new();
+    for (i, d) in x.drive.iter().enumerate() {
+        if seen.contains(&d.axis) {
+            return bad(
+                &format!("drive[{i}].axis"),
+                format!("axis {:?} is driven twice", d.axis),
+            );
+        }
+        seen.push(d.axis);
+        if !(d.amplitude_rad.is_finite() && d.amplitude_rad > 0.0 && d.amplitude_rad < 0.1) {
+            return bad(
+                &format!("drive[{i}].amplitude_rad"),
+                format!("must be in (0, 0.1) rad (got {})", d.amplitude_rad),
+            );
+        }
+        if let Some(n) = d.samples_per_cycle
+            && !(4..=100_000).contains(&n)
+        {
+            return bad(
+                &format!("drive[{i}].samples_per_cycle"),
+                format!("must be an integer in 4..=100000 (got {n})"),
+            );
+        }
+    }
+    if x.threshold_fractions.len() > 8 {
+        return bad("threshold_fractions", "at most 8 levels".into());
+    }
+    for (i, f) in x.threshold_fractions.iter().enumerate() {
+        if !(f.is_finite() && *f > 0.0 && *f < 1.0) {
+            return bad(
+                "threshold_fractions",
+                format!("fraction {i} = {f} must be in (0, 1)"),
+            );
+        }
+        if x.threshold_fractions[..i].contains(f) {
+            return bad("threshold_fractions", format!("fraction {f} is repeated"));
+        }
+    }
+    if !(x.analog_gain_error.is_finite() && x.analog_gain_error > -1.0) {
+        return bad(
+            "analog_gain_error",
+            format!("must be finite and > -1 (got {})", x.analog_gain_error),
+        );
+    }
+    if !(x.undriven_floor_fraction.is_finite()
+        && x.undriven_floor_fraction > 0.0
+        && x.undriven_floor_fraction <= 1.0)
+    {
+        return bad(
+            "undriven_floor_fraction",
+            format!("must be in (0, 1] (got {})", x.undriven_floor_fraction),
+        );
+    }
+    Ok(())
+}
+
+/// A failure of the six-axis study.
+#[derive(Debug, thiserror::Error)]
+pub enum SixAxisError {
+    /// The scene asks for something the stage cannot do.
+    #[error("six_axis: key `{key}`: {message}")]
+    Scene {
+        /// Dotted key.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The stage could not be built or stepped.
+    #[error("six_axis: stage: {0}")]
+    Mechanics(#[from] twin_mechanics::MechanicsError),
+    /// The estimator failed numerically.
+    #[error("six_axis: estimation (seed {seed}): {source}")]
+    Estimation {
+        /// Seed index.
+        seed: u64,
+        /// Cause.
+        source: EstimationError,
+    },
+    /// Identification or setup failed.
+    #[error("six_axis: {0}")]
+    Setup(String),
+}
+
+/// The drivability of the stage's axes through its four leg voltages.
+#[derive(Debug, Clone, Serialize)]
+pub struct Drivability {
+    /// Singular values of `H` (module docs), descending [rad/V].
+    pub singular_values_rad_per_v: Vec<f64>,
+    /// Singular values kept (the number of independent patterns).
+    pub rank: usize,
+    /// Per axis `(H H⁺)_nn`.
+    pub reach: [f64; 6],
+    /// Per axis the least-squares leg pattern (largest entry ±1) [V/V].
+    pub pattern: [[f64; 4]; 6],
+}
+
+/// Half the platform's x side: translations are divided by it [m].
+fn edge_m(m: &StageModel) -> f64 {
+    0.5 * m.params.platform_x_m
+}
+
+/// Axis-unit scale of each DOF (module docs).
+fn axis_scale(m: &StageModel) -> [f64; 6] {
+    let e = edge_m(m);
+    [1.0 / e, 1.0 / e, 1.0 / e, 1.0, 1.0, 1.0]
+}
+
+/// The drivability analysis of `lin` (module docs).
+///
+/// # Errors
+/// The modal analysis fails.
+pub fn drivability(lin: &Linearisation, scale: &[f64; 6]) -> Result<Drivability, SixAxisError> {
+    let modes = modal_analysis(lin)?;
+    let mut h = DMatrix::<f64>::zeros(6, 4);
+    for (n, mode) in modes.iter().enumerate() {
+        let w2 = (std::f64::consts::TAU * mode.freq_hz).powi(2);
+        for k in 0..4 {
+            let f: f64 = (0..6).map(|i| mode.shape[i] * lin.actuation[(i, k)]).sum();
+            h[(n, k)] = scale[n] * mode.shape[n] * f / w2;
+        }
+    }
+    let svd = h.clone().svd(true, true);
+    let mut sv: Vec<f64> = svd.singular_values.iter().copied().collect();
+    sv.sort_by(|a, b| b.total_cmp(a));
+    let smax = sv.first().copied().unwrap_or(0.0);
+    let eps = 1e-6 * smax;
+    let rank = sv.iter().filter(|s| **s > eps).count();
+    let pinv = svd
+        .pseudo_inverse(eps)
+        .map_err(|e| SixAxisError::Setup(format!("drive patterns: {e}")))?;
+    let proj = &h * &pinv;
+    let mut reach = [0.0; 6];
+    let mut pattern = [[0.0; 4]; 6];
+    for n in 0..6 {
+        reach[n] = proj[(n, n)];
+        let col: Vec<f64> = (0..4).map(|k| pinv[(k, n)]).collect();
+        let big = col.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+        if big > 0.0 && big.is_finite() {
+            for k in 0..4 {
+                pattern[n][k] = col[k] / big;
+            }
+        }
+    }
+    Ok(Drivability {
+        singular_values_rad_per_v: sv,
+        rank,
+        reach,
+        pattern,
+    })
+}
+
+/// One axis identified from the twin.
+#[derive(Debug, Clone, Serialize)]
+pub struct AxisIdentified {
+    /// Natural frequency from the free decay [Hz].
+    pub natural_freq_hz: f64,
+    /// Its jackknife standard deviation [Hz].
+    pub natural_freq_std_hz: f64,
+    /// Damping ratio from the free decay.
+    pub damping_ratio: f64,
+    /// Its jackknife standard deviation.
+    pub damping_ratio_std: f64,
+    /// Static gain from a settled 1 V step along the axis's pattern
+    /// [axis units/V] (`None`: undriven axis, not measured).
+    pub gain_rad_per_v: Option<f64>,
+    /// The decay's sample interval [s].
+    pub decay_dt_s: f64,
+    /// Decay samples fitted.
+    pub decay_samples: usize,
+}
+
+/// Records axis `j` (axis units) every `n` ticks, `count` samples.
+fn record_axis<P: MultiAxisPlant>(
+    p: &mut P,
+    v: &[f64; 4],
+    j: usize,
+    scale: f64,
+    count: usize,
+    n: u64,
+    out: &mut Vec<f64>,
+) {
+    for k in 0..count {
+        if k > 0 {
+            for _ in 0..n {
+                p.advance_tick(v);
+            }
+        }
+        out.push(p.pose()[j] * scale);
+    }
+}
+
+/// Identifies axis `j` of `model` from the twin: a tap (platform velocity
+/// along axis `j` only, legs on their static shapes) recorded at a rate of at
+/// least 20 samples per period of the linearisation's mode `f_lin` (a
+/// multiple of the tick, at most the slow sample period) until the envelope
+/// has fallen by 1e3 (or 200 periods), fitted with
+/// `twin_estimation::identify::free_decay`; for a driven axis then a 1 V step
+/// along `pattern`, held for 12 time constants, its gain the mean of the last
+/// 20 % of axis `j`'s displacement. No noise (a lab averages it out).
+///
+/// # Errors
+/// A plant that cannot be built or a fit that fails.
+pub fn identify_axis(
+    model: &StageModel,
+    j: usize,
+    pattern: Option<&[f64; 4]>,
+    ticks_per_sample: u64,
+    amplitude_rad: f64,
+    f_lin_hz: f64,
+    zeta_lin: f64,
+) -> Result<AxisIdentified, SixAxisError> {
+    let scale = axis_scale(model)[j];
+    let tick_s = model.tick_s;
+    let per_sample = ((1.0 / (20.0 * f_lin_hz * tick_s)).floor() as u64).clamp(1, ticks_per_sample);
+    let dt = per_sample as f64 * tick_s;
+    let w_lin = std::f64::consts::TAU * f_lin_hz;
+    let decay_s = (1e3_f64.ln() / (zeta_lin.max(1e-4) * w_lin)).min(200.0 / f_lin_hz);
+    let samples = ((decay_s / dt).ceil() as usize + 1).max(200);
+    let mut rate0 = [0.0; 6];
+    rate0[j] = amplitude_rad.abs().max(1e-6) * w_lin / scale;
+    let mut y = Vec::with_capacity(samples);
+    match model.kind {
+        PlantKind::Rapier => {
+            let mut p = RapierPlant::new(&model.params, &model.config)?;
+            p.set_velocity_with_shapes(&model.lin, &rate0);
+            record_axis(&mut p, &[0.0; 4], j, scale, samples, per_sample, &mut y);
+        }
+        _ => {
+            let mut p = LinearPlant::new(&model.lin, tick_s)?;
+            p.set_state(&[0.0; 6], &rate0);
+            record_axis(&mut p, &[0.0; 4], j, scale, samples, per_sample, &mut y);
+        }
+    }
+    let fit = twin_estimation::identify::free_decay(&y, dt)
+        .map_err(|e| SixAxisError::Setup(format!("identifying axis {}: {e}", AXIS_NAMES[j])))?;
+    let (fn_hz, zeta) = (fit.natural_freq_hz.value, fit.damping_ratio.value);
+    if !(fn_hz.is_finite() && fn_hz > 0.0 && zeta.is_finite() && zeta > 0.0 && zeta < 1.0) {
+        return Err(SixAxisError::Setup(format!(
+            "identifying axis {}: the free decay gave f_n = {fn_hz} Hz, zeta = {zeta}",
+            AXIS_NAMES[j]
+        )));
+    }
+    let gain = match pattern {
+        None => None,
+        Some(u) => {
+            let settle_s = 12.0 / (zeta * std::f64::consts::TAU * fn_hz);
+            let ts = ticks_per_sample as f64 * tick_s;
+            let count = (settle_s / ts).ceil() as usize + 1;
+            let mut ys = Vec::with_capacity(count);
+            match model.kind {
+                PlantKind::Rapier => {
+                    let mut p = RapierPlant::new(&model.params, &model.config)?;
+                    record_axis(&mut p, u, j, scale, count, ticks_per_sample, &mut ys);
+                }
+                _ => {
+                    let mut p = LinearPlant::new(&model.lin, tick_s)?;
+                    record_axis(&mut p, u, j, scale, count, ticks_per_sample, &mut ys);
+                }
+            }
+            let tail = &ys[ys.len() - (ys.len() / 5).max(1)..];
+            Some(tail.iter().sum::<f64>() / tail.len() as f64)
+        }
+    };
+    Ok(AxisIdentified {
+        natural_freq_hz: fn_hz,
+        natural_freq_std_hz: fit.natural_freq_hz.std,
+        damping_ratio: zeta,
+        damping_ratio_std: fit.damping_ratio.std,
+        gain_rad_per_v: gain,
+        decay_dt_s: dt,
+        decay_samples: y.len(),
+    })
+}
+
+/// Open-loop feedforward of a second-order model whose sampled response is
+/// `−a cos(2πk/N_s)` (as `Derived::new`, centred at zero) [V].
+fn feedforward(
+    fn_hz: f64,
+    zeta: f64,
+    gain: f64,
+    amp: f64,
+    ns: usize,
+    ts: f64,
+) -> Result<Vec<f64>, EstimationError> {
+    let nominal = ContinuousModel::second_order(fn_hz, zeta, gain, 0.0)?;
+    let d = discretise(&nominal, ts)?;
+    let theta = std::f64::consts::TAU / ns as f64;
+    let z = Complex::from_polar(1.0, theta);
+    let m11 = z - d.a[(0, 0)];
+    let m12 = Complex::from(-d.a[(0, 1)]);
+    let m21 = Complex::from(-d.a[(1, 0)]);
+    let m22 = z - d.a[(1, 1)];
+    let det = m11 * m22 - m12 * m21;
+    let h = (m22 * d.b[(0, 0)] - m12 * d.b[(1, 0)]) / det;
+    let u1 = Complex::from(-amp) / h;
+    Ok((0..ns)
+        .map(|k| (u1 * Complex::from_polar(1.0, theta * k as f64)).re)
+        .collect())
+}
+
+/// Everything fixed for a six-axis study.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// Per axis.
+    pub axes: Vec<AxisPlan>,
+    /// The drivability analysis.
+    pub drivability: Drivability,
+    /// The coupled filter's model (axis units, 12 states, 4 leg inputs).
+    pub coupled_model: ContinuousModel<12, 4>,
+    /// Slow samples in a run.
+    pub total_samples: u64,
+    /// Ticks per slow sample.
+    pub ticks_per_sample: u64,
+    /// Tick [s].
+    pub tick_s: f64,
+    /// Axis-unit scale per DOF.
+    pub scale: [f64; 6],
+}
+
+/// One axis of a [`Plan`].
+#[derive(Debug, Clone)]
+pub struct AxisPlan {
+    /// Index in `[x, y, z, rx, ry, rz]`.
+    pub axis: usize,
+    /// Driven by its own pattern.
+    pub driven: bool,
+    /// Leg pattern [V per V of axis input] (zero when undriven).
+    pub pattern: [f64; 4],
+    /// Scale `a` (drive amplitude, or the undriven scale of the module docs).
+    pub amplitude_rad: f64,
+    /// Steady-state amplitude the linearisation predicts for the drive.
+    pub predicted_rad: f64,
+    /// Slow samples per cycle of its phase clock.
+    pub samples_per_cycle: usize,
+    /// Identified model.
+    pub identified: AxisIdentified,
+    /// The linearisation's mode `(f_n, ζ)`.
+    pub linear_mode: (f64, f64),
+    /// Feedforward per sample of the period [V] (empty when undriven).
+    pub feedforward_v: Vec<f64>,
+    /// `max |u_ff|` [V].
+    pub peak_input_v: f64,
+    /// The per-axis filter's model.
+    pub model: ContinuousModel<2, 1>,
+    /// Threshold levels [axis units].
+    pub levels_rad: Vec<f64>,
+    /// Analog noise std [axis units].
+    pub noise_std_rad: f64,
+    /// Initial covariance of the per-axis state.
+    pub initial_cov: SMatrix<f64, 2, 2>,
+    /// True white input disturbance std per tick [V] (driven axes).
+    pub true_noise_std_v: f64,
+}
+
+/// Builds the study's plan: drivability, identification of all six axes,
+/// feedforward, scales, sensors and both filters' models.
+///
+/// # Errors
+/// An undrivable axis in the drive table, or a failed identification.
+pub fn plan(s: &Scene, m: &StageModel) -> Result<Plan, SixAxisError> {
+    let x = &s.six_axis;
+    let scale = axis_scale(m);
+    let dr = drivability(&m.lin, &scale)?;
+    let modes = modal_analysis(&m.lin)?;
+    let ts = s.timing.sample_period_s;
+    let n = u64::from(s.timing.ticks_per_sample);
+    for (i, d) in x.drive.iter().enumerate() {
+        let j = d.axis.index();
+        if dr.reach[j] < MIN_REACH {
+            let ok: Vec<&str> = (0..6)
+                .filter(|k| dr.reach[*k] >= MIN_REACH)
+                .map(|k| AXIS_NAMES[k])
+                .collect();
+            return Err(SixAxisError::Scene {
+                key: format!("six_axis.drive[{i}].axis"),
+                message: format!(
+                    "axis {} cannot be driven by the four legs (reach {:.3e} < {MIN_REACH}); drivable axes of this stage: {}",
+                    AXIS_NAMES[j],
+                    dr.reach[j],
+                    ok.join(", ")
+                ),
+            });
+        }
+    }
+    let default_ns = s.reference.samples_per_cycle as usize;
+    let ns_of = |d: &SixAxisDrive| d.samples_per_cycle.map_or(default_ns, |v| v as usize);
+    let first_ns = x.drive.first().map_or(default_ns, ns_of);
+    let max_ns = x.drive.iter().map(ns_of).max().unwrap_or(default_ns);
+    let min_amp = x
+        .drive
+        .iter()
+        .map(|d| d.amplitude_rad)
+        .fold(f64::INFINITY, f64::min);
+    // Identify every axis and build the driven axes' feedforward.
+    let mut ids = Vec::with_capacity(6);
+    for (j, mode) in modes.iter().enumerate() {
+        let d = x.drive.iter().find(|d| d.axis.index() == j);
+        let amp = d.map_or(min_amp, |d| d.amplitude_rad);
+        ids.push(identify_axis(
+            m,
+            j,
+            d.map(|_| &dr.pattern[j]),
+            n,
+            amp,
+            mode.freq_hz,
+            mode.damping_ratio,
+        )?);
+    }
+    let mut ff: Vec<Vec<f64>> = vec![Vec::new(); 6];
+    for d in &x.drive {
+        let j = d.axis.index();
+        let g = ids[j].gain_rad_per_v.unwrap_or(f64::NAN);
+        ff[j] = feedforward(
+            ids[j].natural_freq_hz,
+            ids[j].damping_ratio,
+            g,
+            d.amplitude_rad,
+            ns_of(d),
+            ts,
+        )
+        .map_err(|e| SixAxisError::Setup(format!("feedforward of {}: {e}", AXIS_NAMES[j])))?;
+    }
+    let peak = |v: &[f64]| v.iter().fold(0.0_f64, |a, u| a.max(u.abs()));
+    let u_max = ff.iter().map(|v| peak(v)).fold(0.0_f64, f64::max);
+    // Predicted steady-state amplitudes: the fundamental of each drive
+    // through (jωI − A)⁻¹ B_c p (axis units).
+    let (a_c, b_c) = m.lin.state_space()?;
+    let mut predicted = [0.0; 6];
+    for d in &x.drive {
+        let j = d.axis.index();
+        let ns = ns_of(d);
+        let w = std::f64::consts::TAU / (ns as f64 * ts);
+        // Amplitude of the feedforward's fundamental: max over the period.
+        let u1 = peak(&ff[j]);
+        let mut mat = DMatrix::<Complex<f64>>::zeros(12, 12);
+        let mut rhs = DMatrix::<Complex<f64>>::zeros(12, 1);
+        for r in 0..12 {
+            for c in 0..12 {
+                mat[(r, c)] = Complex::from(-a_c[(r, c)]);
+            }
+            mat[(r, r)] += Complex::new(0.0, w);
+            rhs[(r, 0)] =
+                Complex::from((0..4).map(|k| b_c[(r, k)] * dr.pattern[j][k]).sum::<f64>() * u1);
+        }
+        let xs = mat
+            .lu()
+            .solve(&rhs)
+            .ok_or_else(|| SixAxisError::Setup("singular frequency response".into()))?;
+        for (i, p) in predicted.iter_mut().enumerate() {
+            *p += xs[(i, 0)].norm() * scale[i];
+        }
+    }
+    let filter_psd = |u: f64| (s.filter.input_noise_fraction * u).powi(2) * ts;
+    let mut axes = Vec::with_capacity(6);
+    for j in 0..6 {
+        let d = x.drive.iter().find(|d| d.axis.index() == j);
+        let id = &ids[j];
+        let (amp, ns) = match d {
+            Some(d) => (d.amplitude_rad, ns_of(d)),
+            None => (
+                predicted[j].max(x.undriven_floor_fraction * min_amp),
+                first_ns,
+            ),
+        };
+        let peak_u = peak(&ff[j]);
+        let model = match d {
+            Some(_) => ContinuousModel::second_order(
+                id.natural_freq_hz,
+                id.damping_ratio,
+                id.gain_rad_per_v.unwrap_or(f64::NAN),
+                filter_psd(peak_u),
+            ),
+            None => ContinuousModel::second_order(
+                id.natural_freq_hz,
+                id.damping_ratio,
+                amp / u_max,
+                filter_psd(u_max),
+            ),
+        }
+        .map_err(|e| SixAxisError::Setup(format!("model of {}: {e}", AXIS_NAMES[j])))?;
+        let w_drive = std::f64::consts::TAU / (ns as f64 * ts);
+        let initial_cov = SMatrix::<f64, 2, 2>::new(
+            (s.filter.initial_angle_std_fraction * amp).powi(2),
+            0.0,
+            0.0,
+            (s.filter.initial_rate_std_fraction * amp * w_drive).powi(2),
+        );
+        axes.push(AxisPlan {
+            axis: j,
+            driven: d.is_some(),
+            pattern: if d.is_some() { dr.pattern[j] } else { [0.0; 4] },
+            amplitude_rad: amp,
+            predicted_rad: predicted[j],
+            samples_per_cycle: ns,
+            identified: id.clone(),
+            linear_mode: (modes[j].freq_hz, modes[j].damping_ratio),
+            feedforward_v: ff[j].clone(),
+            peak_input_v: peak_u,
+            model,
+            levels_rad: x
+                .threshold_fractions
+                .iter()
+                .map(|f| -amp + 2.0 * amp * f)
+                .collect(),
+            noise_std_rad: s.analog.noise_fraction * amp,
+            initial_cov,
+            true_noise_std_v: ((s.disturbance.random_fraction * peak_u).powi(2) * ts
+                / s.timing.tick_s())
+            .sqrt(),
+        });
+    }
+    // The coupled model in axis units: x̃ = diag(S, S) x.
+    let mut a = SMatrix::<f64, 12, 12>::zeros();
+    let mut b = SMatrix::<f64, 12, 4>::zeros();
+    let sc = |i: usize| scale[i % 6];
+    for r in 0..12 {
+        for c in 0..12 {
+            a[(r, c)] = sc(r) * a_c[(r, c)] / sc(c);
+        }
+        for k in 0..4 {
+            b[(r, k)] = sc(r) * b_c[(r, k)];
+        }
+    }
+    // Process noise: each axis's per-axis input noise, through its pattern
+    // for a driven axis (B p q pᵀ Bᵀ), on its acceleration for an undriven
+    // one ((g_eq ω²)² q), as the per-axis filters.
+    let mut q = SMatrix::<f64, 12, 12>::zeros();
+    for ap in &axes {
+        if ap.driven {
+            let bp: SVector<f64, 12> = b * SVector::<f64, 4>::from_column_slice(&ap.pattern);
+            q += bp * bp.transpose() * filter_psd(ap.peak_input_v);
+        } else {
+            q[(6 + ap.axis, 6 + ap.axis)] += ap.model.q_psd[(1, 1)];
+        }
+    }
+    Ok(Plan {
+        axes,
+        drivability: dr,
+        coupled_model: ContinuousModel { a, b, q_psd: q },
+        total_samples: u64::from(s.metrics.cycles) * max_ns as u64,
+        ticks_per_sample: n,
+        tick_s: s.timing.tick_s(),
+        scale,
+    })
+}
+
+/// SplitMix64 finaliser (as the run loop's streams).
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// What one seed's plant and sensors produced.
+struct Recording {
+    /// Analog samples per slow sample, six axes.
+    analog: Vec<[f64; 6]>,
+    /// Threshold events per axis, in time order.
+    events: Vec<Vec<ThresholdEvent>>,
+    /// True velocity per tick, six axes [axis units/s].
+    truth: Vec<[f64; 6]>,
+    /// Peak-to-peak motion per axis over its averaged cycles.
+    motion_pp: [f64; 6],
+}
+
+/// The kept-cycle range of an axis: `(first kept, cycles)`.
+fn kept(s: &Scene, plan: &Plan, ap: &AxisPlan) -> (PhaseClock, u64, u64) {
+    let clock = PhaseClock {
+        ticks_per_sample: plan.ticks_per_sample,
+        samples_per_cycle: ap.samples_per_cycle as u64,
+    };
+    let cycles = plan.total_samples / ap.samples_per_cycle as u64;
+    let first = cycles.saturating_sub(u64::from(s.metrics.averaged_cycles));
+    (clock, first, cycles)
+}
+
+fn simulate<P: MultiAxisPlant>(
+    s: &Scene,
+    plan: &Plan,
+    plant: &mut P,
+    seed: u64,
+) -> Result<Recording, SixAxisError> {
+    let base = mix(s.base_seed ^ mix(seed ^ 0x5158_0000));
+    let mut rng_plant = ChaCha8Rng::seed_from_u64(mix(base ^ 1));
+    let mut rng_analog = ChaCha8Rng::seed_from_u64(mix(base ^ 2));
+    let mut rng_dist = ChaCha8Rng::seed_from_u64(mix(base ^ 3));
+    let n = plan.ticks_per_sample;
+    let mut periodic = Vec::with_capacity(6);
+    for ap in &plan.axes {
+        periodic.push(if ap.driven {
+            Some(
+                PeriodicDisturbance::random(
+                    &mut rng_dist,
+                    s.disturbance.periodic_tones as usize,
+                    (
+                        s.disturbance.periodic_band_hz[0],
+                        s.disturbance.periodic_band_hz[1],
+                    ),
+                    s.disturbance.periodic_fraction * ap.peak_input_v,
+                )
+                .map_err(|e| SixAxisError::Setup(e.to_string()))?,
+            )
+        } else {
+            None
+        });
+    }
+    let mut detectors = Vec::with_capacity(6);
+    let mut sensors = Vec::with_capacity(6);
+    for ap in &plan.axes {
+        detectors.push(
+            ThresholdDetector::new(ap.levels_rad.clone())
+                .map_err(|e| SixAxisError::Setup(e.to_string()))?,
+        );
+        sensors.push(
+            AnalogSensor::new(1.0 + s.six_axis.analog_gain_error, ap.noise_std_rad)
+                .map_err(|e| SixAxisError::Setup(e.to_string()))?,
+        );
+    }
+    let scale = plan.scale;
+    let pose = |p: &P| {
+        let q = p.pose();
+        std::array::from_fn::<f64, 6, _>(|i| q[i] * scale[i])
+    };
+    let vel = |p: &P| {
+        let q = p.velocity();
+        std::array::from_fn::<f64, 6, _>(|i| q[i] * scale[i])
+    };
+    let ranges: Vec<(PhaseClock, u64, u64)> =
+        plan.axes.iter().map(|ap| kept(s, plan, ap)).collect();
+    let total = plan.total_samples;
+    let mut truth = Vec::with_capacity((total * n + 1) as usize);
+    truth.push(vel(plant));
+    let mut analog = Vec::with_capacity(total as usize);
+    let mut events: Vec<Vec<ThresholdEvent>> = vec![Vec::new(); 6];
+    let mut crossings: Vec<Crossing> = Vec::new();
+    let mut span = [(f64::INFINITY, f64::NEG_INFINITY); 6];
+    let q0 = pose(plant);
+    for (j, d) in detectors.iter_mut().enumerate() {
+        d.observe(0, q0[j], &mut crossings);
+    }
+    crossings.clear();
+    let limit = 1e3
+        * plan
+            .axes
+            .iter()
+            .map(|a| a.amplitude_rad)
+            .fold(0.0_f64, f64::max);
+    for m in 0..total {
+        let u_nom: [f64; 6] = std::array::from_fn(|j| {
+            let ap = &plan.axes[j];
+            if ap.driven {
+                ap.feedforward_v[(m % ap.samples_per_cycle as u64) as usize]
+            } else {
+                0.0
+            }
+        });
+        for _ in 0..n {
+            let t_s = plant.tick() as f64 * plan.tick_s;
+            let mut v = [0.0; 4];
+            for (j, ap) in plan.axes.iter().enumerate() {
+                if !ap.driven {
+                    continue;
+                }
+                let w: f64 = StandardNormal.sample(&mut rng_plant);
+                let per = periodic[j].as_ref().map_or(0.0, |p| p.value_v(t_s));
+                let u = u_nom[j] + per + ap.true_noise_std_v * w;
+                for (vk, pk) in v.iter_mut().zip(&ap.pattern) {
+                    *vk += pk * u;
+                }
+            }
+            plant.advance_tick(&v);
+            let tick = plant.tick();
+            let q = pose(plant);
+            truth.push(vel(plant));
+            for j in 0..6 {
+                let (clock, first, cycles) = ranges[j];
+                let c = clock.cycle(tick);
+                if c >= first && c < cycles {
+                    span[j].0 = span[j].0.min(q[j]);
+                    span[j].1 = span[j].1.max(q[j]);
+                }
+                crossings.clear();
+                detectors[j].observe(tick, q[j], &mut crossings);
+                events[j].extend(crossings.iter().map(|c| ThresholdEvent {
+                    tick: c.tick,
+                    sensor: c.sensor as u32,
+                    level: c.level_rad,
+                    direction: match c.direction {
+                        Direction::Rising => 1,
+                        Direction::Falling => -1,
+                    },
+                }));
+            }
+        }
+        let q = pose(plant);
+        if q.iter().any(|v| !v.is_finite() || v.abs() > limit) {
+            return Err(SixAxisError::Setup(format!(
+                "seed {seed}: the stage diverged at tick {}",
+                plant.tick()
+            )));
+        }
+        analog.push(std::array::from_fn(|j| {
+            sensors[j].sample(q[j], &mut rng_analog)
+        }));
+    }
+    Ok(Recording {
+        analog,
+        events,
+        truth,
+        motion_pp: span.map(|(lo, hi)| if hi >= lo { hi - lo } else { 0.0 }),
+    })
+}
+
+/// Per-phase statistics of items `(tick, event (sensor, direction) or
+/// sample, estimated rate, true rate)` over the kept cycles (as the run
+/// loop), and the RMS error and RMS true rate over the kept sample nodes.
+fn phase_stats(
+    clock: PhaseClock,
+    first: u64,
+    cycles: u64,
+    items: impl Iterator<Item = (u64, Option<(u32, i8)>, f64, f64)>,
+) -> AxisStats {
+    let mut acc = PhaseAccumulator::default();
+    let mut occurrence: Vec<(u64, u32, i8, u32)> = Vec::new();
+    let (mut se, mut sr, mut n) = (0.0, 0.0, 0u64);
+    for (tick, ev, est, truth) in items {
+        let cycle = clock.cycle(tick);
+        if cycle < first || cycle >= cycles {
+            continue;
+        }
+        let key = match ev {
+            None => {
+                se += (est - truth).powi(2);
+                sr += truth * truth;
+                n += 1;
+                clock.sample_phase(tick)
+            }
+            Some((sensor, direction)) => {
+                let count = match occurrence
+                    .iter_mut()
+                    .find(|o| o.0 == cycle && o.1 == sensor && o.2 == direction)
+                {
+                    Some(o) => {
+                        o.3 += 1;
+                        o.3
+                    }
+                    None => {
+                        occurrence.push((cycle, sensor, direction, 0));
+                        0
+                    }
+                };
+                PhaseKey::Event {
+                    sensor,
+                    direction,
+                    occurrence: count,
+                }
+            }
+        };
+        acc.add(key, est, truth);
+    }
+    let nf = n.max(1) as f64;
+    AxisStats {
+        phases: acc.finish(),
+        rms_error_rad_s: (se / nf).sqrt(),
+        rms_rate_rad_s: (sr / nf).sqrt(),
+    }
+}
+
+/// A node as the metrics see it: tick, event `(sensor, direction)` or
+/// sample, estimated and true rate.
+type Item = (u64, Option<(u32, i8)>, f64, f64);
+
+/// One axis's statistics from one run of one estimator.
+#[derive(Debug, Clone, Default)]
+struct AxisStats {
+    /// Per-phase cycle-averaged errors.
+    phases: Vec<PhaseStat>,
+    /// RMS of `estimate − truth` over the kept slow samples [rad/s].
+    rms_error_rad_s: f64,
+    /// RMS true rate over the same samples [rad/s].
+    rms_rate_rad_s: f64,
+}
+
+/// Filter kinds compared.
+pub const KINDS: [&str; 2] = ["per_axis", "coupled"];
+/// Estimators compared.
+pub const ESTIMATORS: [&str; 2] = ["filter", "smoother"];
+
+/// One seed's phase statistics: `[variant][kind][estimator][axis]`.
+type SeedStats = Vec<[[[AxisStats; 6]; 2]; 2]>;
+
+/// The events of axis `j` within `(start, end]`.
+fn period_events(ev: &[ThresholdEvent], start: u64, end: u64) -> &[ThresholdEvent] {
+    let a = ev.partition_point(|e| e.tick <= start);
+    let b = ev.partition_point(|e| e.tick <= end);
+    &ev[a..b]
+}
+
+fn per_axis_filter(
+    plan: &Plan,
+    ap: &AxisPlan,
+    rec: &Recording,
+    update: ThresholdUpdate,
+    seed: u64,
+) -> Result<(Vec<Node<2>>, Vec<Gaussian<2>>), SixAxisError> {
+    let est = |source| SixAxisError::Estimation { seed, source };
+    let j = ap.axis;
+    let cfg = AxisFilterConfig {
+        model: ap.model,
+        tick_s: plan.tick_s,
+        ticks_per_sample: plan.ticks_per_sample as u32,
+        c_analog: Row::<2>::new(1.0, 0.0),
+        r_analog: ap.noise_std_rad.powi(2),
+        c_threshold: Row::<2>::new(1.0, 0.0),
+        update,
+    };
+    let init = Gaussian {
+        x: Vector2::zeros(),
+        p: ap.initial_cov,
+    };
+    let mut kf = ThresholdKalman::new(cfg, init, 0).map_err(est)?;
+    let n = plan.ticks_per_sample;
+    let mut nodes = Vec::with_capacity(rec.analog.len() * 2);
+    for (m, y) in rec.analog.iter().enumerate() {
+        let start = m as u64 * n;
+        let u = if ap.driven {
+            ap.feedforward_v[m % ap.samples_per_cycle]
+        } else {
+            0.0
+        };
+        let ev = if update == ThresholdUpdate::None {
+            &[][..]
+        } else {
+            period_events(&rec.events[j], start, start + n)
+        };
+        kf.step(&SVector::<f64, 1>::new(u), ev, y[j], &mut nodes)
+            .map_err(est)?;
+    }
+    let smoothed = twin_estimation::smoother::rts_smooth(&nodes, kf.cache()).map_err(est)?;
+    Ok((nodes, smoothed))
+}
+
+/// The coupled 12-state threshold filter: per slow period, the events of all
+/// axes in time order (those at one tick form one node), then the six analog
+/// samples as sequential scalar updates (one node). Returns the nodes, the
+/// `(axis, sensor, direction)` events of each node, and the smoothed states.
+#[allow(clippy::type_complexity)]
+fn coupled_filter(
+    plan: &Plan,
+    rec: &Recording,
+    update: ThresholdUpdate,
+    seed: u64,
+) -> Result<(Vec<Node<12>>, Vec<Vec<(usize, u32, i8)>>, Vec<Gaussian<12>>), SixAxisError> {
+    let est = |source| SixAxisError::Estimation { seed, source };
+    let model = &plan.coupled_model;
+    let n = plan.ticks_per_sample;
+    let cache = TickCache::new(model, plan.tick_s, n as usize).map_err(est)?;
+    let half = discretise(model, 0.5 * plan.tick_s).map_err(est)?;
+    let a_inv = half.a.try_inverse().ok_or(SixAxisError::Setup(
+        "coupled filter: half-tick transition is singular".into(),
+    ))?;
+    let rows: Vec<Row<12>> = (0..6)
+        .map(|j| {
+            let mut r = Row::<12>::zeros();
+            r[(0, j)] = 1.0;
+            r
+        })
+        .collect();
+    let half_rows: Vec<Row<12>> = rows.iter().map(|r| r * a_inv).collect();
+    let mut p0 = SMatrix::<f64, 12, 12>::zeros();
+    for ap in &plan.axes {
+        p0[(ap.axis, ap.axis)] = ap.initial_cov[(0, 0)];
+        p0[(6 + ap.axis, 6 + ap.axis)] = ap.initial_cov[(1, 1)];
+    }
+    let mut g = Gaussian {
+        x: SVector::<f64, 12>::zeros(),
+        p: p0,
+    };
+    let mut nodes: Vec<Node<12>> = Vec::with_capacity(rec.analog.len() * 2);
+    let mut tags: Vec<Vec<(usize, u32, i8)>> = Vec::with_capacity(rec.analog.len() * 2);
+    let mut merged: Vec<(usize, ThresholdEvent)> = Vec::new();
+    for (m, y) in rec.analog.iter().enumerate() {
+        let start = m as u64 * n;
+        let end = start + n;
+        let mut u = SVector::<f64, 4>::zeros();
+        for ap in plan.axes.iter().filter(|a| a.driven) {
+            let uj = ap.feedforward_v[m % ap.samples_per_cycle];
+            for k in 0..4 {
+                u[k] += ap.pattern[k] * uj;
+            }
+        }
+        merged.clear();
+        if update != ThresholdUpdate::None {
+            for j in 0..6 {
+                merged.extend(
+                    period_events(&rec.events[j], start, end)
+                        .iter()
+                        .map(|e| (j, *e)),
+                );
+            }
+            merged.sort_by(|a, b| a.1.tick.cmp(&b.1.tick).then(a.0.cmp(&b.0)));
+        }
+        let mut cur = start;
+        let mut i = 0;
+        while i < merged.len() {
+            let tick = merged[i].1.tick;
+            let prior = predict(&g, cache.get(tick - cur).map_err(est)?, &u);
+            let mut post = prior;
+            let mut innovation = Innovation::default();
+            let mut tag = Vec::new();
+            while i < merged.len() && merged[i].1.tick == tick {
+                let (j, e) = merged[i];
+                let (p, inn) = match update {
+                    ThresholdUpdate::TimingAware => {
+                        let speed = post.x[6 + j];
+                        let r = speed * speed * plan.tick_s * plan.tick_s / 12.0;
+                        let yv = e.level + (half_rows[j] * half.b * u)[(0, 0)];
+                        kalman_update(&post, &half_rows[j], yv, r, "coupled timing-aware update")
+                    }
+                    _ => kalman_update(&post, &rows[j], e.level, 0.0, "coupled perfect update"),
+                }
+                .map_err(est)?;
+                post = p;
+                innovation = inn;
+                tag.push((j, e.sensor, e.direction));
+                i += 1;
+            }
+            let first = tag.first().copied().unwrap_or((0, 0, 1));
+            nodes.push(Node {
+                tick,
+                kind: NodeKind::Event {
+                    sensor: first.1,
+                    direction: first.2,
+                },
+                interval_ticks: tick - cur,
+                y: merged[i - 1].1.level,
+                prior,
+                posterior: post,
+                innovation,
+            });
+            tags.push(tag);
+            g = post;
+            cur = tick;
+        }
+        let prior = predict(&g, cache.get(end - cur).map_err(est)?, &u);
+        let mut post = prior;
+        let mut innovation = Innovation::default();
+        for ap in &plan.axes {
+            let (p, inn) = kalman_update(
+                &post,
+                &rows[ap.axis],
+                y[ap.axis],
+                ap.noise_std_rad.powi(2),
+                "coupled analog update",
+            )
+            .map_err(est)?;
+            post = p;
+            innovation = inn;
+        }
+        nodes.push(Node {
+            tick: end,
+            kind: NodeKind::Sample,
+            interval_ticks: end - cur,
+            y: y[0],
+            prior,
+            posterior: post,
+            innovation,
+        });
+        tags.push(Vec::new());
+        g = post;
+    }
+    let smoothed = twin_estimation::smoother::rts_smooth(&nodes, &cache).map_err(est)?;
+    Ok((nodes, tags, smoothed))
+}
+
+/// One seed: the plant once, then every update model × filter kind on the
+/// same samples.
+fn run_seed(
+    s: &Scene,
+    m: &StageModel,
+    plan: &Plan,
+    variants: &[UpdateModel],
+    seed: u64,
+) -> Result<(SeedStats, [f64; 6]), SixAxisError> {
+    let rec = match m.kind {
+        PlantKind::Rapier => {
+            let mut p = RapierPlant::new(&m.params, &m.config)?;
+            simulate(s, plan, &mut p, seed)?
+        }
+        _ => {
+            let mut p = LinearPlant::new(&m.lin, m.tick_s)?;
+            simulate(s, plan, &mut p, seed)?
+        }
+    };
+    let ranges: Vec<(PhaseClock, u64, u64)> =
+        plan.axes.iter().map(|ap| kept(s, plan, ap)).collect();
+    let truth_at = |tick: u64, j: usize| rec.truth.get(tick as usize).map_or(f64::NAN, |t| t[j]);
+    let mut out: SeedStats = Vec::with_capacity(variants.len());
+    for &v in variants {
+        let update = crate::sim::threshold_update(v);
+        let mut per: [[[AxisStats; 6]; 2]; 2] = Default::default();
+        for ap in &plan.axes {
+            let j = ap.axis;
+            let (clock, first, cycles) = ranges[j];
+            let (nodes, smoothed) = per_axis_filter(plan, ap, &rec, update, seed)?;
+            let key = |nd: &Node<2>| match nd.kind {
+                NodeKind::Sample => None,
+                NodeKind::Event { sensor, direction } => Some((sensor, direction)),
+            };
+            per[0][0][j] = phase_stats(
+                clock,
+                first,
+                cycles,
+                nodes
+                    .iter()
+                    .map(|nd| (nd.tick, key(nd), nd.posterior.x[1], truth_at(nd.tick, j))),
+            );
+            per[0][1][j] = phase_stats(
+                clock,
+                first,
+                cycles,
+                nodes
+                    .iter()
+                    .zip(&smoothed)
+                    .map(|(nd, sm)| (nd.tick, key(nd), sm.x[1], truth_at(nd.tick, j))),
+            );
+        }
+        if s.six_axis.coupled {
+            let (nodes, tags, smoothed) = coupled_filter(plan, &rec, update, seed)?;
+            for j in 0..6 {
+                let (clock, first, cycles) = ranges[j];
+                let items = |smooth: bool| {
+                    let nodes = &nodes;
+                    let smoothed = &smoothed;
+                    nodes
+                        .iter()
+                        .zip(&tags)
+                        .enumerate()
+                        .flat_map(move |(i, (nd, tag))| {
+                            let est = if smooth {
+                                smoothed[i].x[6 + j]
+                            } else {
+                                nd.posterior.x[6 + j]
+                            };
+                            let t = truth_at(nd.tick, j);
+                            let evs: Vec<Item> = if matches!(nd.kind, NodeKind::Sample) {
+                                vec![(nd.tick, None, est, t)]
+                            } else {
+                                tag.iter()
+                                    .filter(|(a, _, _)| *a == j)
+                                    .map(|(_, sn, d)| (nd.tick, Some((*sn, *d)), est, t))
+                                    .collect()
+                            };
+                            evs
+                        })
+                };
+                per[1][0][j] = phase_stats(clock, first, cycles, items(false));
+                per[1][1][j] = phase_stats(clock, first, cycles, items(true));
+            }
+        }
+        out.push(per);
+    }
+    Ok((out, rec.motion_pp))
+}
+
+/// One result of one axis.
+#[derive(Debug, Clone, Serialize)]
+pub struct AxisResult {
+    /// `"per_axis"` or `"coupled"`.
+    pub filter: &'static str,
+    /// Threshold update model.
+    pub update: UpdateModel,
+    /// `"filter"` or `"smoother"`.
+    pub estimator: &'static str,
+    /// Mean over the main seeds of the per-seed best relative velocity
+    /// error [ppm] (NaN where no phase was eligible).
+    pub best_ppm: f64,
+    /// Selection-free best: phases chosen on the main seeds, measured on the
+    /// held-out seeds [ppm].
+    pub heldout_best_ppm: f64,
+    /// Mean over the main seeds of the RMS velocity error at the slow
+    /// samples of the averaged cycles [axis units/s].
+    pub rms_error_rad_s: f64,
+    /// The RMS true velocity over the same samples [axis units/s].
+    pub rms_rate_rad_s: f64,
+    /// Main seeds without two eligible phases.
+    pub seeds_without_selection: u32,
+}
+
+/// One axis of the summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct AxisSummary {
+    /// Axis name.
+    pub axis: &'static str,
+    /// Driven by its own pattern.
+    pub driven: bool,
+    /// Its reach `(H H⁺)_nn` (module docs).
+    pub reach: f64,
+    /// Its least-squares leg pattern [V/V].
+    pub pattern: [f64; 4],
+    /// Identified from the twin.
+    pub identified: AxisIdentified,
+    /// The linearisation's mode [Hz].
+    pub linear_hz: f64,
+    /// The linearisation's damping ratio.
+    pub linear_zeta: f64,
+    /// Scale `a` [axis units].
+    pub amplitude_rad: f64,
+    /// Predicted steady-state amplitude (linearisation) [axis units].
+    pub predicted_rad: f64,
+    /// Mean over the main seeds of the peak-to-peak motion over the
+    /// averaged cycles [axis units].
+    pub motion_pp_rad: f64,
+    /// Drive frequency of its phase clock [Hz].
+    pub clock_freq_hz: f64,
+    /// Threshold levels [axis units].
+    pub levels_rad: Vec<f64>,
+    /// Analog noise std [axis units].
+    pub analog_noise_std_rad: f64,
+    /// Results per filter kind, update model and estimator.
+    pub results: Vec<AxisResult>,
+}
+
+/// `summary.json` `"six_axis"`.
+#[derive(Debug, Clone, Serialize)]
+pub struct SixAxisSummary {
+    /// The plant stepped.
+    pub plant: PlantKind,
+    /// Main seeds (as many held out).
+    pub seeds: u32,
+    /// Singular values of the drive map `H` [rad/V].
+    pub singular_values_rad_per_v: Vec<f64>,
+    /// Independent drive patterns.
+    pub rank: usize,
+    /// Axes with reach >= [`MIN_REACH`].
+    pub drivable: Vec<&'static str>,
+    /// Per axis.
+    pub axes: Vec<AxisSummary>,
+}
+
+fn mean(v: impl IntoIterator<Item = f64>) -> f64 {
+    let (s, n) = v
+        .into_iter()
+        .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 { f64::NAN } else { s / n as f64 }
+}
+
+/// Runs the six-axis study of `s` on the stage `m` with `threads` workers
+/// (results do not depend on it) and `seeds` main seeds (as many held out).
+///
+/// # Errors
+/// [`SixAxisError`].
+pub fn run(
+    s: &Scene,
+    m: &StageModel,
+    seeds: u32,
+    threads: usize,
+) -> Result<SixAxisSummary, SixAxisError> {
+    let plan = plan(s, m)?;
+    let variants = crate::experiment::variants(s);
+    let jobs: Vec<u64> = (0..2 * u64::from(seeds)).collect();
+    let threads = threads.max(1).min(jobs.len().max(1));
+    type JobResult = Result<(SeedStats, [f64; 6]), SixAxisError>;
+    let mut results: Vec<Option<JobResult>> = (0..jobs.len()).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let (jobs, plan, variants) = (&jobs, &plan, &variants);
+                scope.spawn(move || {
+                    jobs.iter()
+                        .enumerate()
+                        .skip(t)
+                        .step_by(threads)
+                        .map(|(i, &seed)| (i, run_seed(s, m, plan, variants, seed)))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        for h in handles {
+            match h.join() {
+                Ok(v) => {
+                    for (i, r) in v {
+                        results[i] = Some(r);
+                    }
+                }
+                Err(p) => std::panic::resume_unwind(p),
+            }
+        }
+    });
+    let mut outs = Vec::with_capacity(jobs.len());
+    for r in results {
+        outs.push(r.ok_or_else(|| SixAxisError::Setup("a worker returned no result".into()))??);
+    }
+    let sel = Selection {
+        min_speed_fraction: s.metrics.min_speed_fraction,
+        min_separation_fraction: s.metrics.min_separation_fraction,
+    };
+    let main_n = seeds as usize;
+    let mut axes = Vec::with_capacity(6);
+    for ap in &plan.axes {
+        let j = ap.axis;
+        let w_clock =
+            std::f64::consts::TAU / (ap.samples_per_cycle as f64 * s.timing.sample_period_s);
+        let mut results = Vec::new();
+        for (vi, &v) in variants.iter().enumerate() {
+            for (ki, kind) in KINDS.iter().enumerate() {
+                if ki == 1 && !s.six_axis.coupled {
+                    continue;
+                }
+                for (ei, estimator) in ESTIMATORS.iter().enumerate() {
+                    let runs: Vec<&AxisStats> = outs.iter().map(|o| &o.0[vi][ki][ei][j]).collect();
+                    // Phases slower than min_speed_fraction of the axis's
+                    // scale speed a·ω are not eligible: an undriven axis of
+                    // the symmetric stage has no phase to calibrate at.
+                    let floor = s.metrics.min_speed_fraction * ap.amplitude_rad * w_clock;
+                    let stats: Vec<Vec<PhaseStat>> = runs
+                        .iter()
+                        .map(|r| {
+                            r.phases
+                                .iter()
+                                .filter(|p| p.mean_rate_rad_s.abs() >= floor)
+                                .copied()
+                                .collect()
+                        })
+                        .collect();
+                    let (main, held) = stats.split_at(main_n);
+                    let per: Vec<_> = main.iter().filter_map(|st| best_two(st, &sel)).collect();
+                    let chosen = select_phases(main, &sel);
+                    let heldout: Vec<_> = chosen
+                        .map(|(k1, k2)| held.iter().filter_map(|st| evaluate(st, k1, k2)).collect())
+                        .unwrap_or_default();
+                    results.push(AxisResult {
+                        filter: kind,
+                        update: v,
+                        estimator,
+                        best_ppm: mean(per.iter().map(|b| b.best.relative_error() * 1e6)),
+                        heldout_best_ppm: mean(heldout.iter().map(
+                            |b: &twin_estimation::metrics::BestTwo| b.best.relative_error() * 1e6,
+                        )),
+                        rms_error_rad_s: mean(runs[..main_n].iter().map(|r| r.rms_error_rad_s)),
+                        rms_rate_rad_s: mean(runs[..main_n].iter().map(|r| r.rms_rate_rad_s)),
+                        seeds_without_selection: (main.len() - per.len()) as u32,
+                    });
+                }
+            }
+        }
+        axes.push(AxisSummary {
+            axis: AXIS_NAMES[j],
+            driven: ap.driven,
+            reach: plan.drivability.reach[j],
+            pattern: plan.drivability.pattern[j],
+            identified: ap.identified.clone(),
+            linear_hz: ap.linear_mode.0,
+            linear_zeta: ap.linear_mode.1,
+            amplitude_rad: ap.amplitude_rad,
+            predicted_rad: ap.predicted_rad,
+            motion_pp_rad: mean(outs[..main_n].iter().map(|o| o.1[j])),
+            clock_freq_hz: 1.0 / (ap.samples_per_cycle as f64 * s.timing.sample_period_s),
+            levels_rad: ap.levels_rad.clone(),
+            analog_noise_std_rad: ap.noise_std_rad,
+            results,
+        });
+    }
+    Ok(SixAxisSummary {
+        plant: m.kind,
+        seeds,
+        singular_values_rad_per_v: plan.drivability.singular_values_rad_per_v.clone(),
+        rank: plan.drivability.rank,
+        drivable: (0..6)
+            .filter(|k| plan.drivability.reach[*k] >= MIN_REACH)
+            .map(|k| AXIS_NAMES[k])
+            .collect(),
+        axes,
+    })
+}
+
+/// The study as a text table: per axis, the identified model and the
+/// smoother's best / held-out velocity errors of both filter kinds for each
+/// update model.
+pub fn table(x: &SixAxisSummary) -> String {
+    use std::fmt::Write;
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "six-axis estimation on the {:?} stage ({} seeds + {} held out); drive map singular values [rad/V]: {}; drivable: {}",
+        x.plant,
+        x.seeds,
+        x.seeds,
+        x.singular_values_rad_per_v
+            .iter()
+            .map(|v| format!("{v:.3e}"))
+            .collect::<Vec<_>>()
+            .join(" "),
+        x.drivable.join(", ")
+    );
+    let _ = writeln!(
+        t,
+        "{:<4} {:<6} {:>10} {:>9} {:>9} {:>10} {:>10} | {:<13} {:>10} {:>10} {:>10} {:>10} | {:>9} {:>9}",
+        "axis",
+        "driven",
+        "f_id Hz",
+        "f_lin Hz",
+        "zeta_id",
+        "a [rad]",
+        "p-p [rad]",
+        "update",
+        "axis best",
+        "axis held",
+        "12st best",
+        "12st held",
+        "axis rms",
+        "12st rms"
+    );
+    for a in &x.axes {
+        let mut first = true;
+        let updates: Vec<UpdateModel> = {
+            let mut u: Vec<UpdateModel> = a.results.iter().map(|r| r.update).collect();
+            u.dedup();
+            u
+        };
+        for u in updates {
+            let find = |kind: &str| {
+                a.results
+                    .iter()
+                    .find(|r| r.update == u && r.filter == kind && r.estimator == "smoother")
+            };
+            let get = |kind: &str, held: bool| {
+                find(kind).map_or(
+                    f64::NAN,
+                    |r| if held { r.heldout_best_ppm } else { r.best_ppm },
+                )
+            };
+            let rms = |kind: &str| find(kind).map_or(f64::NAN, |r| r.rms_error_rad_s);
+            let head = if first {
+                format!(
+                    "{:<4} {:<6} {:>10.3} {:>9.3} {:>9.5} {:>10.3e} {:>10.3e}",
+                    a.axis,
+                    if a.driven { "yes" } else { "no" },
+                    a.identified.natural_freq_hz,
+                    a.linear_hz,
+                    a.identified.damping_ratio,
+                    a.amplitude_rad,
+                    a.motion_pp_rad
+                )
+            } else {
+                format!("{:<70}", "")
+            };
+            first = false;
+            let _ = writeln!(
+                t,
+                "{head} | {:<13} {:>10.0} {:>10.0} {:>10.0} {:>10.0} | {:>9.2e} {:>9.2e}",
+                crate::record::update_name(u),
+                get("per_axis", false),
+                get("per_axis", true),
+                get("coupled", false),
+                get("coupled", true),
+                rms("per_axis"),
+                rms("coupled")
+            );
+        }
+    }
+    let _ = writeln!(
+        t,
+        "(smoother's cycle-averaged relative velocity error [ppm]: best phase, mean over seeds; held = phases chosen on the main seeds, measured on the held-out ones; axis = six per-axis 2-state filters, 12st = coupled 12-state filter; same runs; NaN: no phase faster than min_speed_fraction of a·ω; rms = RMS velocity error at the slow samples [rad/s])"
+    );
+    t
+}
