@@ -1,0 +1,186 @@
+//! The six-axis estimation study (`[six_axis]`, twin/src/sixaxis.rs): which
+//! axes the four legs can drive, the per-axis identification against the
+//! linearisation's modal analysis, the symmetric stage (undriven axes still,
+//! thresholds beating analog-only, the coupled filter equal to six per-axis
+//! ones: a second method), the asymmetric stage (the coupled filter better),
+//! determinism across thread counts, and bad keys naming file, key and line.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::Path;
+
+use twin::derived::Derived;
+use twin::scene::{SceneError, UpdateModel, load_with_overrides, parse};
+use twin::sixaxis::{AxisSummary, SixAxisSummary, drivability, run};
+use twin_mechanics::stage::{modal_analysis, rx_pattern};
+
+const SCENE: &str = "scenes/twin/sixaxis.toml";
+
+fn set(v: &[&str]) -> Vec<String> {
+    v.iter().map(|s| (*s).to_owned()).collect()
+}
+
+fn study(extra: &[&str], seeds: u32, threads: usize) -> (SixAxisSummary, Derived) {
+    let s = load_with_overrides(Path::new(SCENE), &set(extra)).unwrap();
+    let d = Derived::new(&s).unwrap();
+    let m = d.stage.clone().unwrap();
+    (run(&s, &m, seeds, threads).unwrap(), d)
+}
+
+fn rms(a: &AxisSummary, filter: &str, update: UpdateModel) -> f64 {
+    a.results
+        .iter()
+        .find(|r| r.filter == filter && r.update == update && r.estimator == "smoother")
+        .unwrap()
+        .rms_error_rad_s
+}
+
+const ASYM: &str = "stage.leg_stiffness_scale=[1.1, 1.0, 1.0, 1.0]";
+
+#[test]
+fn four_legs_drive_z_rx_ry_and_the_rx_pattern_is_the_mechanics_one() {
+    let s = load_with_overrides(Path::new(SCENE), &[]).unwrap();
+    let d = Derived::new(&s).unwrap();
+    let m = d.stage.as_ref().unwrap();
+    let e = 2.0 / m.params.platform_x_m;
+    let dr = drivability(&m.lin, &[e, e, e, 1.0, 1.0, 1.0]).unwrap();
+    assert_eq!(dr.rank, 3, "{dr:?}");
+    for (j, r) in dr.reach.iter().enumerate() {
+        if [2, 3, 4].contains(&j) {
+            assert!((r - 1.0).abs() < 1e-9, "axis {j} reach {r}");
+        } else {
+            assert!(r.abs() < 1e-9, "axis {j} reach {r}");
+        }
+    }
+    // On the symmetric stage the least-squares rx pattern is sign(B_rx,k).
+    let p = rx_pattern(&m.lin).unwrap();
+    for k in 0..4 {
+        assert!(
+            (dr.pattern[3][k] - p[k]).abs() < 1e-9,
+            "{:?} vs {p:?}",
+            dr.pattern[3]
+        );
+    }
+}
+
+#[test]
+fn symmetric_stage_undriven_axes_still_thresholds_help_coupled_equals_per_axis() {
+    let (x, d) = study(&[], 2, 2);
+    let modes = modal_analysis(&d.stage.as_ref().unwrap().lin).unwrap();
+    let driven_pp = x
+        .axes
+        .iter()
+        .filter(|a| a.driven)
+        .map(|a| a.motion_pp_rad)
+        .fold(f64::INFINITY, f64::min);
+    assert!(driven_pp > 1e-3, "{driven_pp}");
+    for (j, a) in x.axes.iter().enumerate() {
+        // Identification from the twin vs the linearisation's modes.
+        let id = &a.identified;
+        let tol = (3.0 * id.natural_freq_std_hz).max(1e-3 * modes[j].freq_hz);
+        assert!(
+            (id.natural_freq_hz - modes[j].freq_hz).abs() <= tol,
+            "{}: {} vs {} Hz",
+            a.axis,
+            id.natural_freq_hz,
+            modes[j].freq_hz
+        );
+        assert!((id.damping_ratio / modes[j].damping_ratio - 1.0).abs() < 1e-2);
+        assert_eq!(a.driven, [2, 3, 4].contains(&j), "{}", a.axis);
+        if !a.driven {
+            assert!(
+                a.motion_pp_rad < 1e-12 * driven_pp,
+                "{} moves {}",
+                a.axis,
+                a.motion_pp_rad
+            );
+            continue;
+        }
+        let none = rms(a, "per_axis", UpdateModel::None);
+        let ta = rms(a, "per_axis", UpdateModel::TimingAware);
+        // Measured (these 2 seeds): z 0.52, rx 0.22, ry 0.66.
+        assert!(
+            ta < 0.75 * none,
+            "{}: thresholds {ta} vs analog only {none}",
+            a.axis
+        );
+        // The decoupled stage: the 12-state filter is six 2-state ones.
+        let c = rms(a, "coupled", UpdateModel::TimingAware);
+        assert!(
+            (c / ta - 1.0).abs() < 1e-3,
+            "{}: coupled {c} vs per-axis {ta}",
+            a.axis
+        );
+    }
+}
+
+#[test]
+fn asymmetric_stage_coupled_filter_beats_per_axis_filters() {
+    let (x, _) = study(&[ASYM], 2, 2);
+    for a in x.axes.iter().filter(|a| a.driven) {
+        for u in [UpdateModel::None, UpdateModel::TimingAware] {
+            let per = rms(a, "per_axis", u);
+            let c = rms(a, "coupled", u);
+            // Measured (these 2 seeds): analog only z 0.64, rx 0.34, ry 0.16;
+            // timing-aware z 0.38, rx 0.59, ry 0.32.
+            assert!(
+                c < 0.8 * per,
+                "{} {u:?}: coupled {c} vs per-axis {per}",
+                a.axis
+            );
+        }
+    }
+}
+
+#[test]
+fn one_and_two_threads_give_identical_summaries() {
+    let extra = [ASYM, "metrics.cycles=30", "metrics.averaged_cycles=10"];
+    let (a, _) = study(&extra, 2, 1);
+    let (b, _) = study(&extra, 2, 2);
+    assert_eq!(
+        serde_json::to_string(&a).unwrap(),
+        serde_json::to_string(&b).unwrap()
+    );
+}
+
+#[test]
+fn bad_six_axis_keys_name_file_key_and_line() {
+    let src = std::fs::read_to_string(SCENE).unwrap();
+    let path = Path::new("bad.toml");
+    let e = parse(
+        path,
+        &src.replacen("amplitude_rad = 8.7266e-4", "amplitude_rad = -1.0", 1),
+    )
+    .unwrap_err();
+    match &e {
+        SceneError::Invalid { key, line, .. } => {
+            assert_eq!(key, "six_axis.drive[0].amplitude_rad");
+            let want = src
+                .lines()
+                .position(|l| l.starts_with("amplitude_rad = 8.7266e-4"))
+                .unwrap()
+                + 1;
+            assert_eq!(*line, Some(want));
+        }
+        other => panic!("{other}"),
+    }
+    assert!(e.to_string().starts_with("bad.toml:"), "{e}");
+    let e = parse(path, &src.replacen("axis = \"ry\"", "axis = \"rx\"", 1)).unwrap_err();
+    assert!(e.to_string().contains("six_axis.drive[1].axis"), "{e}");
+    let e = parse(
+        path,
+        &src.replacen("coupled = true", "coupled = true\ncouple = 1", 1),
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("couple"), "{e}");
+    // An axis the legs cannot drive is refused when the stage is known.
+    let s = parse(path, &src.replacen("axis = \"ry\"", "axis = \"rz\"", 1)).unwrap();
+    let d = Derived::new(&s).unwrap();
+    let err = run(&s, d.stage.as_ref().unwrap(), 1, 1)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("six_axis.drive[1].axis") && err.contains("z, rx, ry"),
+        "{err}"
+    );
+}
