@@ -184,3 +184,67 @@ fn bad_six_axis_keys_name_file_key_and_line() {
         "{err}"
     );
 }
+
+#[test]
+fn linearised_stage_starts_at_rest_at_r0_in_static_equilibrium() {
+    // prototype.toml: r(0) = min_rad = -0.0049386 rad.
+    let s = load_with_overrides(Path::new("scenes/twin/prototype.toml"), &[]).unwrap();
+    let d = Derived::new(&s).unwrap();
+    let m = d.stage.as_ref().unwrap();
+    let r0 = d.reference_rad[0];
+    assert!(r0 < -4e-3, "{r0}");
+    let quiet = twin_mechanics::PeriodicDisturbance::none();
+    let mut p = m.drive(0.0, 0.0, quiet, r0).unwrap();
+    assert_eq!(p.pose()[3], r0);
+    assert!(p.velocity().iter().all(|v| *v == 0.0));
+    // Equilibrium: the input that holds rx at r0 statically, u = r0 / g,
+    // leaves every axis where it is (second check: the dynamics).
+    let u0 = r0 / m.static_gain[3];
+    let start = p.pose();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
+    for _ in 0..2000 {
+        p.advance(u0, &mut rng);
+    }
+    for (a, b) in p.pose().iter().zip(&start) {
+        assert!((a - b).abs() <= 1e-9 * r0.abs(), "{a} vs {b}");
+    }
+}
+
+#[test]
+fn stage_model_json_shows_the_identified_model_the_filter_used() {
+    let s = load_with_overrides(
+        Path::new("scenes/twin/stage.toml"),
+        &set(&[
+            "metrics.cycles=4",
+            "metrics.averaged_cycles=2",
+            "control.ilc.gain_v_per_rad=1000.0",
+            "filter.model_freq_error_fraction=0.01",
+        ]),
+    )
+    .unwrap();
+    let d = Derived::new(&s).unwrap();
+    let id = d.identified.clone().unwrap();
+    let r = twin::experiment::run_scene_with(
+        &s,
+        &d,
+        &twin::experiment::RunOptions {
+            threads: 1,
+            seeds: Some(1),
+            record_seed: None,
+        },
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    twin::output::write_all(dir.path(), &s, &d, &r).unwrap();
+    let text = std::fs::read_to_string(dir.path().join("1").join("model.json")).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let c = &json["continuous"];
+    let f = c["natural_freq_hz"].as_f64().unwrap();
+    assert_eq!(f, id.natural_freq_hz * 1.01);
+    assert_ne!(f, s.plant.natural_freq_hz * 1.01);
+    assert_eq!(c["gain_rad_per_v"].as_f64().unwrap(), id.gain_rad_per_v);
+    // ... and agrees with the continuous A the filter ran: a21 = -ω².
+    let a21 = c["a"][1][0].as_f64().unwrap();
+    let w = std::f64::consts::TAU * f;
+    assert!((a21 / (-w * w) - 1.0).abs() < 1e-12, "{a21}");
+}

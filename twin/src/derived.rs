@@ -154,3 +154,23 @@ impl Derived {
         })
     }
 }
+
+impl Derived {
+    /// The axis the filter and feedforward believe, `(f_n [Hz], ζ, g [rad/V])`:
+    /// the identified rx model of a stage plant (else `[plant]`), times
+    /// `1 + filter.model_*_error_fraction` (what [`Derived::new`] builds
+    /// `filter_model` from; `model.json` and the lab export show it).
+    pub fn believed_axis(&self, s: &Scene) -> (f64, f64, f64) {
+        let p = &s.plant;
+        let (f_n, zeta, gain) = match &self.identified {
+            Some(i) => (i.natural_freq_hz, i.damping_ratio, i.gain_rad_per_v),
+            None => (p.natural_freq_hz, p.damping_ratio, p.gain_rad_per_v),
+        };
+        let f = &s.filter;
+        (
+            f_n * (1.0 + f.model_freq_error_fraction),
+            zeta * (1.0 + f.model_damping_error_fraction),
+            gain * (1.0 + f.model_gain_error_fraction),
+        )
+    }
+}

@@ -95,6 +95,7 @@ pub fn model_json(
     let cfg = filter_config(s, d, UpdateModel::Perfect);
     let qd = discretise(&cfg.model, s.timing.sample_period_s).map(|q| q.q);
     let x0 = initial_estimate(d);
+    let believed = d.believed_axis(s);
     json!({
         "case": case.id,
         "label": case.label,
@@ -105,9 +106,14 @@ pub fn model_json(
             "b": [cfg.model.b[(0, 0)], cfg.model.b[(1, 0)]],
             "q_psd_state": mat(&cfg.model.q_psd),
             "input_noise_psd_v2_s": d.filter_input_psd_v2_s,
-            "natural_freq_hz": s.plant.natural_freq_hz,
-            "damping_ratio": s.plant.damping_ratio,
-            "gain_rad_per_v": s.plant.gain_rad_per_v,
+            "natural_freq_hz": believed.0,
+            "damping_ratio": believed.1,
+            "gain_rad_per_v": believed.2,
+            "source": if d.identified.is_some() {
+                "identified from the stage twin (summary.json \"identified\"), times 1 + filter.model_*_error_fraction"
+            } else {
+                "[plant], times 1 + filter.model_*_error_fraction"
+            },
         },
         "sample_period_s": s.timing.sample_period_s,
         "ticks_per_sample": s.timing.ticks_per_sample,

@@ -268,7 +268,8 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
     )
     .map_err(|e| setup(e.to_string()))?;
     let hysteresis_v = s.plant.hysteresis_fraction * d.peak_input_v;
-    // Stage plants start at rest at their equilibrium (θ = 0), not at r(0).
+    // The linearised stage starts at rest at r(0) (its static shape); the
+    // rapier stage at its built equilibrium θ = 0 (see StageModel::drive).
     let mut plant = match &d.stage {
         None => TruePlant::Modal(
             ModalPlant::new(ModalPlantConfig {
@@ -283,8 +284,13 @@ pub fn run_one(s: &Scene, d: &Derived, case: &Case, spec: &RunSpec) -> Result<Ru
             .map_err(|e| setup(e.to_string()))?,
         ),
         Some(m) => TruePlant::Stage(
-            m.drive(d.true_input_psd_v2_s, hysteresis_v, periodic)
-                .map_err(|e| setup(e.to_string()))?,
+            m.drive(
+                d.true_input_psd_v2_s,
+                hysteresis_v,
+                periodic,
+                d.reference_rad[0],
+            )
+            .map_err(|e| setup(e.to_string()))?,
         ),
     };
     let edge_m = d

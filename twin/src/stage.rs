@@ -190,7 +190,14 @@ impl StageModel {
         })
     }
 
-    /// The rx drive of this stage, at rest, with the given disturbances.
+    /// The rx drive of this stage with the given disturbances, at rest. The
+    /// linearised plant starts at the static equilibrium whose rx angle is
+    /// `initial_rx_rad` (all six axes `K⁻¹Bp · initial_rx_rad / g_rx`: the
+    /// shape a held rx input gives, so an asymmetric stage starts on its
+    /// coupled deflection), as the modal plant starts at `r(0)`. The rapier
+    /// plant starts at its built equilibrium (rx = 0): the mechanics crate
+    /// has no pose setter, and settling it under a held input would advance
+    /// its tick.
     ///
     /// # Errors
     /// [`StageError`] if the plant cannot be built.
@@ -199,6 +206,7 @@ impl StageModel {
         random_psd_v2_s: f64,
         hysteresis_v: f64,
         periodic: PeriodicDisturbance,
+        initial_rx_rad: f64,
     ) -> Result<StageDrive, StageError> {
         let cfg = AxisDriveConfig {
             pattern: self.pattern,
@@ -212,10 +220,15 @@ impl StageModel {
                 RapierPlant::new(&self.params, &self.config)?,
                 cfg,
             )?)),
-            _ => StageDrive::Linear(Box::new(AxisDrive::new(
-                LinearPlant::new(&self.lin, self.tick_s)?,
-                cfg,
-            )?)),
+            _ => {
+                let mut p = LinearPlant::new(&self.lin, self.tick_s)?;
+                let g = self.static_gain[3];
+                if initial_rx_rad != 0.0 && g.is_finite() && g != 0.0 {
+                    let pose = self.static_gain.map(|v| v * initial_rx_rad / g);
+                    p.set_state(&pose, &[0.0; 6]);
+                }
+                StageDrive::Linear(Box::new(AxisDrive::new(p, cfg)?))
+            }
         })
     }
 }

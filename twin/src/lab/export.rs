@@ -28,10 +28,11 @@ use crate::sim::{TraceRow, initial_estimate};
 /// The lab model of a scene for one update model.
 pub fn lab_model(s: &Scene, d: &Derived, update: UpdateModel) -> LabModel {
     let x0 = initial_estimate(d);
+    let (natural_freq_hz, damping_ratio, gain_rad_per_v) = d.believed_axis(s);
     LabModel {
-        natural_freq_hz: s.plant.natural_freq_hz,
-        damping_ratio: s.plant.damping_ratio,
-        gain_rad_per_v: s.plant.gain_rad_per_v,
+        natural_freq_hz,
+        damping_ratio,
+        gain_rad_per_v,
         sample_period_s: s.timing.sample_period_s,
         ticks_per_sample: s.timing.ticks_per_sample,
         analog_noise_std_rad: d.analog_noise_std_rad,
