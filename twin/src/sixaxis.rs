@@ -145,26 +145,25 @@ pub struct SixAxisDrive {
 pub fn check_section(s: &Scene) -> Result<(), (String, String)> {
     let x = &s.six_axis;
     let bad = |key: &str, message: String| Err((format!("six_axis.{key}"), message));
-    if !x.enabled {
-        return Ok(());
-    }
-    if !s
-        .stage
-        .as_ref()
-        .is_some_and(|st| st.plant != PlantKind::Modal)
+    // The values are checked whether or not the study is enabled.
+    if x.enabled
+        && !s
+            .stage
+            .as_ref()
+            .is_some_and(|st| st.plant != PlantKind::Modal)
     {
         return bad(
             "enabled",
             "needs a [stage] table with plant = \"linearised\" or \"rapier\"".into(),
         );
     }
-    if s.coupling.is_some() {
+    if x.enabled && s.coupling.is_some() {
         return bad(
             "enabled",
             "cannot be combined with [coupling]: set the stage's asymmetry in [stage]".into(),
         );
     }
-    if x.drive.is_empty() || x.drive.len() > 4 {
+    if (x.enabled && x.drive.is_empty()) || x.drive.len() > 4 {
         return bad(
             "drive",
             format!(
@@ -1017,9 +1016,14 @@ fn per_axis_filter(
 }
 
 /// The coupled 12-state threshold filter: per slow period, the events of all
-/// axes in time order (those at one tick form one node), then the six analog
-/// samples as sequential scalar updates (one node). Returns the nodes, the
-/// `(axis, sensor, direction)` events of each node, and the smoothed states.
+/// axes in time order (those at one tick form one node: prediction over the
+/// interval, eqs. 11–12 and 15–16 corrected, then one scalar update per event,
+/// eqs. 13–14 corrected with `C_t = e_jᵀ`, or the timing-aware update of
+/// [`ThresholdUpdate::TimingAware`] with `C_t A_h⁻¹` and the predicted speed
+/// `x̂[6 + j]`), then the six analog samples as sequential scalar updates
+/// (eq. 9 corrected, one node). The RTS smoother (eqs. 17–18 corrected) runs
+/// over the nodes. Returns the nodes, the `(axis, sensor, direction)` events
+/// of each node, and the smoothed states.
 #[allow(clippy::type_complexity)]
 fn coupled_filter(
     plan: &Plan,
