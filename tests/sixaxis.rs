@@ -50,8 +50,26 @@ fn four_legs_drive_z_rx_ry_and_the_rx_pattern_is_the_mechanics_one() {
             assert!((r - 1.0).abs() < 1e-9, "axis {j} reach {r}");
         } else {
             assert!(r.abs() < 1e-9, "axis {j} reach {r}");
+            assert_eq!(dr.pattern[j], [0.0; 4]);
         }
     }
+    // The pattern the legs cannot use: orthogonal to z, rx and ry, it moves
+    // nothing (the singular value is zero).
+    let z = dr.pattern[2];
+    let (rx, ry) = (dr.pattern[3], dr.pattern[4]);
+    let dot = |a: [f64; 4], b: [f64; 4]| (0..4).map(|k| a[k] * b[k]).sum::<f64>();
+    assert!(dot(z, rx).abs() < 1e-9 && dot(z, ry).abs() < 1e-9 && dot(rx, ry).abs() < 1e-9);
+    let g = m.lin.static_gain().unwrap();
+    let null = [1.0, -1.0, 1.0, -1.0];
+    for i in 0..6 {
+        let moved: f64 = (0..4).map(|k| g[(i, k)] * null[k]).sum();
+        let scale: f64 = (0..4).map(|k| g[(i, k)].abs()).sum::<f64>().max(1e-30);
+        assert!(
+            moved.abs() < 1e-9 * scale.max(g.amax()),
+            "axis {i}: {moved}"
+        );
+    }
+    assert!(dr.singular_values_rad_per_v[3] < 1e-9 * dr.singular_values_rad_per_v[0]);
     // On the symmetric stage the least-squares rx pattern is sign(B_rx,k).
     let p = rx_pattern(&m.lin).unwrap();
     for k in 0..4 {

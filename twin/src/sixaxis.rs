@@ -264,7 +264,8 @@ pub struct Drivability {
     pub rank: usize,
     /// Per axis `(H H⁺)_nn`.
     pub reach: [f64; 6],
-    /// Per axis the least-squares leg pattern (largest entry ±1) [V/V].
+    /// Per axis the least-squares leg pattern (largest entry ±1; zero for
+    /// an axis with reach below [`MIN_REACH`]) [V/V].
     pub pattern: [[f64; 4]; 6],
 }
 
@@ -309,7 +310,8 @@ pub fn drivability(lin: &Linearisation, scale: &[f64; 6]) -> Result<Drivability,
         reach[n] = proj[(n, n)];
         let col: Vec<f64> = (0..4).map(|k| pinv[(k, n)]).collect();
         let big = col.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-        if big > 0.0 && big.is_finite() {
+        // An unreachable axis's column is rounding noise: no pattern.
+        if reach[n] >= MIN_REACH && big > 0.0 && big.is_finite() {
             for k in 0..4 {
                 pattern[n][k] = col[k] / big;
             }
