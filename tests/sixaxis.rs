@@ -266,3 +266,22 @@ fn stage_model_json_shows_the_identified_model_the_filter_used() {
     let w = std::f64::consts::TAU * f;
     assert!((a21 / (-w * w) - 1.0).abs() < 1e-12, "{a21}");
 }
+
+#[test]
+fn undriven_axes_moved_by_coupling_need_the_coupled_filter() {
+    // A centre of mass 50 um above the platform breaks z -> -z: ry drags x
+    // and rx drags y. x and y have no drive; to their per-axis filters the
+    // coupling is process noise, to the 12-state filter it is the model.
+    let (x, _) = study(&["stage.com_offset_m=[0.0, 0.0, 50.0e-6]"], 2, 2);
+    for name in ["x", "y"] {
+        let a = x.axes.iter().find(|a| a.axis == name).unwrap();
+        assert!(!a.driven);
+        assert!(a.motion_pp_rad > 1e-6, "{name} moves {}", a.motion_pp_rad);
+        for u in [UpdateModel::None, UpdateModel::TimingAware] {
+            let per = rms(a, "per_axis", u);
+            let c = rms(a, "coupled", u);
+            // Measured (these 2 seeds): x 0.030 / 0.013, y 0.076 / 0.017.
+            assert!(c < 0.2 * per, "{name} {u:?}: coupled {c} vs per-axis {per}");
+        }
+    }
+}
