@@ -231,6 +231,17 @@ fn run(
     let s = twin::scene::load_with_overrides(scene, overrides)?;
     let d = twin::derived::Derived::new(&s)
         .with_context(|| format!("{}: deriving the model", scene.display()))?;
+    if let Some(m) = &d.stage {
+        twin::sixaxis::check_drivable(&s, m).map_err(|(key, message)| {
+            let src = std::fs::read_to_string(scene).unwrap_or_default();
+            twin::scene::SceneError::Invalid {
+                file: scene.to_owned(),
+                line: twin::validate::locate(&src, &key),
+                key,
+                message,
+            }
+        })?;
+    }
     let start = std::time::Instant::now();
     let result = run_scene_with(
         &s,

@@ -325,6 +325,43 @@ pub fn drivability(lin: &Linearisation, scale: &[f64; 6]) -> Result<Drivability,
     })
 }
 
+/// `(dotted key, message)` of the first drive of `s` on an axis the stage
+/// `m` cannot drive (reach below [`MIN_REACH`]); for scene-file errors with
+/// a line (the check needs the linearisation, so it is not in `validate`).
+///
+/// # Errors
+/// The key and message; a failed modal analysis is reported on `six_axis`.
+pub fn check_drivable(s: &Scene, m: &StageModel) -> Result<(), (String, String)> {
+    if !s.six_axis.enabled {
+        return Ok(());
+    }
+    let dr =
+        drivability(&m.lin, &axis_scale(m)).map_err(|e| ("six_axis".to_owned(), e.to_string()))?;
+    drivable_check(s, &dr)
+}
+
+fn drivable_check(s: &Scene, dr: &Drivability) -> Result<(), (String, String)> {
+    for (i, d) in s.six_axis.drive.iter().enumerate() {
+        let j = d.axis.index();
+        if dr.reach[j] < MIN_REACH {
+            let ok: Vec<&str> = (0..6)
+                .filter(|k| dr.reach[*k] >= MIN_REACH)
+                .map(|k| AXIS_NAMES[k])
+                .collect();
+            return Err((
+                format!("six_axis.drive[{i}].axis"),
+                format!(
+                    "axis {} cannot be driven by the four legs (reach {:.3e} < {MIN_REACH}); drivable axes of this stage: {}",
+                    AXIS_NAMES[j],
+                    dr.reach[j],
+                    ok.join(", ")
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// One axis identified from the twin.
 #[derive(Debug, Clone, Serialize)]
 pub struct AxisIdentified {
@@ -540,24 +577,7 @@ pub fn plan(s: &Scene, m: &StageModel) -> Result<Plan, SixAxisError> {
     let modes = modal_analysis(&m.lin)?;
     let ts = s.timing.sample_period_s;
     let n = u64::from(s.timing.ticks_per_sample);
-    for (i, d) in x.drive.iter().enumerate() {
-        let j = d.axis.index();
-        if dr.reach[j] < MIN_REACH {
-            let ok: Vec<&str> = (0..6)
-                .filter(|k| dr.reach[*k] >= MIN_REACH)
-                .map(|k| AXIS_NAMES[k])
-                .collect();
-            return Err(SixAxisError::Scene {
-                key: format!("six_axis.drive[{i}].axis"),
-                message: format!(
-                    "axis {} cannot be driven by the four legs (reach {:.3e} < {MIN_REACH}); drivable axes of this stage: {}",
-                    AXIS_NAMES[j],
-                    dr.reach[j],
-                    ok.join(", ")
-                ),
-            });
-        }
-    }
+    drivable_check(s, &dr).map_err(|(key, message)| SixAxisError::Scene { key, message })?;
     let default_ns = s.reference.samples_per_cycle as usize;
     let ns_of = |d: &SixAxisDrive| d.samples_per_cycle.map_or(default_ns, |v| v as usize);
     let first_ns = x.drive.first().map_or(default_ns, ns_of);
