@@ -231,6 +231,17 @@ fn run(
     let s = twin::scene::load_with_overrides(scene, overrides)?;
     let d = twin::derived::Derived::new(&s)
         .with_context(|| format!("{}: deriving the model", scene.display()))?;
+    if let Some(m) = &d.stage {
+        twin::sixaxis::check_drivable(&s, m).map_err(|(key, message)| {
+            let src = std::fs::read_to_string(scene).unwrap_or_default();
+            twin::scene::SceneError::Invalid {
+                file: scene.to_owned(),
+                line: twin::validate::locate(&src, &key),
+                key,
+                message,
+            }
+        })?;
+    }
     let start = std::time::Instant::now();
     let result = run_scene_with(
         &s,
@@ -266,6 +277,9 @@ fn run(
         ));
     }
     table.push_str(&twin::experiment::coupling_table(&result.summary.coupling));
+    if let Some(x) = &result.summary.six_axis {
+        table.push_str(&twin::sixaxis::table(x));
+    }
     let primary = twin::experiment::variants(&s)
         .get(1)
         .copied()
