@@ -453,8 +453,8 @@ pub fn run_with(
     )
     .map_err(|e| setup(e.to_string()))?;
     let hysteresis_v = s.plant.hysteresis_fraction * d.peak_input_v;
-    // The linearised stage starts at rest at r(0) (its static shape); the
-    // rapier stage at its built equilibrium θ = 0 (see StageModel::drive).
+    // Stage plants start at rest at r(0), on their static shape (the rapier
+    // stage settled there before tick 0, see StageModel::drive).
     let mut plant = match &d.stage {
         None => TruePlant::Modal(
             ModalPlant::new(ModalPlantConfig {

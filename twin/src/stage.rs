@@ -139,6 +139,8 @@ pub struct StageModel {
     pub static_gain: [f64; 6],
     /// The linearisation's rx mode `(f_n [Hz], ζ)`.
     pub rx_mode: (f64, f64),
+    /// The linearisation's lowest mode frequency [Hz].
+    pub slowest_mode_hz: f64,
     /// Fast-clock tick [s].
     pub tick_s: f64,
 }
@@ -186,6 +188,10 @@ impl StageModel {
             pattern,
             static_gain,
             rx_mode: (rx.freq_hz, rx.damping_ratio),
+            slowest_mode_hz: modes
+                .iter()
+                .map(|m| m.freq_hz)
+                .fold(f64::INFINITY, f64::min),
             tick_s,
         })
     }
@@ -195,9 +201,11 @@ impl StageModel {
     /// `initial_rx_rad` (all six axes `K⁻¹Bp · initial_rx_rad / g_rx`: the
     /// shape a held rx input gives, so an asymmetric stage starts on its
     /// coupled deflection), as the modal plant starts at `r(0)`. The rapier
-    /// plant starts at its built equilibrium (rx = 0): the mechanics crate
-    /// has no pose setter, and settling it under a held input would advance
-    /// its tick.
+    /// plant is brought there by [`RapierPlant::settle`] before tick 0: the
+    /// held rx input `initial_rx_rad / g_rx` is ramped in by a raised cosine
+    /// over 5 periods of the stage's slowest mode, then held for
+    /// `12 / (ζ ω)` of its rx mode (the transient falls below e⁻¹² ≈ 6e-6;
+    /// the rapier stage has no pose setter for its leg chains).
     ///
     /// # Errors
     /// [`StageError`] if the plant cannot be built.
@@ -216,10 +224,20 @@ impl StageModel {
             periodic,
         };
         Ok(match self.kind {
-            PlantKind::Rapier => StageDrive::Rapier(Box::new(AxisDrive::new(
-                RapierPlant::new(&self.params, &self.config)?,
-                cfg,
-            )?)),
+            PlantKind::Rapier => {
+                let mut p = RapierPlant::new(&self.params, &self.config)?;
+                let g = self.static_gain[3];
+                if initial_rx_rad != 0.0 && g.is_finite() && g != 0.0 {
+                    let u0 = initial_rx_rad / g;
+                    let v = self.pattern.map(|k| k * u0);
+                    let step_s = self.config.step_s;
+                    let ramp = (5.0 / self.slowest_mode_hz / step_s).ceil() as u64;
+                    let (f, z) = self.rx_mode;
+                    let hold = (12.0 / (z * std::f64::consts::TAU * f) / step_s).ceil() as u64;
+                    p.settle(&v, ramp, hold);
+                }
+                StageDrive::Rapier(Box::new(AxisDrive::new(p, cfg)?))
+            }
             _ => {
                 let mut p = LinearPlant::new(&self.lin, self.tick_s)?;
                 let g = self.static_gain[3];

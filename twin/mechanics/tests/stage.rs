@@ -151,6 +151,44 @@ fn linear_plant_settles_to_static_gain() {
     }
 }
 
+/// `RapierPlant::settle` leaves the plant at rest on the linearisation's
+/// static pose `K⁻¹Bu` of the held voltages (a second computation: the
+/// finite-difference statics), with the tick still at 0.
+#[test]
+fn rapier_plant_settles_to_static_pose_without_ticking() {
+    let params = StageParams::paper_simulation();
+    let cfg = RapierConfig::default();
+    let lin = Linearisation::new(&params, &cfg).expect("lin");
+    let mut plant = RapierPlant::new(&params, &cfg).expect("plant");
+    let u = [1.0, 1.0, -1.0, -1.0];
+    // rx: ζω ≈ 0.05·2π·1190 ≈ 370/s; z (barely excited by this pattern):
+    // ≈ 40/s. 20 ms ramp + 80 ms hold ≫ 1/(ζω) of rx.
+    plant.settle(&u, 2_000, 8_000);
+    assert_eq!(plant.tick(), 0);
+    let g = lin.static_gain().expect("gain");
+    let expected = g * nalgebra::Vector4::from_column_slice(&u);
+    let scale = expected.amax();
+    let (q, v) = (plant.pose(), plant.velocity());
+    for i in 0..6 {
+        println!(
+            "axis {i}: {:+.6e} vs K⁻¹Bu {:+.6e}, rate {:+.3e}",
+            q[i], expected[i], v[i]
+        );
+        assert!(
+            (q[i] - expected[i]).abs() < 2e-3 * scale,
+            "axis {i}: {} vs K⁻¹Bu {}",
+            q[i],
+            expected[i]
+        );
+        // At rest: rate below 1e-3 of the static pose per rx period.
+        assert!(
+            v[i].abs() < 1e-3 * scale * 2.0 * std::f64::consts::PI * 1190.0,
+            "axis {i} rate {}",
+            v[i]
+        );
+    }
+}
+
 /// Same inputs ⇒ bit-identical trajectories (single-threaded rapier).
 #[test]
 fn rapier_and_linear_plants_are_deterministic() {

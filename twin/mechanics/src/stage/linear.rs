@@ -495,6 +495,28 @@ impl RapierPlant {
         &self.stage
     }
 
+    /// Brings the plant to rest at the static pose of `leg_voltages_v`
+    /// before a run, without advancing its tick: the voltages are ramped from
+    /// their present values by a raised cosine over `ramp_steps` rapier
+    /// steps (a smooth ramp excites the modes little), then held for
+    /// `hold_steps` steps for the rest to decay. The tick count is
+    /// unchanged, so a run started afterwards begins at tick 0 at that pose.
+    /// How close to rest it ends is the caller's choice of step counts (a
+    /// mode `k` decays as `exp(−ζ_k ω_k t)` over the hold).
+    pub fn settle(&mut self, leg_voltages_v: &[f64; 4], ramp_steps: u64, hold_steps: u64) {
+        let from = self.stage.voltages_v;
+        for i in 1..=ramp_steps {
+            let s = 0.5 - 0.5 * (std::f64::consts::PI * i as f64 / ramp_steps as f64).cos();
+            let v: [f64; 4] = std::array::from_fn(|k| from[k] + s * (leg_voltages_v[k] - from[k]));
+            self.stage.set_leg_voltages(&v);
+            self.stage.step();
+        }
+        self.stage.set_leg_voltages(leg_voltages_v);
+        for _ in 0..hold_steps {
+            self.stage.step();
+        }
+    }
+
     /// Sets the platform velocity `q̇` \[m/s, rad/s\] at rest position, the
     /// legs moving with their static shapes from `lin` (excites the
     /// platform modes, not the legs' own).
