@@ -567,41 +567,21 @@ fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, R
             } else {
                 Vec::new()
             };
-            for estimator in ["filter", "smoother"] {
-                let stats: Vec<Vec<PhaseStat>> = runs
-                    .iter()
-                    .map(|r| {
-                        if estimator == "filter" {
-                            r.filter_phases.clone()
-                        } else {
-                            r.smoother_phases.clone()
-                        }
-                    })
-                    .collect();
-                let (main, held) = stats.split_at(seeds as usize);
-                if s.gyro.enabled {
-                    let (m, h) = runs.split_at(seeds as usize);
-                    calibration.extend(crate::calibrate::calibrate(
-                        s, &case.id, update, estimator, m, h, &sel,
-                    ));
+            // The 2-state filter's rows, then the gain-augmented filter's
+            // (same seeds) when it ran.
+            let sets: [(&[RunOutput], [&str; 2], bool); 2] = [
+                (&runs, ["filter", "smoother"], false),
+                (&aug_runs, ["augmented_filter", "augmented_smoother"], true),
+            ];
+            for (set, names, gain_states) in sets {
+                if set.is_empty() {
+                    continue;
                 }
-                rows.push(reduce(
-                    case,
-                    update,
-                    estimator,
-                    main,
-                    held,
-                    &runs[..seeds as usize],
-                    &sel,
-                ));
-                profiles.push(profile(case, update, estimator, main, &runs[0]));
-            }
-            if !aug_runs.is_empty() {
-                for estimator in ["augmented_filter", "augmented_smoother"] {
-                    let stats: Vec<Vec<PhaseStat>> = aug_runs
+                for (ei, estimator) in names.into_iter().enumerate() {
+                    let stats: Vec<Vec<PhaseStat>> = set
                         .iter()
                         .map(|r| {
-                            if estimator == "augmented_filter" {
+                            if ei == 0 {
                                 r.filter_phases.clone()
                             } else {
                                 r.smoother_phases.clone()
@@ -610,7 +590,7 @@ fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, R
                         .collect();
                     let (main, held) = stats.split_at(seeds as usize);
                     if s.gyro.enabled {
-                        let (m, h) = aug_runs.split_at(seeds as usize);
+                        let (m, h) = set.split_at(seeds as usize);
                         calibration.extend(crate::calibrate::calibrate(
                             s, &case.id, update, estimator, m, h, &sel,
                         ));
@@ -621,12 +601,14 @@ fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, R
                         estimator,
                         main,
                         held,
-                        &aug_runs[..seeds as usize],
+                        &set[..seeds as usize],
                         &sel,
                     );
-                    row.analog_gain = gain_row(&aug_runs);
+                    if gain_states {
+                        row.analog_gain = gain_row(set);
+                    }
                     rows.push(row);
-                    profiles.push(profile(case, update, estimator, main, &aug_runs[0]));
+                    profiles.push(profile(case, update, estimator, main, &set[0]));
                 }
             }
             let mut runs = runs;
