@@ -30,6 +30,7 @@ use twin::experiment::{RunOptions, run_scene};
 use twin_estimation::augmented::{AugmentedConfig, AugmentedKalman, NA};
 use twin_estimation::discretise::{ContinuousModel, Discrete, discretise};
 use twin_estimation::kalman::{self, Gaussian, Row};
+use twin_estimation::late::PeriodFilter;
 use twin_estimation::smoother::{rts_smooth, smoother_gain};
 use twin_estimation::threshold::{
     AxisFilterConfig, Node, ThresholdEvent, ThresholdKalman, ThresholdUpdate,
@@ -125,6 +126,48 @@ fn axis_filter() -> ThresholdKalman<2, 1> {
         update: ThresholdUpdate::Perfect,
     };
     ThresholdKalman::new(cfg, initial(), 0).expect("threshold filter")
+}
+
+/// One slow period per iteration of any [`PeriodFilter`], without or with a
+/// mid-period perfect threshold event whose level is the true `θ` there. The
+/// sequence restarts (posterior restored) when it wraps, so the filter never
+/// drifts from the states the levels belong to.
+fn bench_periods<const NX: usize, F: PeriodFilter<NX, 1>>(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    mut f: F,
+    start: Gaussian<NX>,
+    seq: &[Period],
+    with_event: bool,
+) {
+    let mut out: Vec<Node<NX>> = Vec::with_capacity(8);
+    let mut i = 0usize;
+    g.bench_function(name, |b| {
+        b.iter(|| {
+            if i == 0 {
+                f.restore(start, 0);
+            }
+            let p = &seq[i];
+            i = (i + 1) % seq.len();
+            out.clear();
+            let (_, tick) = f.posterior();
+            let ev = [ThresholdEvent {
+                tick: tick + u64::from(N_TICKS / 2),
+                sensor: 0,
+                level: p.theta_mid,
+                direction: 1,
+            }];
+            let events: &[ThresholdEvent] = if with_event { &ev } else { &[] };
+            f.step(
+                black_box(&p.u),
+                black_box(events),
+                black_box(p.y),
+                black_box(&mut out),
+            )
+            .expect("period step");
+            black_box(out.last().map(|n| n.posterior.x[0]))
+        });
+    });
 }
 
 /// Run the threshold filter over the whole sequence without events: the stored
@@ -223,36 +266,7 @@ fn benches(c: &mut Criterion) {
         ("threshold_kalman_no_event", false),
         ("threshold_kalman_with_event", true),
     ] {
-        let mut f = axis_filter();
-        let start = initial();
-        let mut out: Vec<Node<2>> = Vec::with_capacity(8);
-        let mut i = 0usize;
-        g.bench_function(name, |b| {
-            b.iter(|| {
-                if i == 0 {
-                    f.restore(start, 0);
-                }
-                let p = &seq[i];
-                i = (i + 1) % seq.len();
-                out.clear();
-                let (_, tick) = f.posterior();
-                let ev = [ThresholdEvent {
-                    tick: tick + u64::from(N_TICKS / 2),
-                    sensor: 0,
-                    level: p.theta_mid,
-                    direction: 1,
-                }];
-                let events: &[ThresholdEvent] = if with_event { &ev } else { &[] };
-                f.step(
-                    black_box(&p.u),
-                    black_box(events),
-                    black_box(p.y),
-                    black_box(&mut out),
-                )
-                .expect("threshold step");
-                black_box(out.last().map(|n| n.posterior.x[0]))
-            });
-        });
+        bench_periods(&mut g, name, axis_filter(), initial(), &seq, with_event);
     }
 
     // 2b. The same periods through the gain-augmented 4-state filter
@@ -279,35 +293,8 @@ fn benches(c: &mut Criterion) {
         p0[(2, 2)] = 0.05 * 0.05;
         p0[(3, 3)] = 1e-6;
         let start = Gaussian { x, p: p0 };
-        let mut f = AugmentedKalman::new(cfg, start, 0).expect("augmented filter");
-        let mut out: Vec<Node<NA>> = Vec::with_capacity(8);
-        let mut i = 0usize;
-        g.bench_function(name, |b| {
-            b.iter(|| {
-                if i == 0 {
-                    f.restore(start, 0);
-                }
-                let p = &seq[i];
-                i = (i + 1) % seq.len();
-                out.clear();
-                let (_, tick) = f.posterior();
-                let ev = [ThresholdEvent {
-                    tick: tick + u64::from(N_TICKS / 2),
-                    sensor: 0,
-                    level: p.theta_mid,
-                    direction: 1,
-                }];
-                let events: &[ThresholdEvent] = if with_event { &ev } else { &[] };
-                f.step(
-                    black_box(p.u[0]),
-                    black_box(events),
-                    black_box(p.y),
-                    black_box(&mut out),
-                )
-                .expect("augmented step");
-                black_box(out.last().map(|n| n.posterior.x[0]))
-            });
-        });
+        let f = AugmentedKalman::new(cfg, start, 0).expect("augmented filter");
+        bench_periods(&mut g, name, f, start, &seq, with_event);
     }
     g.finish();
 
