@@ -472,3 +472,101 @@ fn identify_recovers_a_synthetic_sweep_from_a_file() {
         "{err}"
     );
 }
+
+/// The fast formatter of the lab outputs writes exactly what `{}` writes, and
+/// the fast parsers read exactly what `str::parse` reads: special values,
+/// powers of ten and their neighbours, every exponent, and millions of
+/// random bit patterns and realistic magnitudes.
+#[test]
+fn numfmt_equals_display() {
+    use twin::lab::numfmt::{parse_f64, parse_u64, push_f64};
+    let mut buf = Vec::new();
+    let mut check = |v: f64| {
+        buf.clear();
+        push_f64(&mut buf, v);
+        let want = format!("{v}");
+        assert_eq!(
+            std::str::from_utf8(&buf).unwrap(),
+            want,
+            "bits {:#x}",
+            v.to_bits()
+        );
+        if v.is_finite() {
+            assert_eq!(
+                parse_f64(want.as_bytes()).map(f64::to_bits),
+                Some(v.to_bits())
+            );
+        }
+    };
+    for v in [
+        0.0,
+        -0.0,
+        1.0,
+        -1.0,
+        0.1,
+        1e-5,
+        1e-6,
+        9.999999999999999e-6,
+        1e15,
+        1e16,
+        1e17,
+        123456789012345680.0,
+        f64::MAX,
+        f64::MIN,
+        f64::MIN_POSITIVE,
+        5e-324,
+        -5e-324,
+        f64::NAN,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::EPSILON,
+    ] {
+        check(v);
+    }
+    for e in -324..=308 {
+        let p = format!("1e{e}").parse::<f64>().unwrap();
+        for v in [
+            p,
+            -p,
+            f64::from_bits(p.to_bits() + 1),
+            f64::from_bits(p.to_bits().saturating_sub(1)),
+        ] {
+            check(v);
+        }
+    }
+    let mut state = 0x9E37_79B9_7F4A_7C15_u64;
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    for _ in 0..2_000_000 {
+        check(f64::from_bits(next()));
+        // Realistic magnitudes: 1e-14 .. 1e6 with random mantissas.
+        let r = next();
+        let m = (r >> 11) as f64 / (1u64 << 53) as f64;
+        check((m - 0.5) * 10f64.powi((r % 21) as i32 - 14));
+        // Few significant mantissa bits (dyadic values, where ties live).
+        let x = f64::from_bits(next());
+        check(f64::from_bits(x.to_bits() & !((1u64 << (next() % 53)) - 1)));
+    }
+    for k in 0..60 {
+        check(1.0 + 2f64.powi(-k));
+        check(0.001 + 2f64.powi(-k));
+    }
+    for (text, want) in [
+        ("0", Some(0)),
+        ("+7", Some(7)),
+        ("18446744073709551615", Some(u64::MAX)),
+        ("18446744073709551616", None),
+        ("", None),
+        ("+", None),
+        ("-1", None),
+        ("1.0", None),
+        (" 1", None),
+    ] {
+        assert_eq!(parse_u64(text.as_bytes()), want, "{text:?}");
+        assert_eq!(text.parse::<u64>().ok(), want, "{text:?} (std)");
+    }
+}

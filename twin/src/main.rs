@@ -63,6 +63,19 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Write a synthetic lab recording of any length (for benchmarking `twin
+    /// estimate`): OUT/{analog.csv, events.csv, model.toml}.
+    LabRecording {
+        /// Analog rows (the first sets the start); about 6 % as many events.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(2..))]
+        rows: u64,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of the analog noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// Print the stage's six modes (linearisation vs rapier free decay,
     /// numerical damping) and the 6×6 axis participation table.
     Modes {
@@ -165,7 +178,7 @@ fn main() -> anyhow::Result<()> {
             let r = twin::lab::estimate::estimate(&analog, &events, &model, &out)?;
             let total = r.forward_s + r.backward_s + r.output_s;
             print_stdout(&format!(
-                "{} analog rows, {} events, {} nodes in {total:.3} s ({:.2} M input rows/s; forward {:.3} s = {:.2} M rows/s, smoother {:.3} s, output {:.3} s); results in {}\n",
+                "{} analog rows, {} events, {} nodes in {total:.3} s ({:.2} M input rows/s; forward {:.3} s = {:.2} M rows/s, smoother {:.3} s, output {:.3} s of which fsync {:.3} s); results in {}\n",
                 r.analog_rows,
                 r.event_rows,
                 r.nodes,
@@ -174,7 +187,18 @@ fn main() -> anyhow::Result<()> {
                 (r.analog_rows + r.event_rows) as f64 / r.forward_s / 1e6,
                 r.backward_s,
                 r.output_s,
+                r.sync_s,
                 r.out.display()
+            ))
+        }
+        Command::LabRecording { rows, out, seed } => {
+            let r = twin::lab::synth::write_recording(&out, rows, seed)
+                .with_context(|| format!("writing the recording to {}", out.display()))?;
+            print_stdout(&format!(
+                "{} analog rows, {} events in {}\n",
+                r.analog_rows,
+                r.event_rows,
+                out.display()
             ))
         }
         Command::Modes { scene, json } => {

@@ -25,7 +25,6 @@
 //! removed on success and on failure. A bad row is found in pass 1, before
 //! any output exists.
 
-use std::fmt::Write as _;
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -37,6 +36,7 @@ use twin_estimation::smoother::smoother_gain;
 use twin_estimation::{Node, NodeKind, ThresholdEvent, ThresholdKalman};
 
 use super::formats::{AnalogReader, EventReader, LabError, load_model};
+use super::numfmt::{push_f64, push_i64, push_u64};
 use crate::record::update_name;
 use crate::scene::UpdateModel;
 
@@ -56,8 +56,11 @@ pub struct EstimateReport {
     pub forward_s: f64,
     /// Seconds in the backward (smoother) pass.
     pub backward_s: f64,
-    /// Seconds writing the outputs.
+    /// Seconds writing the outputs (formatting, writing, syncing).
     pub output_s: f64,
+    /// Of `output_s`, seconds waiting for `trace.csv` and `rates.csv` to
+    /// reach the disk (`fsync`, before the atomic rename).
+    pub sync_s: f64,
     /// Where the outputs are.
     pub out: PathBuf,
 }
@@ -414,6 +417,7 @@ pub fn estimate(
     let tick_s = model.config.tick_s;
     let mut sbuf = vec![0u8; CHUNK * SM_BYTES];
     let mut done = 0u64;
+    let mut out_bufs: Vec<(Vec<u8>, Vec<u8>)> = vec![(Vec::new(), Vec::new()); threads];
     let (mut max_rate_f, mut max_rate_s) = (0.0_f64, 0.0_f64);
     while done < node_count {
         let len = (node_count - done).min(CHUNK as u64) as usize;
@@ -424,29 +428,32 @@ pub fn estimate(
             .read_exact(&mut sbuf[..len * SM_BYTES])
             .map_err(io_out(&smooth_path))?;
         let per = len.div_ceil(threads);
-        let parts: Option<Vec<(String, String, f64, f64)>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = (0..threads)
-                .map(|t| {
+        let maxima: Option<Vec<(f64, f64)>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = out_bufs
+                .iter_mut()
+                .enumerate()
+                .map(|(t, (tr, ra))| {
                     let (a, b) = ((t * per).min(len), ((t + 1) * per).min(len));
                     let nb = &buf[a * REC_BYTES..b * REC_BYTES];
                     let sb = &sbuf[a * SM_BYTES..b * SM_BYTES];
-                    scope.spawn(move || format_rows(nb, sb, tick_s))
+                    scope.spawn(move || format_rows(nb, sb, tick_s, tr, ra))
                 })
                 .collect();
             handles.into_iter().map(|h| h.join().ok()).collect()
         });
-        let parts = parts.ok_or_else(|| LabError::Io {
+        let maxima = maxima.ok_or_else(|| LabError::Io {
             file: trace_tmp.clone(),
             source: std::io::Error::other("a formatting thread panicked"),
         })?;
-        for (tr, ra, mf, ms) in &parts {
-            trace.write_all(tr.as_bytes()).map_err(io_out(&trace_tmp))?;
-            rates.write_all(ra.as_bytes()).map_err(io_out(&rates_tmp))?;
+        for ((tr, ra), (mf, ms)) in out_bufs.iter().zip(&maxima) {
+            trace.write_all(tr).map_err(io_out(&trace_tmp))?;
+            rates.write_all(ra).map_err(io_out(&rates_tmp))?;
             max_rate_f = max_rate_f.max(*mf);
             max_rate_s = max_rate_s.max(*ms);
         }
         done += len as u64;
     }
+    let t_sync = Instant::now();
     for (w, p) in [(trace, &trace_tmp), (rates, &rates_tmp)] {
         let f = w.into_inner().map_err(|e| LabError::Io {
             file: p.clone(),
@@ -454,6 +461,7 @@ pub fn estimate(
         })?;
         f.sync_all().map_err(io_out(p))?;
     }
+    let sync_s = t_sync.elapsed().as_secs_f64();
     let samples = analog_rows - 1;
     let update = match model.config.update {
         twin_estimation::ThresholdUpdate::None => UpdateModel::None,
@@ -500,6 +508,7 @@ pub fn estimate(
         forward_s,
         backward_s,
         output_s,
+        sync_s,
         out: out.to_owned(),
     })
 }
@@ -511,30 +520,44 @@ pub const TRACE_HEADER: &str = "tick,time_s,kind,sensor,direction,y,x_true,v_tru
 pub const RATES_HEADER: &str =
     "tick,time_s,rate_filter_rad_s,rate_filter_std_rad_s,rate_smooth_rad_s,rate_smooth_std_rad_s\n";
 
-/// Format the trace and rate rows of a run of records (same float formatting
-/// as [`crate::output::trace_csv`]).
-fn format_rows(nb: &[u8], sb: &[u8], tick_s: f64) -> (String, String, f64, f64) {
+/// Format the trace and rate rows of a run of records into `tr` and `ra`
+/// (cleared first; bytes equal to [`crate::output::trace_csv`]'s `{}`
+/// formatting, see [`super::numfmt`]); returns the largest |rate| of the
+/// filter and the smoother.
+fn format_rows(
+    nb: &[u8],
+    sb: &[u8],
+    tick_s: f64,
+    tr: &mut Vec<u8>,
+    ra: &mut Vec<u8>,
+) -> (f64, f64) {
     let n = nb.len() / REC_BYTES;
-    let mut tr = String::with_capacity(n * 330);
-    let mut ra = String::with_capacity(n * 90);
+    tr.clear();
+    ra.clear();
+    tr.reserve(n * 420);
+    ra.reserve(n * 100);
     let (mut mf, mut ms) = (0.0_f64, 0.0_f64);
     for i in 0..n {
         let r = decode(&nb[i * REC_BYTES..(i + 1) * REC_BYTES]);
         let s = get_gauss(&sb[i * SM_BYTES..(i + 1) * SM_BYTES], 0);
         let n = &r.node;
         let t = n.tick as f64 * tick_s;
-        let (kind, sensor, dir) = match n.kind {
-            NodeKind::Sample => ("sample", String::new(), String::new()),
+        push_u64(tr, n.tick);
+        tr.push(b',');
+        push_f64(tr, t);
+        match n.kind {
+            NodeKind::Sample => tr.extend_from_slice(b",sample,,,"),
             NodeKind::Event { sensor, direction } => {
-                ("event", sensor.to_string(), direction.to_string())
+                tr.extend_from_slice(b",event,");
+                push_u64(tr, u64::from(sensor));
+                tr.push(b',');
+                push_i64(tr, i64::from(direction));
+                tr.push(b',');
             }
-        };
-        let _ = writeln!(
-            tr,
-            "{},{},{kind},{sensor},{dir},{},,,{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            n.tick,
-            t,
-            n.y,
+        }
+        push_f64(tr, n.y);
+        tr.extend_from_slice(b",,");
+        for v in [
             n.prior.x[0],
             n.prior.x[1],
             n.posterior.x[0],
@@ -550,21 +573,27 @@ fn format_rows(nb: &[u8], sb: &[u8], tick_s: f64) -> (String, String, f64, f64) 
             n.innovation.residual,
             n.innovation.variance,
             r.u_v,
-        );
+        ] {
+            tr.push(b',');
+            push_f64(tr, v);
+        }
+        tr.push(b'\n');
         if n.kind == NodeKind::Sample {
-            let _ = writeln!(
-                ra,
-                "{},{},{},{},{},{}",
-                n.tick,
+            push_u64(ra, n.tick);
+            for v in [
                 t,
                 n.posterior.x[1],
                 n.posterior.p[(1, 1)].max(0.0).sqrt(),
                 s.x[1],
                 s.p[(1, 1)].max(0.0).sqrt(),
-            );
+            ] {
+                ra.push(b',');
+                push_f64(ra, v);
+            }
+            ra.push(b'\n');
             mf = mf.max(n.posterior.x[1].abs());
             ms = ms.max(s.x[1].abs());
         }
     }
-    (tr, ra, mf, ms)
+    (mf, ms)
 }

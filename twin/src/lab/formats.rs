@@ -33,7 +33,6 @@
 //! levels, threshold levels, the update model and the initial estimate — the
 //! filter's beliefs from a scene's `model.json`.
 
-use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
 use nalgebra::{SMatrix, Vector2};
@@ -41,6 +40,8 @@ use serde::Deserialize;
 use twin_estimation::kalman::{Gaussian, Row};
 use twin_estimation::threshold::AxisFilterConfig;
 use twin_estimation::{ContinuousModel, EstimationError, ThresholdUpdate};
+
+use super::numfmt::{parse_f64, parse_u64};
 
 /// An event's level may differ from the model's by this much [rad]
 /// (≈ 0.06 µdeg: a level printed with 9 significant digits passes).
@@ -188,16 +189,27 @@ pub struct TimeBase {
     pub tolerance_ticks: f64,
 }
 
-/// A streaming CSV reader: one line at a time into a reused buffer.
+/// A streaming CSV reader over a large byte buffer: a row is a byte range of
+/// the buffer (no per-line allocation, no UTF-8 check of whole lines); only
+/// a field in an error message is turned into text.
 #[derive(Debug)]
 struct Csv {
     file: PathBuf,
-    reader: std::io::BufReader<std::fs::File>,
-    buf: String,
+    reader: std::fs::File,
+    /// Bytes read and not yet consumed are `buf[pos..end]`.
+    buf: Vec<u8>,
+    pos: usize,
+    end: usize,
+    eof: bool,
+    /// The current row, `buf[row.0..row.1]` (line terminator removed).
+    row: (usize, usize),
     line: u64,
     header: String,
     time_in_ticks: bool,
 }
+
+/// Read buffer size (a row longer than this grows the buffer).
+const READ_BYTES: usize = 1 << 20;
 
 impl Csv {
     /// Open `path` and check its header against `rest` (the columns after the
@@ -207,19 +219,35 @@ impl Csv {
             file: path.to_owned(),
             source,
         };
-        let f = std::fs::File::open(path).map_err(io)?;
-        let mut reader = std::io::BufReader::with_capacity(1 << 20, f);
-        let mut buf = String::new();
-        reader.read_line(&mut buf).map_err(io)?;
-        let found: String = buf
-            .trim_end_matches(['\n', '\r'])
-            .split(',')
-            .map(str::trim)
-            .collect::<Vec<_>>()
-            .join(",");
+        let reader = std::fs::File::open(path).map_err(io)?;
+        let mut csv = Self {
+            file: path.to_owned(),
+            reader,
+            buf: vec![0; READ_BYTES],
+            pos: 0,
+            end: 0,
+            eof: false,
+            row: (0, 0),
+            line: 0,
+            header: String::new(),
+            time_in_ticks: true,
+        };
+        let have = csv.next_line()?;
+        let text = if have {
+            let (a, b) = csv.row;
+            std::str::from_utf8(&csv.buf[a..b]).map_err(|_| {
+                io(std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    "stream did not contain valid UTF-8",
+                ))
+            })?
+        } else {
+            ""
+        };
+        let found: String = text.split(',').map(str::trim).collect::<Vec<_>>().join(",");
         let ticks = format!("tick,{rest}");
         let secs = format!("time_s,{rest}");
-        let time_in_ticks = if found == ticks {
+        csv.time_in_ticks = if found == ticks {
             true
         } else if found == secs {
             false
@@ -230,14 +258,64 @@ impl Csv {
                 expected: format!("`{ticks}` or `{secs}` (a header line is required)"),
             });
         };
-        Ok(Self {
-            file: path.to_owned(),
-            reader,
-            buf,
-            line: 1,
-            header: found,
-            time_in_ticks,
-        })
+        csv.header = found;
+        Ok(csv)
+    }
+
+    /// Advance to the next line (`\n`-terminated, or the last one without
+    /// it) and strip its trailing `\n` and `\r`s; `false` at the end.
+    fn next_line(&mut self) -> Result<bool, LabError> {
+        let mut scanned = self.pos;
+        loop {
+            if let Some(i) = self.buf[scanned..self.end].iter().position(|&c| c == b'\n') {
+                let stop = scanned + i;
+                self.set_row(stop);
+                self.pos = stop + 1;
+                return Ok(true);
+            }
+            if self.eof {
+                if self.pos == self.end {
+                    return Ok(false);
+                }
+                let stop = self.end;
+                self.set_row(stop);
+                self.pos = stop;
+                return Ok(true);
+            }
+            // Move the partial line to the front (or grow), then read more.
+            let partial = self.end - self.pos;
+            self.buf.copy_within(self.pos..self.end, 0);
+            self.pos = 0;
+            self.end = partial;
+            scanned = partial;
+            if self.end == self.buf.len() {
+                self.buf.resize(self.buf.len() * 2, 0);
+            }
+            let n = loop {
+                match std::io::Read::read(&mut self.reader, &mut self.buf[self.end..]) {
+                    Ok(n) => break n,
+                    Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                    Err(source) => {
+                        return Err(LabError::Io {
+                            file: self.file.clone(),
+                            source,
+                        });
+                    }
+                }
+            };
+            if n == 0 {
+                self.eof = true;
+            }
+            self.end += n;
+        }
+    }
+
+    fn set_row(&mut self, mut stop: usize) {
+        while stop > self.pos && matches!(self.buf[stop - 1], b'\r' | b'\n') {
+            stop -= 1;
+        }
+        self.row = (self.pos, stop);
+        self.line += 1;
     }
 
     /// Read the next row and store its fields' byte ranges (trimmed) in
@@ -246,29 +324,33 @@ impl Csv {
         &mut self,
         fields: &mut [(usize, usize); K],
     ) -> Result<bool, LabError> {
-        self.buf.clear();
-        let n = self
-            .reader
-            .read_line(&mut self.buf)
-            .map_err(|source| LabError::Io {
-                file: self.file.clone(),
-                source,
-            })?;
-        if n == 0 {
+        if !self.next_line()? {
             return Ok(false);
         }
-        self.line += 1;
-        let text = self.buf.trim_end_matches(['\n', '\r']);
+        let (a, b) = self.row;
         let mut count = 0;
-        let mut start = 0;
-        for f in text.split(',') {
+        let mut start = a;
+        let bytes = &self.buf[..b];
+        loop {
+            let stop = bytes[start..b]
+                .iter()
+                .position(|&c| c == b',')
+                .map_or(b, |i| start + i);
             if count < K {
-                let lead = f.len() - f.trim_start().len();
-                let trimmed = f.trim();
-                fields[count] = (start + lead, start + lead + trimmed.len());
+                let (mut x, mut y) = (start, stop);
+                while x < y && bytes[x].is_ascii_whitespace() {
+                    x += 1;
+                }
+                while y > x && bytes[y - 1].is_ascii_whitespace() {
+                    y -= 1;
+                }
+                fields[count] = (x, y);
             }
-            start += f.len() + 1;
             count += 1;
+            if stop == b {
+                break;
+            }
+            start = stop + 1;
         }
         if count != K {
             return Err(LabError::Columns {
@@ -282,12 +364,12 @@ impl Csv {
         Ok(true)
     }
 
-    /// The text of a field of the current row.
-    fn field(&self, r: (usize, usize)) -> &str {
-        self.buf.get(r.0..r.1).unwrap_or("")
+    /// The bytes of a field of the current row.
+    fn field(&self, r: (usize, usize)) -> &[u8] {
+        self.buf.get(r.0..r.1).unwrap_or(&[])
     }
 
-    fn value_error(&self, column: usize, text: &str, message: impl Into<String>) -> LabError {
+    fn value_error(&self, column: usize, text: &[u8], message: impl Into<String>) -> LabError {
         let name = self
             .header
             .split(',')
@@ -299,27 +381,26 @@ impl Csv {
             line: self.line,
             column,
             name,
-            text: text.to_owned(),
+            text: String::from_utf8_lossy(text).into_owned(),
             message: message.into(),
         }
     }
 }
 
 /// Parse a finite float field.
-fn float(csv: &Csv, column: usize, text: &str) -> Result<f64, LabError> {
-    match text.parse::<f64>() {
-        Ok(v) if v.is_finite() => Ok(v),
-        Ok(_) => Err(csv.value_error(column, text, "must be a finite number (no NaN or inf)")),
-        Err(_) => Err(csv.value_error(column, text, "must be a number")),
+fn float(csv: &Csv, column: usize, text: &[u8]) -> Result<f64, LabError> {
+    match parse_f64(text) {
+        Some(v) if v.is_finite() => Ok(v),
+        Some(_) => Err(csv.value_error(column, text, "must be a finite number (no NaN or inf)")),
+        None => Err(csv.value_error(column, text, "must be a number")),
     }
 }
 
 /// Parse the time column into a tick.
-fn tick(csv: &Csv, text: &str, base: &TimeBase) -> Result<u64, LabError> {
+fn tick(csv: &Csv, text: &[u8], base: &TimeBase) -> Result<u64, LabError> {
     if csv.time_in_ticks {
-        return text
-            .parse::<u64>()
-            .map_err(|_| csv.value_error(1, text, "must be a non-negative integer tick"));
+        return parse_u64(text)
+            .ok_or_else(|| csv.value_error(1, text, "must be a non-negative integer tick"));
     }
     let t = float(csv, 1, text)?;
     let ticks = t / base.tick_s;
@@ -465,13 +546,12 @@ impl EventReader {
         let csv = &self.csv;
         let (s, l, d) = (csv.field(f[1]), csv.field(f[2]), csv.field(f[3]));
         let tick = tick(csv, csv.field(f[0]), &self.base)?;
-        let sensor: u64 = s
-            .parse()
-            .map_err(|_| csv.value_error(2, s, "must be a non-negative integer sensor id"))?;
+        let sensor: u64 = parse_u64(s)
+            .ok_or_else(|| csv.value_error(2, s, "must be a non-negative integer sensor id"))?;
         let level = float(csv, 3, l)?;
         let direction: i8 = match d {
-            "1" | "+1" => 1,
-            "-1" => -1,
+            b"1" | b"+1" => 1,
+            b"-1" => -1,
             _ => return Err(csv.value_error(4, d, "must be 1 (rising) or -1 (falling)")),
         };
         let Some(&model_level) = usize::try_from(sensor)

@@ -8,7 +8,9 @@
 //!   second-order model of one axis from a frequency sweep (circle fit, and
 //!   least squares as a cross-check) or a free decay, with uncertainties;
 //! * [`export`](export::export_recording) (`twin run SCENE --export-recording DIR`):
-//!   a scene's sensor streams in exactly the input formats of `estimate`.
+//!   a scene's sensor streams in exactly the input formats of `estimate`;
+//! * [`synth`](synth::write_recording) (`twin lab-recording --rows N --out DIR`):
+//!   a synthetic recording of any length, streamed, for benchmarking `estimate`.
 //!
 //! The formats are documented in [`formats`]; the mathematics of
 //! identification lives in `twin_estimation::identify` (no file formats there).
@@ -17,5 +19,7 @@ pub mod estimate;
 pub mod export;
 pub mod formats;
 pub mod identify;
+pub mod numfmt;
+pub mod synth;
 
 pub use formats::LabError;
