@@ -570,3 +570,70 @@ fn numfmt_equals_display() {
         assert_eq!(text.parse::<u64>().ok(), want, "{text:?} (std)");
     }
 }
+
+/// `twin estimate`'s summary.json has the schema of `twin run`'s: the same
+/// top-level keys (plus `recording`, written only by estimate) and the same
+/// row fields; truth-dependent metrics are null, the update and estimators
+/// are those of the recording's model.
+#[test]
+fn estimate_summary_has_the_schema_of_run_summary() {
+    use std::collections::BTreeSet;
+    let tmp = tempfile::tempdir().unwrap();
+    let run_dir = export_table1(tmp.path());
+    let rec = tmp.path().join("export").join("1").join("perfect");
+    let out = tmp.path().join("est");
+    estimate(
+        &rec.join("analog.csv"),
+        &rec.join("events.csv"),
+        &rec.join("model.toml"),
+        &out,
+    )
+    .unwrap();
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let (run, est) = (
+        read(&run_dir.join("summary.json")),
+        read(&out.join("summary.json")),
+    );
+    let keys = |v: &serde_json::Value| -> BTreeSet<String> {
+        v.as_object().unwrap().keys().cloned().collect()
+    };
+    let mut want = keys(&run);
+    want.insert("recording".to_owned());
+    assert_eq!(keys(&est), want, "top-level keys");
+    let run_rows = run["rows"].as_array().unwrap();
+    let est_rows = est["rows"].as_array().unwrap();
+    assert!(!run_rows.is_empty());
+    let row_keys = keys(&run_rows[0]);
+    for r in run_rows {
+        assert_eq!(keys(r), row_keys, "twin run rows share one schema");
+    }
+    assert_eq!(est_rows.len(), 2, "filter and smoother");
+    for (r, estimator) in est_rows.iter().zip(["filter", "smoother"]) {
+        assert_eq!(keys(r), row_keys, "row fields");
+        assert_eq!(r["estimator"], estimator);
+        assert_eq!(r["update"], "perfect");
+        assert_eq!(r["thresholds"], true);
+        for k in [
+            "best_ppm",
+            "heldout_best_ppm",
+            "implied_scale_ppm",
+            "tracking_rms_rad",
+        ] {
+            assert!(r[k].is_null(), "{k}: no truth in a recording, must be null");
+        }
+    }
+    // The same value types where both are known.
+    for k in ["scene", "seeds", "ilc_search", "calibration"] {
+        assert_eq!(
+            std::mem::discriminant(&run[k]),
+            std::mem::discriminant(&est[k]),
+            "{k}: same JSON type"
+        );
+    }
+    assert_eq!(
+        est["recording"]["analog_rows"].as_u64().map(|n| n > 1),
+        Some(true)
+    );
+}

@@ -37,6 +37,7 @@ use twin_estimation::{Node, NodeKind, ThresholdEvent, ThresholdKalman};
 
 use super::formats::{AnalogReader, EventReader, LabError, load_model};
 use super::numfmt::{push_f64, push_i64, push_u64};
+use crate::experiment::{Row, Summary};
 use crate::record::update_name;
 use crate::scene::UpdateModel;
 
@@ -468,7 +469,7 @@ pub fn estimate(
         twin_estimation::ThresholdUpdate::Perfect => UpdateModel::Perfect,
         twin_estimation::ThresholdUpdate::TimingAware => UpdateModel::TimingAware,
     };
-    let summary = json!({
+    let recording = json!({
         "analog": analog_path.display().to_string(),
         "events": events_path.display().to_string(),
         "model": model_path.display().to_string(),
@@ -487,10 +488,15 @@ pub fn estimate(
             "threshold": if n_event_nodes > 0 { json!(nis_event / n_event_nodes as f64) } else { json!(null) },
         },
         "max_abs_rate_rad_s": {"filter": max_rate_f, "smoother": max_rate_s},
-        "notes": "No truth in a recording: trace.csv has the columns of `twin run` with x_true, v_true empty; \
+        "notes": "No truth in a recording: the rows' error metrics, phase selection and tracking error are null \
+                  (they need the true rate); trace.csv has the columns of `twin run` with x_true, v_true empty; \
                   rates.csv has the filtered and smoothed rate (and std) at every analog sample. NIS (nu^2/S) near 1 \
                   means the model's noise levels are consistent with the data.",
     });
+    let summary = lab_summary(analog_path, update, recording).map_err(|e| LabError::Io {
+        file: out.join("summary.json"),
+        source: std::io::Error::other(e),
+    })?;
     let text = serde_json::to_string_pretty(&summary).map_err(|e| LabError::Io {
         file: out.join("summary.json"),
         source: std::io::Error::other(e),
@@ -511,6 +517,63 @@ pub fn estimate(
         sync_s,
         out: out.to_owned(),
     })
+}
+
+/// `summary.json` of a recording in the schema of `twin run`'s
+/// ([`crate::experiment::Summary`], built from the same types): one row per
+/// estimator (filter, smoother) of the model's update; every quantity that
+/// needs the truth (errors in ppm, phase selection, tracking error) or a
+/// scene (selection rules, drive frequency, peak reference rate, capacitive
+/// counts) is NaN, written as `null`; `seeds` is 1 (one recording), with
+/// `seeds_without_selection` 1 (no phases are selected without truth).
+/// The recording's own statistics go under the key `recording`, written
+/// only by `twin estimate` (as `identified` and `coupling` are written only
+/// by some scenes).
+pub fn lab_summary(
+    analog_path: &Path,
+    update: UpdateModel,
+    recording: serde_json::Value,
+) -> serde_json::Result<serde_json::Value> {
+    let row = |estimator: &'static str| Row {
+        case: "recording".to_owned(),
+        label: analog_path.display().to_string(),
+        thresholds: update != UpdateModel::None,
+        estimator,
+        update,
+        best_ppm: f64::NAN,
+        second_ppm: f64::NAN,
+        implied_scale_ppm: f64::NAN,
+        quadrature_ppm: f64::NAN,
+        heldout_best_ppm: f64::NAN,
+        heldout_second_ppm: f64::NAN,
+        heldout_implied_scale_ppm: f64::NAN,
+        best_std_ppm: f64::NAN,
+        seeds_without_selection: 1,
+        selected_phases: Vec::new(),
+        cross_axis_amplitude_rad: None,
+        threshold_phase_ppm: Vec::new(),
+        tracking_rms_rad: f64::NAN,
+        capacitive_events_per_run: f64::NAN,
+        capacitive_rejected_per_run: f64::NAN,
+    };
+    let summary = Summary {
+        scene: analog_path.display().to_string(),
+        seeds: 1,
+        rows: vec![row("filter"), row("smoother")],
+        ilc_search: Vec::new(),
+        calibration: Vec::new(),
+        min_speed_fraction: f64::NAN,
+        min_separation_fraction: f64::NAN,
+        drive_freq_hz: f64::NAN,
+        peak_rate_rad_s: f64::NAN,
+        identified: None,
+        coupling: Vec::new(),
+    };
+    let mut v = serde_json::to_value(&summary)?;
+    if let Some(map) = v.as_object_mut() {
+        map.insert("recording".to_owned(), recording);
+    }
+    Ok(v)
 }
 
 /// The header of `trace.csv`, as `twin run` writes it.
