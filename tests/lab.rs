@@ -637,3 +637,40 @@ fn estimate_summary_has_the_schema_of_run_summary() {
         Some(true)
     );
 }
+
+/// `twin lab-recording` writes a valid recording; `--no-trace` writes the
+/// same rates.csv as the default run, no trace.csv, and removes a stale one.
+#[test]
+fn synthetic_recording_and_no_trace() {
+    use twin::lab::estimate::{EstimateOptions, estimate_with};
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("rec");
+    let w = twin::lab::synth::write_recording(&rec, 5000, 7).unwrap();
+    assert_eq!(w.analog_rows, 5000);
+    assert!(w.event_rows > 100, "the drive crosses the levels: {w:?}");
+    let run = |out: &Path, trace: bool| {
+        estimate_with(
+            &rec.join("analog.csv"),
+            &rec.join("events.csv"),
+            &rec.join("model.toml"),
+            out,
+            &EstimateOptions { trace },
+        )
+        .unwrap()
+    };
+    let (full, lean) = (tmp.path().join("full"), tmp.path().join("lean"));
+    let r = run(&full, true);
+    assert_eq!((r.analog_rows, r.event_rows), (5000, w.event_rows));
+    assert_eq!(r.nodes, 4999 + w.event_rows, "every event is a node");
+    std::fs::create_dir_all(&lean).unwrap();
+    std::fs::write(lean.join("trace.csv"), "stale").unwrap();
+    run(&lean, false);
+    assert!(!lean.join("trace.csv").exists(), "stale trace.csv removed");
+    assert_eq!(
+        std::fs::read(full.join("rates.csv")).unwrap(),
+        std::fs::read(lean.join("rates.csv")).unwrap(),
+        "rates.csv does not depend on --no-trace"
+    );
+    let trace = std::fs::read_to_string(full.join("trace.csv")).unwrap();
+    assert_eq!(trace.lines().count() as u64, 1 + r.nodes);
+}

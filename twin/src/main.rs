@@ -62,6 +62,10 @@ enum Command {
         /// Output folder [default: out/estimate].
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Do not write trace.csv (about 80 % of the output bytes): only
+        /// rates.csv and summary.json; a trace.csv already in OUT is removed.
+        #[arg(long)]
+        no_trace: bool,
     },
     /// Write a synthetic lab recording of any length (for benchmarking `twin
     /// estimate`): OUT/{analog.csv, events.csv, model.toml}.
@@ -173,9 +177,16 @@ fn main() -> anyhow::Result<()> {
             events,
             model,
             out,
+            no_trace,
         } => {
             let out = out.unwrap_or_else(|| PathBuf::from("out").join("estimate"));
-            let r = twin::lab::estimate::estimate(&analog, &events, &model, &out)?;
+            let r = twin::lab::estimate::estimate_with(
+                &analog,
+                &events,
+                &model,
+                &out,
+                &twin::lab::estimate::EstimateOptions { trace: !no_trace },
+            )?;
             let total = r.forward_s + r.backward_s + r.output_s;
             print_stdout(&format!(
                 "{} analog rows, {} events, {} nodes in {total:.3} s ({:.2} M input rows/s; forward {:.3} s = {:.2} M rows/s, smoother {:.3} s, output {:.3} s of which fsync {:.3} s); results in {}\n",

@@ -17,7 +17,15 @@
 //! 3. *output*: both logs are read forward and formatted, chunk by chunk on
 //!    several threads (joined in order, so the bytes do not depend on the
 //!    thread count), into `trace.csv` (the columns of `twin run`'s, truth
-//!    columns empty) and `rates.csv` (the rate at every analog sample).
+//!    columns empty; skipped with [`EstimateOptions::trace`] false) and
+//!    `rates.csv` (the rate at every analog sample). Formatting runs on
+//!    several threads while one writer thread writes the previous chunk.
+//!
+//! Memory: the CSV read buffers (1 MiB each, grown only for a longer line),
+//! one chunk of node and smoothed records (`CHUNK` × 208 bytes ≈ 13 MiB) and
+//! two sets of formatted chunks (≈ 2 × 33 MiB): about 90 MB of RSS whatever
+//! the recording's length (measured: 92 MB at 10 M rows). Disk: the node
+//! logs take 208 bytes per node in a temporary folder inside `out/`.
 //!
 //! Nothing half-written: outputs are streamed to temporary names and renamed
 //! only when every pass has succeeded (`summary.json`, small, through
@@ -188,12 +196,46 @@ fn decode(b: &[u8]) -> Rec {
     }
 }
 
-/// Run the filter and the smoother on a recording and write `out/`.
+/// Options of [`estimate_with`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EstimateOptions {
+    /// Write `trace.csv` (the default; about 80 % of the output bytes).
+    /// Without it (`twin estimate --no-trace`) only `rates.csv` and
+    /// `summary.json` are written, and a `trace.csv` left in `out/` by an
+    /// earlier run is removed so that it cannot be mistaken for this one's.
+    pub trace: bool,
+}
+
+impl Default for EstimateOptions {
+    fn default() -> Self {
+        Self { trace: true }
+    }
+}
+
+/// Run the filter and the smoother on a recording and write `out/`
+/// (`trace.csv`, `rates.csv`, `summary.json`).
 pub fn estimate(
     analog_path: &Path,
     events_path: &Path,
     model_path: &Path,
     out: &Path,
+) -> Result<EstimateReport, LabError> {
+    estimate_with(
+        analog_path,
+        events_path,
+        model_path,
+        out,
+        &EstimateOptions::default(),
+    )
+}
+
+/// [`estimate`] with options.
+pub fn estimate_with(
+    analog_path: &Path,
+    events_path: &Path,
+    model_path: &Path,
+    out: &Path,
+    options: &EstimateOptions,
 ) -> Result<EstimateReport, LabError> {
     let t0 = Instant::now();
     let model = load_model(model_path)?;
@@ -392,17 +434,22 @@ pub fn estimate(
     let rates_tmp = out.join(format!(".rates.csv.tmp-{pid}"));
     cleanup.0.push(trace_tmp.clone());
     cleanup.0.push(rates_tmp.clone());
-    let mut trace = std::io::BufWriter::with_capacity(
-        1 << 20,
-        std::fs::File::create(&trace_tmp).map_err(io_out(&trace_tmp))?,
-    );
+    let mut trace = if options.trace {
+        Some(std::io::BufWriter::with_capacity(
+            1 << 20,
+            std::fs::File::create(&trace_tmp).map_err(io_out(&trace_tmp))?,
+        ))
+    } else {
+        None
+    };
     let mut rates = std::io::BufWriter::with_capacity(
         1 << 20,
         std::fs::File::create(&rates_tmp).map_err(io_out(&rates_tmp))?,
     );
-    trace
-        .write_all(TRACE_HEADER.as_bytes())
-        .map_err(io_out(&trace_tmp))?;
+    if let Some(t) = trace.as_mut() {
+        t.write_all(TRACE_HEADER.as_bytes())
+            .map_err(io_out(&trace_tmp))?;
+    }
     rates
         .write_all(RATES_HEADER.as_bytes())
         .map_err(io_out(&rates_tmp))?;
@@ -417,45 +464,90 @@ pub fn estimate(
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(8));
     let tick_s = model.config.tick_s;
     let mut sbuf = vec![0u8; CHUNK * SM_BYTES];
-    let mut done = 0u64;
-    let mut out_bufs: Vec<(Vec<u8>, Vec<u8>)> = vec![(Vec::new(), Vec::new()); threads];
     let (mut max_rate_f, mut max_rate_s) = (0.0_f64, 0.0_f64);
-    while done < node_count {
-        let len = (node_count - done).min(CHUNK as u64) as usize;
-        nodes_in
-            .read_exact(&mut buf[..len * REC_BYTES])
-            .map_err(io_out(&nodes_path))?;
-        sm_in
-            .read_exact(&mut sbuf[..len * SM_BYTES])
-            .map_err(io_out(&smooth_path))?;
-        let per = len.div_ceil(threads);
-        let maxima: Option<Vec<(f64, f64)>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = out_bufs
-                .iter_mut()
-                .enumerate()
-                .map(|(t, (tr, ra))| {
-                    let (a, b) = ((t * per).min(len), ((t + 1) * per).min(len));
-                    let nb = &buf[a * REC_BYTES..b * REC_BYTES];
-                    let sb = &sbuf[a * SM_BYTES..b * SM_BYTES];
-                    scope.spawn(move || format_rows(nb, sb, tick_s, tr, ra))
-                })
-                .collect();
-            handles.into_iter().map(|h| h.join().ok()).collect()
-        });
-        let maxima = maxima.ok_or_else(|| LabError::Io {
-            file: trace_tmp.clone(),
-            source: std::io::Error::other("a formatting thread panicked"),
-        })?;
-        for ((tr, ra), (mf, ms)) in out_bufs.iter().zip(&maxima) {
-            trace.write_all(tr).map_err(io_out(&trace_tmp))?;
-            rates.write_all(ra).map_err(io_out(&rates_tmp))?;
-            max_rate_f = max_rate_f.max(*mf);
-            max_rate_s = max_rate_s.max(*ms);
-        }
-        done += len as u64;
+    // Formatting (on `threads` threads) overlaps writing (one writer thread):
+    // two sets of chunk buffers circulate, so memory stays bounded.
+    type Bufs = Vec<(Vec<u8>, Vec<u8>)>;
+    let (full_tx, full_rx) = std::sync::mpsc::sync_channel::<Bufs>(1);
+    let (empty_tx, empty_rx) = std::sync::mpsc::channel::<Bufs>();
+    for _ in 0..2 {
+        let _ = empty_tx.send(vec![(Vec::new(), Vec::new()); threads]);
     }
+    let (produced, written) = std::thread::scope(|scope| {
+        let (trace_tmp, rates_tmp) = (&trace_tmp, &rates_tmp);
+        let writer = scope.spawn(move || -> Result<_, LabError> {
+            for bufs in full_rx {
+                for (tr, ra) in &bufs {
+                    if let Some(t) = trace.as_mut() {
+                        t.write_all(tr).map_err(io_out(trace_tmp))?;
+                    }
+                    rates.write_all(ra).map_err(io_out(rates_tmp))?;
+                }
+                let _ = empty_tx.send(bufs);
+            }
+            Ok((trace, rates))
+        });
+        let produced = (|| -> Result<(), LabError> {
+            let mut done = 0u64;
+            while done < node_count {
+                let len = (node_count - done).min(CHUNK as u64) as usize;
+                nodes_in
+                    .read_exact(&mut buf[..len * REC_BYTES])
+                    .map_err(io_out(&nodes_path))?;
+                sm_in
+                    .read_exact(&mut sbuf[..len * SM_BYTES])
+                    .map_err(io_out(&smooth_path))?;
+                // The writer has stopped (an error it reports) if no buffers come back.
+                let Ok(mut bufs) = empty_rx.recv() else {
+                    return Ok(());
+                };
+                let per = len.div_ceil(threads);
+                let maxima: Option<Vec<(f64, f64)>> = std::thread::scope(|inner| {
+                    let handles: Vec<_> = bufs
+                        .iter_mut()
+                        .enumerate()
+                        .map(|(t, (tr, ra))| {
+                            let (a, b) = ((t * per).min(len), ((t + 1) * per).min(len));
+                            let nb = &buf[a * REC_BYTES..b * REC_BYTES];
+                            let sb = &sbuf[a * SM_BYTES..b * SM_BYTES];
+                            let with_trace = options.trace;
+                            inner.spawn(move || format_rows(nb, sb, tick_s, with_trace, tr, ra))
+                        })
+                        .collect();
+                    handles.into_iter().map(|h| h.join().ok()).collect()
+                });
+                let maxima = maxima.ok_or_else(|| LabError::Io {
+                    file: trace_tmp.clone(),
+                    source: std::io::Error::other("a formatting thread panicked"),
+                })?;
+                for (mf, ms) in &maxima {
+                    max_rate_f = max_rate_f.max(*mf);
+                    max_rate_s = max_rate_s.max(*ms);
+                }
+                if full_tx.send(bufs).is_err() {
+                    return Ok(());
+                }
+                done += len as u64;
+            }
+            Ok(())
+        })();
+        drop(full_tx);
+        let written = writer.join().unwrap_or_else(|_| {
+            Err(LabError::Io {
+                file: trace_tmp.clone(),
+                source: std::io::Error::other("the writer thread panicked"),
+            })
+        });
+        (produced, written)
+    });
+    produced?;
+    let (trace, rates) = written?;
     let t_sync = Instant::now();
-    for (w, p) in [(trace, &trace_tmp), (rates, &rates_tmp)] {
+    for (w, p) in trace
+        .map(|t| (t, &trace_tmp))
+        .into_iter()
+        .chain([(rates, &rates_tmp)])
+    {
         let f = w.into_inner().map_err(|e| LabError::Io {
             file: p.clone(),
             source: e.into_error(),
@@ -488,6 +580,7 @@ pub fn estimate(
             "threshold": if n_event_nodes > 0 { json!(nis_event / n_event_nodes as f64) } else { json!(null) },
         },
         "max_abs_rate_rad_s": {"filter": max_rate_f, "smoother": max_rate_s},
+        "trace_csv": options.trace,
         "notes": "No truth in a recording: the rows' error metrics, phase selection and tracking error are null \
                   (they need the true rate); trace.csv has the columns of `twin run` with x_true, v_true empty; \
                   rates.csv has the filtered and smoothed rate (and std) at every analog sample. NIS (nu^2/S) near 1 \
@@ -501,7 +594,11 @@ pub fn estimate(
         file: out.join("summary.json"),
         source: std::io::Error::other(e),
     })?;
-    std::fs::rename(&trace_tmp, &trace_path).map_err(io_out(&trace_path))?;
+    if options.trace {
+        std::fs::rename(&trace_tmp, &trace_path).map_err(io_out(&trace_path))?;
+    } else if trace_path.exists() {
+        std::fs::remove_file(&trace_path).map_err(io_out(&trace_path))?;
+    }
     std::fs::rename(&rates_tmp, &rates_path).map_err(io_out(&rates_path))?;
     crate::output::write_atomic(&out.join("summary.json"), text.as_bytes())
         .map_err(io_out(&out.join("summary.json")))?;
@@ -591,13 +688,16 @@ fn format_rows(
     nb: &[u8],
     sb: &[u8],
     tick_s: f64,
+    with_trace: bool,
     tr: &mut Vec<u8>,
     ra: &mut Vec<u8>,
 ) -> (f64, f64) {
     let n = nb.len() / REC_BYTES;
     tr.clear();
     ra.clear();
-    tr.reserve(n * 420);
+    if with_trace {
+        tr.reserve(n * 420);
+    }
     ra.reserve(n * 100);
     let (mut mf, mut ms) = (0.0_f64, 0.0_f64);
     for i in 0..n {
@@ -605,42 +705,44 @@ fn format_rows(
         let s = get_gauss(&sb[i * SM_BYTES..(i + 1) * SM_BYTES], 0);
         let n = &r.node;
         let t = n.tick as f64 * tick_s;
-        push_u64(tr, n.tick);
-        tr.push(b',');
-        push_f64(tr, t);
-        match n.kind {
-            NodeKind::Sample => tr.extend_from_slice(b",sample,,,"),
-            NodeKind::Event { sensor, direction } => {
-                tr.extend_from_slice(b",event,");
-                push_u64(tr, u64::from(sensor));
-                tr.push(b',');
-                push_i64(tr, i64::from(direction));
-                tr.push(b',');
-            }
-        }
-        push_f64(tr, n.y);
-        tr.extend_from_slice(b",,");
-        for v in [
-            n.prior.x[0],
-            n.prior.x[1],
-            n.posterior.x[0],
-            n.posterior.x[1],
-            s.x[0],
-            s.x[1],
-            n.posterior.p[(0, 0)],
-            n.posterior.p[(0, 1)],
-            n.posterior.p[(1, 1)],
-            s.p[(0, 0)],
-            s.p[(0, 1)],
-            s.p[(1, 1)],
-            n.innovation.residual,
-            n.innovation.variance,
-            r.u_v,
-        ] {
+        if with_trace {
+            push_u64(tr, n.tick);
             tr.push(b',');
-            push_f64(tr, v);
+            push_f64(tr, t);
+            match n.kind {
+                NodeKind::Sample => tr.extend_from_slice(b",sample,,,"),
+                NodeKind::Event { sensor, direction } => {
+                    tr.extend_from_slice(b",event,");
+                    push_u64(tr, u64::from(sensor));
+                    tr.push(b',');
+                    push_i64(tr, i64::from(direction));
+                    tr.push(b',');
+                }
+            }
+            push_f64(tr, n.y);
+            tr.extend_from_slice(b",,");
+            for v in [
+                n.prior.x[0],
+                n.prior.x[1],
+                n.posterior.x[0],
+                n.posterior.x[1],
+                s.x[0],
+                s.x[1],
+                n.posterior.p[(0, 0)],
+                n.posterior.p[(0, 1)],
+                n.posterior.p[(1, 1)],
+                s.p[(0, 0)],
+                s.p[(0, 1)],
+                s.p[(1, 1)],
+                n.innovation.residual,
+                n.innovation.variance,
+                r.u_v,
+            ] {
+                tr.push(b',');
+                push_f64(tr, v);
+            }
+            tr.push(b'\n');
         }
-        tr.push(b'\n');
         if n.kind == NodeKind::Sample {
             push_u64(ra, n.tick);
             for v in [

@@ -33,7 +33,8 @@ pub struct SynthReport {
     pub event_rows: u64,
 }
 
-/// The synthetic axis's model (the filter's beliefs equal the truth).
+/// The synthetic axis's model: the simulated axis, with a small process-noise
+/// PSD that the (noise-free) simulation does not have.
 pub fn synth_model() -> LabModel {
     LabModel {
         natural_freq_hz: 1200.0,
