@@ -8,7 +8,8 @@
 //!    that the filter processes over its true tick count
 //!    ([`ThresholdKalman::step_interval`]: irregular sample times are propagated,
 //!    not assumed away). Every node goes to a binary node log on disk
-//!    (fixed-size records, exact bits), not to memory.
+//!    (fixed-size records, exact bits; the prior is recomputed from the previous
+//!    posterior when read), not to memory.
 //! 2. *backward*: the RTS smoother (eqs. 17–18 corrected) runs over the node
 //!    log chunk by chunk from the end, with the same arithmetic as
 //!    [`twin_estimation::smoother::rts_smooth`] (so the result is bit-identical
@@ -22,10 +23,10 @@
 //!    several threads while one writer thread writes the previous chunk.
 //!
 //! Memory: the CSV read buffers (1 MiB each, grown only for a longer line),
-//! one chunk of node and smoothed records (`CHUNK` × 208 bytes ≈ 13 MiB) and
+//! one chunk of node and smoothed records (`CHUNK` × 152 bytes ≈ 10 MiB) and
 //! two sets of formatted chunks (≈ 2 × 33 MiB): about 90 MB of RSS whatever
-//! the recording's length (measured: 92 MB at 10 M rows). Disk: the node
-//! logs take 208 bytes per node in a temporary folder inside `out/`.
+//! the recording's length (measured: ≈ 90 MB at 10 M rows). Disk: the node
+//! logs take 152 bytes per node in a temporary folder inside `out/`.
 //!
 //! Nothing half-written: outputs are streamed to temporary names and renamed
 //! only when every pass has succeeded (`summary.json`, small, through
@@ -39,9 +40,10 @@ use std::time::Instant;
 
 use nalgebra::{SMatrix, SVector, Vector2};
 use serde_json::json;
-use twin_estimation::kalman::{Gaussian, Innovation, check, symmetrise};
+use twin_estimation::discretise::{Discrete, discretise};
+use twin_estimation::kalman::{Gaussian, Innovation, check, predict, symmetrise};
 use twin_estimation::smoother::smoother_gain;
-use twin_estimation::{Node, NodeKind, ThresholdEvent, ThresholdKalman};
+use twin_estimation::{EstimationError, Node, NodeKind, ThresholdEvent, ThresholdKalman};
 
 use super::formats::{AnalogReader, EventReader, LabError, load_model};
 use super::numfmt::{push_f64, push_i64, push_u64};
@@ -98,6 +100,10 @@ impl Drop for Cleanup {
 }
 
 /// One node of the log: the filter node, its input and its analog line.
+/// The log does not store the node's prior and interval: they are
+/// recomputed from the previous node ([`with_prior`]) with the filter's own
+/// arithmetic (`predict` over the exact discretisation), giving the same
+/// bits, so a record is 13 words instead of 20.
 #[derive(Debug, Clone, Copy)]
 struct Rec {
     node: Node<2>,
@@ -105,7 +111,7 @@ struct Rec {
     line: u64,
 }
 
-const REC_WORDS: usize = 20;
+const REC_WORDS: usize = 13;
 const REC_BYTES: usize = 8 * REC_WORDS;
 const SM_WORDS: usize = 6;
 const SM_BYTES: usize = 8 * SM_WORDS;
@@ -167,33 +173,63 @@ fn get_gauss(b: &[u8], i: usize) -> Gaussian<2> {
 
 fn encode(out: &mut Vec<u8>, r: &Rec) {
     let n = &r.node;
-    for w in [n.tick, kind_code(n.kind), n.interval_ticks, r.line] {
+    for w in [n.tick, kind_code(n.kind), r.line] {
         out.extend_from_slice(&w.to_le_bytes());
     }
     for v in [n.y, r.u_v, n.innovation.residual, n.innovation.variance] {
         out.extend_from_slice(&v.to_le_bytes());
     }
-    put_gauss(out, &n.prior);
     put_gauss(out, &n.posterior);
 }
 
+/// A record without its prior and interval (zero until [`with_prior`]).
 fn decode(b: &[u8]) -> Rec {
+    let zero = Gaussian {
+        x: Vector2::zeros(),
+        p: SMatrix::<f64, 2, 2>::zeros(),
+    };
     Rec {
         node: Node {
             tick: word(b, 0),
             kind: kind_of(word(b, 1)),
-            interval_ticks: word(b, 2),
-            y: fword(b, 4),
+            interval_ticks: 0,
+            y: fword(b, 3),
             innovation: Innovation {
-                residual: fword(b, 6),
-                variance: fword(b, 7),
+                residual: fword(b, 5),
+                variance: fword(b, 6),
             },
-            prior: get_gauss(b, 8),
-            posterior: get_gauss(b, 14),
+            prior: zero,
+            posterior: get_gauss(b, 7),
         },
-        line: word(b, 3),
-        u_v: fword(b, 5),
+        line: word(b, 2),
+        u_v: fword(b, 4),
     }
+}
+
+/// `A, B, Q` over `ticks` ticks as the filter computed them: its cache
+/// (grown to every interval the forward pass met), else the same exact
+/// discretisation [`ThresholdKalman::discrete_over`] uses beyond the cache.
+fn discrete(f: &ThresholdKalman<2, 1>, ticks: u64) -> Result<Discrete<2, 1>, EstimationError> {
+    match f.cache().get(ticks) {
+        Ok(d) => Ok(*d),
+        Err(_) => discretise(&f.config().model, ticks as f64 * f.config().tick_s),
+    }
+}
+
+/// Fill in `r`'s interval and prior from the previous node's posterior and
+/// tick (the filter's start for the first node): `predict` over the
+/// interval, exactly as `step_interval` made it. Returns the discretisation.
+fn with_prior(
+    r: &mut Rec,
+    previous: &Gaussian<2>,
+    previous_tick: u64,
+    f: &ThresholdKalman<2, 1>,
+) -> Result<Discrete<2, 1>, EstimationError> {
+    let interval = r.node.tick - previous_tick;
+    let d = discrete(f, interval)?;
+    r.node.interval_ticks = interval;
+    r.node.prior = predict(previous, &d, &SVector::<f64, 1>::new(r.u_v));
+    Ok(d)
 }
 
 /// Options of [`estimate_with`].
@@ -390,12 +426,11 @@ pub fn estimate_with(
             .map_err(io_out(&nodes_path))?;
         for i in (0..len).rev() {
             let rec = decode(&buf[i * REC_BYTES..(i + 1) * REC_BYTES]);
-            let g = match &next {
+            let g = match &mut next {
                 None => rec.node.posterior,
                 Some((nx, later)) => {
                     // Exactly the arithmetic of `rts_smooth` (eqs. 17–18 corrected).
-                    let a = filter
-                        .discrete_over(nx.node.interval_ticks)
+                    let a = with_prior(nx, &rec.node.posterior, rec.node.tick, &filter)
                         .map_err(est(nx.line))?
                         .a;
                     let z = rec.node.posterior.p;
@@ -489,6 +524,8 @@ pub fn estimate_with(
         });
         let produced = (|| -> Result<(), LabError> {
             let mut done = 0u64;
+            // The node before the chunk: the filter's start for the first.
+            let mut previous = (model.initial, first.tick);
             while done < node_count {
                 let len = (node_count - done).min(CHUNK as u64) as usize;
                 nodes_in
@@ -502,7 +539,12 @@ pub fn estimate_with(
                     return Ok(());
                 };
                 let per = len.div_ceil(threads);
-                let maxima: Option<Vec<(f64, f64)>> = std::thread::scope(|inner| {
+                let filter = &filter;
+                let at = |i: usize| {
+                    let r = decode(&buf[i * REC_BYTES..(i + 1) * REC_BYTES]);
+                    (r.node.posterior, r.node.tick)
+                };
+                let maxima: Option<Vec<_>> = std::thread::scope(|inner| {
                     let handles: Vec<_> = bufs
                         .iter_mut()
                         .enumerate()
@@ -510,8 +552,11 @@ pub fn estimate_with(
                             let (a, b) = ((t * per).min(len), ((t + 1) * per).min(len));
                             let nb = &buf[a * REC_BYTES..b * REC_BYTES];
                             let sb = &sbuf[a * SM_BYTES..b * SM_BYTES];
+                            let prev = if a == 0 { previous } else { at(a - 1) };
                             let with_trace = options.trace;
-                            inner.spawn(move || format_rows(nb, sb, tick_s, with_trace, tr, ra))
+                            inner.spawn(move || {
+                                format_rows(nb, sb, tick_s, with_trace, prev, filter, tr, ra)
+                            })
                         })
                         .collect();
                     handles.into_iter().map(|h| h.join().ok()).collect()
@@ -520,6 +565,11 @@ pub fn estimate_with(
                     file: trace_tmp.clone(),
                     source: std::io::Error::other("a formatting thread panicked"),
                 })?;
+                let maxima = maxima
+                    .into_iter()
+                    .collect::<Result<Vec<_>, _>>()
+                    .map_err(|(line, e)| est(line)(e))?;
+                previous = at(len - 1);
                 for (mf, ms) in &maxima {
                     max_rate_f = max_rate_f.max(*mf);
                     max_rate_s = max_rate_s.max(*ms);
@@ -684,14 +734,17 @@ pub const RATES_HEADER: &str =
 /// (cleared first; bytes equal to [`crate::output::trace_csv`]'s `{}`
 /// formatting, see [`super::numfmt`]); returns the largest |rate| of the
 /// filter and the smoother.
+#[allow(clippy::too_many_arguments)]
 fn format_rows(
     nb: &[u8],
     sb: &[u8],
     tick_s: f64,
     with_trace: bool,
+    mut previous: (Gaussian<2>, u64),
+    f: &ThresholdKalman<2, 1>,
     tr: &mut Vec<u8>,
     ra: &mut Vec<u8>,
-) -> (f64, f64) {
+) -> Result<(f64, f64), (u64, EstimationError)> {
     let n = nb.len() / REC_BYTES;
     tr.clear();
     ra.clear();
@@ -701,7 +754,9 @@ fn format_rows(
     ra.reserve(n * 100);
     let (mut mf, mut ms) = (0.0_f64, 0.0_f64);
     for i in 0..n {
-        let r = decode(&nb[i * REC_BYTES..(i + 1) * REC_BYTES]);
+        let mut r = decode(&nb[i * REC_BYTES..(i + 1) * REC_BYTES]);
+        with_prior(&mut r, &previous.0, previous.1, f).map_err(|e| (r.line, e))?;
+        previous = (r.node.posterior, r.node.tick);
         let s = get_gauss(&sb[i * SM_BYTES..(i + 1) * SM_BYTES], 0);
         let n = &r.node;
         let t = n.tick as f64 * tick_s;
@@ -760,5 +815,5 @@ fn format_rows(
             ms = ms.max(s.x[1].abs());
         }
     }
-    (mf, ms)
+    Ok((mf, ms))
 }
