@@ -45,7 +45,7 @@ use twin_estimation::kalman::{Gaussian, Innovation, check, predict, symmetrise};
 use twin_estimation::smoother::smoother_gain;
 use twin_estimation::{EstimationError, Node, NodeKind, ThresholdEvent, ThresholdKalman};
 
-use super::formats::{AnalogReader, EventReader, LabError, load_model};
+use super::formats::{AnalogReader, AnalogRow, EventReader, LabError, load_model};
 use super::numfmt::{push_f64, push_i64, push_u64};
 use crate::experiment::{Row, Summary};
 use crate::record::update_name;
@@ -232,6 +232,87 @@ fn with_prior(
     Ok(d)
 }
 
+/// Rows of the analog file parsed on their own thread, in batches, handed
+/// over in file order; an error arrives after the rows before it, so the
+/// forward pass sees exactly the sequence a direct reader gives.
+#[derive(Debug)]
+struct Prefetch {
+    rx: std::sync::mpsc::Receiver<(Vec<AnalogRow>, Option<LabError>)>,
+    batch: std::vec::IntoIter<AnalogRow>,
+    error: Option<LabError>,
+    handle: Option<std::thread::JoinHandle<()>>,
+    file: PathBuf,
+}
+
+/// Analog rows per batch of [`Prefetch`].
+const PREFETCH_ROWS: usize = 4096;
+
+impl Prefetch {
+    fn spawn(mut reader: AnalogReader) -> Self {
+        let file = reader.file().to_owned();
+        let (tx, rx) = std::sync::mpsc::sync_channel(4);
+        let handle = std::thread::spawn(move || {
+            loop {
+                let mut batch = Vec::with_capacity(PREFETCH_ROWS);
+                let mut end = None;
+                while batch.len() < PREFETCH_ROWS {
+                    match reader.next_row() {
+                        Ok(Some(r)) => batch.push(r),
+                        Ok(None) => {
+                            end = Some(None);
+                            break;
+                        }
+                        Err(e) => {
+                            end = Some(Some(e));
+                            break;
+                        }
+                    }
+                }
+                let last = end.is_some();
+                // A closed channel: the forward pass stopped (its own error).
+                if tx.send((batch, end.flatten())).is_err() || last {
+                    return;
+                }
+            }
+        });
+        Self {
+            rx,
+            batch: Vec::new().into_iter(),
+            error: None,
+            handle: Some(handle),
+            file,
+        }
+    }
+
+    fn next_row(&mut self) -> Result<Option<AnalogRow>, LabError> {
+        loop {
+            if let Some(r) = self.batch.next() {
+                return Ok(Some(r));
+            }
+            if let Some(e) = self.error.take() {
+                return Err(e);
+            }
+            match self.rx.recv() {
+                Ok((b, e)) => {
+                    self.batch = b.into_iter();
+                    self.error = e;
+                }
+                Err(_) => {
+                    if let Some(h) = self.handle.take()
+                        && h.join().is_err()
+                    {
+                        return Err(LabError::Io {
+                            file: self.file.clone(),
+                            source: std::io::Error::other("the reading thread panicked"),
+                        });
+                    }
+                    return Ok(None);
+                }
+            }
+        }
+    }
+}
+
 /// Options of [`estimate_with`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EstimateOptions {
@@ -288,12 +369,13 @@ pub fn estimate_with(
     let smooth_path = tmp_dir.join("smooth.bin");
 
     // Pass 1: forward.
-    let mut analog = AnalogReader::open(analog_path, model.time)?;
+    let analog = AnalogReader::open(analog_path, model.time)?;
     let mut events = EventReader::open(
         events_path,
         model.time,
         model.model.thresholds.levels_rad.clone(),
     )?;
+    let mut analog = Prefetch::spawn(analog);
     let first = analog.next_row()?.ok_or_else(|| LabError::Empty {
         file: analog_path.to_owned(),
         message: "no analog rows: need at least two (the first sets the start)".to_owned(),
