@@ -674,3 +674,25 @@ fn synthetic_recording_and_no_trace() {
     let trace = std::fs::read_to_string(full.join("trace.csv")).unwrap();
     assert_eq!(trace.lines().count() as u64, 1 + r.nodes);
 }
+
+/// The output sink (O_DIRECT where allowed, else buffered) writes exactly the
+/// bytes given, across its 8 MiB staging blocks and for a short tail.
+#[test]
+fn sink_writes_exact_bytes() {
+    let tmp = tempfile::tempdir().unwrap();
+    for total in [0usize, 1, 4095, 4097, (8 << 20) + 12_345, 3 * (8 << 20)] {
+        let data: Vec<u8> = (0..total).map(|i| (i * 31 % 251) as u8).collect();
+        let p = tmp.path().join(format!("f{total}"));
+        let mut s = twin::lab::sink::Sink::create(&p).unwrap();
+        let mut rest = &data[..];
+        let mut k = 1usize;
+        while !rest.is_empty() {
+            let n = rest.len().min(k * 7919 % 1_000_003 + 1);
+            s.write_all(&rest[..n]).unwrap();
+            rest = &rest[n..];
+            k += 1;
+        }
+        s.finish().unwrap().sync_all().unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), data, "{total} bytes");
+    }
+}

@@ -47,6 +47,7 @@ use twin_estimation::{EstimationError, Node, NodeKind, ThresholdEvent, Threshold
 
 use super::formats::{AnalogReader, AnalogRow, EventReader, LabError, load_model};
 use super::numfmt::{push_f64, push_i64, push_u64};
+use super::sink::Sink;
 use crate::experiment::{Row, Summary};
 use crate::record::update_name;
 use crate::scene::UpdateModel;
@@ -552,17 +553,11 @@ pub fn estimate_with(
     cleanup.0.push(trace_tmp.clone());
     cleanup.0.push(rates_tmp.clone());
     let mut trace = if options.trace {
-        Some(std::io::BufWriter::with_capacity(
-            1 << 20,
-            std::fs::File::create(&trace_tmp).map_err(io_out(&trace_tmp))?,
-        ))
+        Some(Sink::create(&trace_tmp).map_err(io_out(&trace_tmp))?)
     } else {
         None
     };
-    let mut rates = std::io::BufWriter::with_capacity(
-        1 << 20,
-        std::fs::File::create(&rates_tmp).map_err(io_out(&rates_tmp))?,
-    );
+    let mut rates = Sink::create(&rates_tmp).map_err(io_out(&rates_tmp))?;
     if let Some(t) = trace.as_mut() {
         t.write_all(TRACE_HEADER.as_bytes())
             .map_err(io_out(&trace_tmp))?;
@@ -680,10 +675,7 @@ pub fn estimate_with(
         .into_iter()
         .chain([(rates, &rates_tmp)])
     {
-        let f = w.into_inner().map_err(|e| LabError::Io {
-            file: p.clone(),
-            source: e.into_error(),
-        })?;
+        let f = w.finish().map_err(io_out(p))?;
         f.sync_all().map_err(io_out(p))?;
     }
     let sync_s = t_sync.elapsed().as_secs_f64();

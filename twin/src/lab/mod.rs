@@ -20,6 +20,7 @@ pub mod export;
 pub mod formats;
 pub mod identify;
 pub mod numfmt;
+pub mod sink;
 pub mod synth;
 
 pub use formats::LabError;
