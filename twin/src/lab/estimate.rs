@@ -24,8 +24,9 @@
 //!
 //! Memory: the CSV read buffers (1 MiB each, grown only for a longer line),
 //! one chunk of node and smoothed records (`CHUNK` × 152 bytes ≈ 10 MiB) and
-//! two sets of formatted chunks (≈ 2 × 33 MiB): about 90 MB of RSS whatever
-//! the recording's length (measured: ≈ 90 MB at 10 M rows). Disk: the node
+//! two sets of formatted chunks (≈ 2 × 33 MiB) and the two 8 MiB staging
+//! blocks of the output files ([`super::sink`]): about 105 MB of RSS whatever
+//! the recording's length (measured: 105 MB at 10 M rows). Disk: the node
 //! logs take 152 bytes per node in a temporary folder inside `out/`.
 //!
 //! Nothing half-written: outputs are streamed to temporary names and renamed
