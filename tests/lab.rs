@@ -679,20 +679,34 @@ fn synthetic_recording_and_no_trace() {
 /// bytes given, across its 8 MiB staging blocks and for a short tail.
 #[test]
 fn sink_writes_exact_bytes() {
-    let tmp = tempfile::tempdir().unwrap();
-    for total in [0usize, 1, 4095, 4097, (8 << 20) + 12_345, 3 * (8 << 20)] {
-        let data: Vec<u8> = (0..total).map(|i| (i * 31 % 251) as u8).collect();
-        let p = tmp.path().join(format!("f{total}"));
-        let mut s = twin::lab::sink::Sink::create(&p).unwrap();
-        let mut rest = &data[..];
-        let mut k = 1usize;
-        while !rest.is_empty() {
-            let n = rest.len().min(k * 7919 % 1_000_003 + 1);
-            s.write_all(&rest[..n]).unwrap();
-            rest = &rest[n..];
-            k += 1;
+    // The temporary folder (direct on ext4/xfs) and, where there is one, a
+    // tmpfs (which refuses O_DIRECT: the buffered fallback).
+    let mut dirs = vec![tempfile::tempdir().unwrap()];
+    if Path::new("/dev/shm").is_dir()
+        && let Ok(d) = tempfile::tempdir_in("/dev/shm")
+    {
+        dirs.push(d);
+    }
+    for tmp in &dirs {
+        for total in [0usize, 1, 4095, 4097, (8 << 20) + 12_345, 3 * (8 << 20)] {
+            let data: Vec<u8> = (0..total).map(|i| (i * 31 % 251) as u8).collect();
+            let p = tmp.path().join(format!("f{total}"));
+            let mut s = twin::lab::sink::Sink::create(&p).unwrap();
+            let mut rest = &data[..];
+            let mut k = 1usize;
+            while !rest.is_empty() {
+                let n = rest.len().min(k * 7919 % 1_000_003 + 1);
+                s.write_all(&rest[..n]).unwrap();
+                rest = &rest[n..];
+                k += 1;
+            }
+            s.finish().unwrap().sync_all().unwrap();
+            assert_eq!(
+                std::fs::read(&p).unwrap(),
+                data,
+                "{total} bytes in {:?}",
+                tmp.path()
+            );
         }
-        s.finish().unwrap().sync_all().unwrap();
-        assert_eq!(std::fs::read(&p).unwrap(), data, "{total} bytes");
     }
 }
