@@ -835,10 +835,17 @@ fn format_rows(
         let s = get_gauss(&sb[i * SM_BYTES..(i + 1) * SM_BYTES], 0);
         let n = &r.node;
         let t = n.tick as f64 * tick_s;
+        // Byte ranges in `tr` of tick, time, v_est, v_smooth: rates.csv
+        // copies them instead of formatting the same numbers again.
+        let mut spans = [(0usize, 0usize); 4];
         if with_trace {
+            let a = tr.len();
             push_u64(tr, n.tick);
+            spans[0] = (a, tr.len());
             tr.push(b',');
+            let a = tr.len();
             push_f64(tr, t);
+            spans[1] = (a, tr.len());
             match n.kind {
                 NodeKind::Sample => tr.extend_from_slice(b",sample,,,"),
                 NodeKind::Event { sensor, direction } => {
@@ -851,7 +858,7 @@ fn format_rows(
             }
             push_f64(tr, n.y);
             tr.extend_from_slice(b",,");
-            for v in [
+            for (k, v) in [
                 n.prior.x[0],
                 n.prior.x[1],
                 n.posterior.x[0],
@@ -867,23 +874,45 @@ fn format_rows(
                 n.innovation.residual,
                 n.innovation.variance,
                 r.u_v,
-            ] {
+            ]
+            .into_iter()
+            .enumerate()
+            {
                 tr.push(b',');
+                let a = tr.len();
                 push_f64(tr, v);
+                match k {
+                    3 => spans[2] = (a, tr.len()),
+                    5 => spans[3] = (a, tr.len()),
+                    _ => {}
+                }
             }
             tr.push(b'\n');
         }
         if n.kind == NodeKind::Sample {
-            push_u64(ra, n.tick);
-            for v in [
-                t,
-                n.posterior.x[1],
-                n.posterior.p[(1, 1)].max(0.0).sqrt(),
-                s.x[1],
-                s.p[(1, 1)].max(0.0).sqrt(),
-            ] {
+            let p_std = n.posterior.p[(1, 1)].max(0.0).sqrt();
+            let s_std = s.p[(1, 1)].max(0.0).sqrt();
+            if with_trace {
+                let copy = |ra: &mut Vec<u8>, k: usize| {
+                    ra.extend_from_slice(&tr[spans[k].0..spans[k].1]);
+                };
+                copy(ra, 0);
                 ra.push(b',');
-                push_f64(ra, v);
+                copy(ra, 1);
+                ra.push(b',');
+                copy(ra, 2);
+                ra.push(b',');
+                push_f64(ra, p_std);
+                ra.push(b',');
+                copy(ra, 3);
+                ra.push(b',');
+                push_f64(ra, s_std);
+            } else {
+                push_u64(ra, n.tick);
+                for v in [t, n.posterior.x[1], p_std, s.x[1], s_std] {
+                    ra.push(b',');
+                    push_f64(ra, v);
+                }
             }
             ra.push(b'\n');
             mf = mf.max(n.posterior.x[1].abs());
