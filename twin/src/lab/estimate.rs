@@ -777,6 +777,7 @@ pub fn lab_summary(
         tracking_rms_rad: f64::NAN,
         capacitive_events_per_run: f64::NAN,
         capacitive_rejected_per_run: f64::NAN,
+        analog_gain: None,
     };
     let summary = Summary {
         scene: analog_path.display().to_string(),
@@ -790,6 +791,7 @@ pub fn lab_summary(
         peak_rate_rad_s: f64::NAN,
         identified: None,
         coupling: Vec::new(),
+        six_axis: None,
     };
     let mut v = serde_json::to_value(&summary)?;
     if let Some(map) = v.as_object_mut() {
