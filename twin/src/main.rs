@@ -279,6 +279,9 @@ fn run(
     table.push_str(&twin::experiment::coupling_table(&result.summary.coupling));
     if let Some(x) = &result.summary.six_axis {
         table.push_str(&twin::sixaxis::table(x));
+        if let Some(c) = &x.calibration3 {
+            table.push_str(&twin::sixaxis::table3(c));
+        }
     }
     let primary = twin::experiment::variants(&s)
         .get(1)

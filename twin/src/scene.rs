@@ -340,7 +340,8 @@ pub struct GyroParams {
     pub noise_density_v_per_sqrt_hz: f64,
     /// First-order bandwidth [Hz]. Default 20 000: a wide-band output, so the
     /// 1 kHz drive is not delayed; a 2 kHz part lags 27° and needs its
-    /// response modelled in the calibration.
+    /// response modelled in the calibration. `inf`: no low-pass (ideal
+    /// anti-aliasing at Nyquist: noise `N √(f_s/2)`, no lag).
     pub bandwidth_hz: f64,
     /// Its own sample rate [Hz]. Default 40 000.
     pub sample_rate_hz: f64,

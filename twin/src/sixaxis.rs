@@ -43,6 +43,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
+use twin_estimation::calibration::least_squares_hac;
 use twin_estimation::discretise::{TickCache, discretise};
 use twin_estimation::kalman::{Gaussian, Innovation, Row, predict, update as kalman_update};
 use twin_estimation::metrics::{
@@ -58,7 +59,9 @@ use twin_mechanics::stage::modes::AXIS_NAMES;
 use twin_mechanics::stage::{
     LinearPlant, Linearisation, MultiAxisPlant, RapierPlant, modal_analysis,
 };
-use twin_sensors::{AnalogSensor, Crossing, Direction, ThresholdDetector};
+use twin_sensors::{
+    AnalogSensor, Crossing, Direction, Gyro3, GyroSample, GyroSampler, ThresholdDetector,
+};
 
 use crate::scene::{PlantKind, Scene, UpdateModel};
 use crate::stage::StageModel;
@@ -194,6 +197,28 @@ pub fn check_section(s: &Scene) -> Result<(), (String, String)> {
                 &format!("drive[{i}].samples_per_cycle"),
                 format!("must be an integer in 4..=100000 (got {n})"),
             );
+        }
+    }
+    // The gyro calibration regresses on the driven rotation rates: at one
+    // frequency (and the same feedforward phase) they are collinear.
+    if x.enabled && s.gyro.enabled {
+        let ns = |d: &SixAxisDrive| d.samples_per_cycle.unwrap_or(s.reference.samples_per_cycle);
+        let rot: Vec<(usize, &SixAxisDrive)> = x
+            .drive
+            .iter()
+            .enumerate()
+            .filter(|(_, d)| d.axis.index() >= 3)
+            .collect();
+        for (k, (i, d)) in rot.iter().enumerate() {
+            if let Some((i0, _)) = rot[..k].iter().find(|(_, e)| ns(e) == ns(d)) {
+                return bad(
+                    &format!("drive[{i}].samples_per_cycle"),
+                    format!(
+                        "with [gyro] enabled the driven rotation axes need distinct frequencies (drive[{i0}] also has {} samples per cycle): at one frequency their rates are collinear and the cross-axis terms cannot be separated",
+                        ns(d)
+                    ),
+                );
+            }
         }
     }
     if x.threshold_fractions.len() > 8 {
@@ -758,6 +783,8 @@ struct Recording {
     truth: Vec<[f64; 6]>,
     /// Peak-to-peak motion per axis over its averaged cycles.
     motion_pp: [f64; 6],
+    /// The three-axis gyro's samples on its own clock (`[gyro] enabled`).
+    gyro: Vec<GyroSample>,
 }
 
 /// The kept-cycle range of an axis: `(first kept, cycles)`.
@@ -781,7 +808,29 @@ fn simulate<P: MultiAxisPlant>(
     let mut rng_plant = ChaCha8Rng::seed_from_u64(mix(base ^ 1));
     let mut rng_analog = ChaCha8Rng::seed_from_u64(mix(base ^ 2));
     let mut rng_dist = ChaCha8Rng::seed_from_u64(mix(base ^ 3));
+    let mut rng_gyro = ChaCha8Rng::seed_from_u64(mix(base ^ 4));
     let n = plan.ticks_per_sample;
+    let gyro_err = |e: twin_sensors::SensorError| SixAxisError::Setup(format!("gyro: {e}"));
+    let mut gyro = if s.gyro.enabled {
+        Some(GyroSampler::new(gyro3(s)).map_err(gyro_err)?)
+    } else {
+        None
+    };
+    let mut gyro_samples: Vec<GyroSample> = Vec::new();
+    let body_rate = |p: &P| {
+        let w = p.velocity();
+        [w[3], w[4], w[5]]
+    };
+    if let Some(g) = gyro.as_mut() {
+        g.observe_tick(
+            plant.tick(),
+            plant.tick() as f64 * plan.tick_s,
+            body_rate(plant),
+            &mut rng_gyro,
+            &mut gyro_samples,
+        )
+        .map_err(gyro_err)?;
+    }
     let mut periodic = Vec::with_capacity(6);
     for ap in &plan.axes {
         periodic.push(if ap.driven {
@@ -869,6 +918,16 @@ fn simulate<P: MultiAxisPlant>(
             let tick = plant.tick();
             let q = pose(plant);
             truth.push(vel(plant));
+            if let Some(g) = gyro.as_mut() {
+                g.observe_tick(
+                    tick,
+                    tick as f64 * plan.tick_s,
+                    body_rate(plant),
+                    &mut rng_gyro,
+                    &mut gyro_samples,
+                )
+                .map_err(gyro_err)?;
+            }
             for j in 0..6 {
                 let (clock, first, cycles) = ranges[j];
                 let c = clock.cycle(tick);
@@ -905,6 +964,7 @@ fn simulate<P: MultiAxisPlant>(
         events,
         truth,
         motion_pp: span.map(|(lo, hi)| if hi >= lo { hi - lo } else { 0.0 }),
+        gyro: gyro_samples,
     })
 }
 
@@ -1183,7 +1243,7 @@ fn run_seed(
     plan: &Plan,
     variants: &[UpdateModel],
     seed: u64,
-) -> Result<(SeedStats, [f64; 6]), SixAxisError> {
+) -> Result<SeedOut, SixAxisError> {
     let rec = match m.kind {
         PlantKind::Rapier => {
             let mut p = RapierPlant::new(&m.params, &m.config)?;
@@ -1198,13 +1258,36 @@ fn run_seed(
         plan.axes.iter().map(|ap| kept(s, plan, ap)).collect();
     let truth_at = |tick: u64, j: usize| rec.truth.get(tick as usize).map_or(f64::NAN, |t| t[j]);
     let mut out: SeedStats = Vec::with_capacity(variants.len());
+    let cal = s.gyro.enabled.then(|| CalInput::new(s, plan, &rec));
+    let mut cal_out: Vec<Cal3Seed> = Vec::new();
+    if let Some(c) = &cal {
+        let regs: Vec<Vec<f64>> = c
+            .excited
+            .iter()
+            .map(|&j| c.truth_at(&|k| truth_at(k, j)))
+            .collect();
+        let mut row = c.fit("truth", None, &regs)?;
+        row.leak = Some(c.leak(s, &|t, j| truth_at(t, j))?);
+        cal_out.push(row);
+    }
     for &v in variants {
         let update = crate::sim::threshold_update(v);
         let mut per: [[[AxisStats; 6]; 2]; 2] = Default::default();
+        let mut cal_regs: Vec<(usize, Vec<f64>)> = Vec::new();
         for ap in &plan.axes {
             let j = ap.axis;
             let (clock, first, cycles) = ranges[j];
             let (nodes, smoothed) = per_axis_filter(plan, ap, &rec, update, seed)?;
+            if let Some(c) = cal.as_ref().filter(|c| c.excited.contains(&j)) {
+                let ticks: Vec<u64> = nodes.iter().map(|nd| nd.tick).collect();
+                let (a, b) = (ap.model.a, ap.model.b);
+                let deriv = |i: usize, period: u64| {
+                    let x = smoothed[i].x;
+                    let u = ap.feedforward_v[(period % ap.samples_per_cycle as u64) as usize];
+                    a[(1, 0)] * x[0] + a[(1, 1)] * x[1] + b[(1, 0)] * u
+                };
+                cal_regs.push((j, c.estimates_at(&ticks, &|i| smoothed[i].x[1], &deriv)));
+            }
             let key = |nd: &Node<2>| match nd.kind {
                 NodeKind::Sample => None,
                 NodeKind::Event { sensor, direction } => Some((sensor, direction)),
@@ -1227,8 +1310,50 @@ fn run_seed(
                     .map(|(nd, sm)| (nd.tick, key(nd), sm.x[1], truth_at(nd.tick, j))),
             );
         }
+        if let Some(c) = &cal {
+            let regs: Vec<Vec<f64>> = c
+                .excited
+                .iter()
+                .map(|j| {
+                    cal_regs
+                        .iter()
+                        .find(|r| r.0 == *j)
+                        .map(|r| r.1.clone())
+                        .unwrap_or_default()
+                })
+                .collect();
+            let name = if v == UpdateModel::None {
+                "analog"
+            } else {
+                "per_axis"
+            };
+            cal_out.push(c.fit(name, Some(v), &regs)?);
+        }
         if s.six_axis.coupled {
             let (nodes, tags, smoothed) = coupled_filter(plan, &rec, update, seed)?;
+            if let Some(c) = &cal {
+                let regs: Vec<Vec<f64>> = c
+                    .excited
+                    .iter()
+                    .map(|&j| {
+                        let ticks: Vec<u64> = nodes.iter().map(|nd| nd.tick).collect();
+                        let model = &plan.coupled_model;
+                        let deriv = |i: usize, period: u64| {
+                            let x = smoothed[i].x;
+                            let u = coupled_input(plan, period);
+                            (0..12).map(|c| model.a[(6 + j, c)] * x[c]).sum::<f64>()
+                                + (0..4).map(|k| model.b[(6 + j, k)] * u[k]).sum::<f64>()
+                        };
+                        c.estimates_at(&ticks, &|i| smoothed[i].x[6 + j], &deriv)
+                    })
+                    .collect();
+                let name = if v == UpdateModel::None {
+                    "analog_coupled"
+                } else {
+                    "coupled"
+                };
+                cal_out.push(c.fit(name, Some(v), &regs)?);
+            }
             for j in 0..6 {
                 let (clock, first, cycles) = ranges[j];
                 let items = |smooth: bool| {
@@ -1262,7 +1387,7 @@ fn run_seed(
         }
         out.push(per);
     }
-    Ok((out, rec.motion_pp))
+    Ok((out, rec.motion_pp, cal_out))
 }
 
 /// One result of one axis.
@@ -1338,6 +1463,9 @@ pub struct SixAxisSummary {
     pub drivable: Vec<&'static str>,
     /// Per axis.
     pub axes: Vec<AxisSummary>,
+    /// The three-axis gyro's sensitivity-matrix calibration (`[gyro]
+    /// enabled`; module docs of [`Calibration3`]).
+    pub calibration3: Option<Calibration3>,
 }
 
 fn mean(v: impl IntoIterator<Item = f64>) -> f64 {
@@ -1362,7 +1490,7 @@ pub fn run(
     let variants = crate::experiment::variants(s);
     let jobs: Vec<u64> = (0..2 * u64::from(seeds)).collect();
     let threads = threads.max(1).min(jobs.len().max(1));
-    type JobResult = Result<(SeedStats, [f64; 6]), SixAxisError>;
+    type JobResult = Result<SeedOut, SixAxisError>;
     let mut results: Vec<Option<JobResult>> = (0..jobs.len()).map(|_| None).collect();
     std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads)
@@ -1463,7 +1591,14 @@ pub fn run(
             results,
         });
     }
+    let calibration3 = if s.gyro.enabled {
+        let seeds_cal: Vec<&[Cal3Seed]> = outs.iter().map(|o| o.2.as_slice()).collect();
+        Some(summarise3(s, &plan, &seeds_cal)?)
+    } else {
+        None
+    };
     Ok(SixAxisSummary {
+        calibration3,
         plant: m.kind,
         seeds,
         singular_values_rad_per_v: plan.drivability.singular_values_rad_per_v.clone(),
@@ -1566,4 +1701,544 @@ pub fn table(x: &SixAxisSummary) -> String {
         "(smoother's cycle-averaged relative velocity error [ppm]: best phase, mean over seeds; held = phases chosen on the main seeds, measured on the held-out ones; axis = six per-axis 2-state filters, 12st = coupled 12-state filter; same runs; NaN: no phase faster than min_speed_fraction of a·ω; rms = RMS velocity error at the slow samples [rad/s])"
     );
     t
+}
+
+/// One seed's output: phase statistics, peak-to-peak motion per axis, and
+/// the gyro calibrations (empty without `[gyro] enabled`).
+type SeedOut = (SeedStats, [f64; 6], Vec<Cal3Seed>);
+
+/// The three-axis gyro of `s` (`[gyro]`, the same for all three axes).
+pub fn gyro3(s: &Scene) -> Gyro3 {
+    let g = &s.gyro;
+    Gyro3 {
+        scale_v_per_rad_s: [g.scale_v_per_rad_s; 3],
+        bias_v: [g.bias_v; 3],
+        noise_density_v_per_sqrt_hz: [g.noise_density_v_per_sqrt_hz; 3],
+        bandwidth_hz: g.bandwidth_hz,
+        sample_rate_hz: g.sample_rate_hz,
+        clock_ppm: g.clock_ppm,
+        cross_axis: g.cross_axis,
+        misalignment_rad: g.misalignment_rad,
+        ..Gyro3::default()
+    }
+}
+
+/// What one seed's gyro calibration regresses on: the gyro's own samples in
+/// the window (times and the three outputs), the excited rotation axes (the
+/// regressors) and the HAC lag.
+struct CalInput {
+    /// Rotation axes (indices 3..6) with a drive of their own, ascending.
+    excited: Vec<usize>,
+    /// Stage times of the gyro samples in the window [s].
+    times_s: Vec<f64>,
+    /// Gyro outputs x, y, z at those times [V].
+    gyro_v: [Vec<f64>; 3],
+    /// Newey–West lag [gyro samples]: one period of the slowest regressor.
+    lag: usize,
+    /// Tick [s] and ticks per slow sample.
+    tick_s: f64,
+    ticks_per_sample: u64,
+}
+
+impl CalInput {
+    fn new(s: &Scene, plan: &Plan, rec: &Recording) -> Self {
+        let excited: Vec<usize> = plan
+            .axes
+            .iter()
+            .filter(|a| a.driven && a.axis >= 3)
+            .map(|a| a.axis)
+            .collect();
+        let (lo, hi) = window_s(s, plan);
+        let kept: Vec<&GyroSample> = rec
+            .gyro
+            .iter()
+            .filter(|g| g.time_s > lo && g.time_s < hi)
+            .collect();
+        let slowest = plan
+            .axes
+            .iter()
+            .filter(|a| excited.contains(&a.axis))
+            .map(|a| a.samples_per_cycle)
+            .max()
+            .unwrap_or(1) as f64;
+        let lag = (slowest * s.timing.sample_period_s * s.gyro.sample_rate_hz).ceil() as usize;
+        Self {
+            excited,
+            times_s: kept.iter().map(|g| g.time_s).collect(),
+            gyro_v: std::array::from_fn(|i| kept.iter().map(|g| g.vout_v[i]).collect()),
+            lag: lag.max(1),
+            tick_s: plan.tick_s,
+            ticks_per_sample: plan.ticks_per_sample,
+        }
+    }
+
+    /// A true rate (per tick) at the gyro's times, interpolated linearly
+    /// between ticks: the input the gyro itself sees (twin-sensors' gyro
+    /// module docs), so the true-rate fit is exact up to rounding.
+    fn truth_at(&self, truth: &dyn Fn(u64) -> f64) -> Vec<f64> {
+        self.times_s
+            .iter()
+            .map(|&t| {
+                let x = t / self.tick_s;
+                let k = x.floor().max(0.0) as u64;
+                let f = x - k as f64;
+                truth(k) + f * (truth(k + 1) - truth(k))
+            })
+            .collect()
+    }
+
+    /// An estimator's rate at the gyro's times from its nodes: cubic
+    /// Hermite between consecutive nodes `(tick, rate, d/dt rate)`, the
+    /// derivative from the filter's own model with the input held over the
+    /// interval's slow period (`deriv(node, period)`; every slow-sample
+    /// instant is a node, so no interval straddles an input step: the rate's
+    /// kinks at the held input's steps are respected). Error
+    /// `≤ (ω h)⁴/384` of the amplitude for a node spacing `h ≤ T_s`.
+    fn estimates_at(
+        &self,
+        ticks: &[u64],
+        rate: &dyn Fn(usize) -> f64,
+        deriv: &dyn Fn(usize, u64) -> f64,
+    ) -> Vec<f64> {
+        let ts = self.tick_s;
+        self.times_s
+            .iter()
+            .map(|&t| {
+                let b = ticks.partition_point(|&k| (k as f64) * ts < t);
+                if b == 0 || b >= ticks.len() {
+                    return f64::NAN;
+                }
+                let (ta, tb) = (ticks[b - 1] as f64 * ts, ticks[b] as f64 * ts);
+                if tb == t {
+                    let last = ticks.partition_point(|&k| (k as f64) * ts <= t) - 1;
+                    return rate(last);
+                }
+                let period = (ticks[b] - 1) / self.ticks_per_sample;
+                let h = tb - ta;
+                let x = (t - ta) / h;
+                let (x2, x3) = (x * x, x * x * x);
+                (2.0 * x3 - 3.0 * x2 + 1.0) * rate(b - 1)
+                    + (x3 - 2.0 * x2 + x) * h * deriv(b - 1, period)
+                    + (-2.0 * x3 + 3.0 * x2) * rate(b)
+                    + (x3 - x2) * h * deriv(b, period)
+            })
+            .collect()
+    }
+
+    /// Regresses each gyro output on `[1, regs...]` (eq. 21 per axis, with
+    /// the cross-axis columns).
+    fn fit(
+        &self,
+        filter: &'static str,
+        update: Option<UpdateModel>,
+        regs: &[Vec<f64>],
+    ) -> Result<Cal3Seed, SixAxisError> {
+        let n = self.times_s.len();
+        if regs.len() != self.excited.len() || regs.iter().any(|r| r.len() != n) {
+            return Err(SixAxisError::Setup(format!(
+                "gyro calibration ({filter}): the estimates do not cover the window's {n} gyro samples"
+            )));
+        }
+        let ones = vec![1.0; n];
+        let mut cols: Vec<&[f64]> = vec![&ones];
+        cols.extend(regs.iter().map(Vec::as_slice));
+        let mut row = Cal3Seed {
+            filter,
+            update,
+            k: [[f64::NAN; 3]; 3],
+            k_std: [[f64::NAN; 3]; 3],
+            b: [f64::NAN; 3],
+            b_std: [f64::NAN; 3],
+            leak: None,
+            points: n,
+            lag: self.lag,
+        };
+        for i in 0..3 {
+            let f = least_squares_hac(&cols, &self.gyro_v[i], self.lag).ok_or_else(|| {
+                SixAxisError::Setup(format!(
+                    "gyro calibration ({filter}): output {i}: singular or non-finite regression (are two driven rotation axes at one frequency?)"
+                ))
+            })?;
+            row.b[i] = f.coef[0];
+            row.b_std[i] = f.std[0];
+            for (c, &j) in self.excited.iter().enumerate() {
+                row.k[i][j - 3] = f.coef[1 + c];
+                row.k_std[i][j - 3] = f.std[1 + c];
+            }
+        }
+        Ok(row)
+    }
+
+    /// The error the true motion of the NOT excited rotation axes puts into
+    /// the fit: each such rate `ω_u` regressed (true rates) on the design
+    /// `[1, ω_excited...]` gives `c_u`, and output `i`'s estimates move by
+    /// `K_iu c_u` (`K` the true matrix): `(ΔK [V/(rad/s)], Δb [V], RMS of
+    /// the three true rates [rad/s])`.
+    fn leak(&self, s: &Scene, truth: &dyn Fn(u64, usize) -> f64) -> Result<Leak, SixAxisError> {
+        let k_true = gyro3(s).sensitivity_matrix();
+        let n = self.times_s.len();
+        let ones = vec![1.0; n];
+        let rates: Vec<Vec<f64>> = (3..6).map(|j| self.truth_at(&|k| truth(k, j))).collect();
+        let mut cols: Vec<&[f64]> = vec![&ones];
+        cols.extend(self.excited.iter().map(|&j| rates[j - 3].as_slice()));
+        let mut dk = [[0.0; 3]; 3];
+        let mut db = [0.0; 3];
+        for u in (3..6).filter(|u| !self.excited.contains(u)) {
+            let f = least_squares_hac(&cols, &rates[u - 3], 0).ok_or_else(|| {
+                SixAxisError::Setup("gyro calibration: singular design of the true rates".into())
+            })?;
+            for i in 0..3 {
+                db[i] += k_true[(i, u - 3)] * f.coef[0];
+                for (c, &j) in self.excited.iter().enumerate() {
+                    dk[i][j - 3] += k_true[(i, u - 3)] * f.coef[1 + c];
+                }
+            }
+        }
+        let rms = std::array::from_fn(|a| {
+            (rates[a].iter().map(|w| w * w).sum::<f64>() / n.max(1) as f64).sqrt()
+        });
+        Ok((dk, db, rms))
+    }
+}
+
+/// `(ΔK, Δb, RMS true rates)` of [`CalInput::leak`].
+type Leak = ([[f64; 3]; 3], [f64; 3], [f64; 3]);
+
+/// The calibration window `(start, end)` [s]: the last
+/// `metrics.averaged_cycles` periods of the slowest drive (that axis's phase
+/// metrics window), or the whole run if shorter; gyro samples strictly
+/// inside it are regressed.
+fn window_s(s: &Scene, plan: &Plan) -> (f64, f64) {
+    let max_ns = plan
+        .axes
+        .iter()
+        .filter(|a| a.driven)
+        .map(|a| a.samples_per_cycle as u64)
+        .max()
+        .unwrap_or(1);
+    let total = plan.total_samples;
+    let len = (u64::from(s.metrics.averaged_cycles) * max_ns).min(total);
+    let ts = plan.ticks_per_sample as f64 * plan.tick_s;
+    ((total - len) as f64 * ts, total as f64 * ts)
+}
+
+/// One seed's fit of one rate source.
+#[derive(Debug, Clone)]
+struct Cal3Seed {
+    filter: &'static str,
+    update: Option<UpdateModel>,
+    /// `K̂` (NaN where not identifiable) [V/(rad/s)].
+    k: [[f64; 3]; 3],
+    /// Its HAC standard errors.
+    k_std: [[f64; 3]; 3],
+    /// `b̂` [V].
+    b: [f64; 3],
+    /// Its HAC standard errors [V].
+    b_std: [f64; 3],
+    /// The true-rate source only: the not-excited axes' leak.
+    leak: Option<Leak>,
+    /// Gyro samples regressed.
+    points: usize,
+    /// HAC lag [gyro samples].
+    lag: usize,
+}
+
+/// `summary.json` `"six_axis"."calibration3"`: the three-axis gyro's
+/// sensitivity matrix calibrated on the stage.
+///
+/// # Model and method
+/// Per gyro output `i` (x, y, z), `v_i = b_i + Σ_j K_ij ω_j` (eq. 21 with
+/// the cross-axis columns; `K = diag(scale) (I + S) Rᵀ`, `Gyro3`'s
+/// definition), `ω` the platform's body rates about x, y, z. Each output,
+/// interpolated (4-point cubic, on the gyro's own clock) to the estimator's
+/// slow-sample node times of the window ([`window_ticks`]), is regressed by
+/// ordinary least squares on a constant and the smoothed rate estimates of
+/// the EXCITED rotation axes (those with a drive of their own, at distinct
+/// frequencies so the regressors are not collinear). Node times rather than
+/// cycle-averaged phases: the excited axes run on different clocks, so no
+/// single phase clock averages both, and a smoothed estimate is a
+/// conditional mean whose error is uncorrelated with it, so regressing on it
+/// does not attenuate the slope (no errors-in-variables bias to average
+/// away). Standard errors are Newey–West over one period of the slowest
+/// regressor: the smoother's errors are correlated over many samples.
+///
+/// # Identifiability
+/// A column `K_·j` is estimated only if axis `j` is excited. The paper's
+/// stage cannot be driven about z (rank-3 drive: z, rx, ry), so the rz
+/// column is not identifiable; its motion (exactly zero on the symmetric
+/// stage, small where coupling moves it) enters the other columns and the
+/// biases as `K_iz c` (`c`: the true ωz regressed on the design), reported
+/// as `leak_k_ppm` / `leak_bias_v`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Calibration3 {
+    /// The regressors (excited rotation axes).
+    pub regressors: Vec<&'static str>,
+    /// Slow samples regressed per seed.
+    pub window_samples: usize,
+    /// Newey–West lag [samples].
+    pub hac_lag: usize,
+    /// Seeds calibrated (main and held-out: all independent).
+    pub seeds: usize,
+    /// The true `K` (rows: outputs x, y, z; columns: rates about x, y, z)
+    /// [V/(rad/s)].
+    pub k_true: [[f64; 3]; 3],
+    /// The true biases [V].
+    pub bias_true_v: [f64; 3],
+    /// Per-axis scale the ppm are relative to [V/(rad/s)].
+    pub scale_v_per_rad_s: [f64; 3],
+    /// `identifiable[i][j]`: column `j` excited.
+    pub identifiable: [[bool; 3]; 3],
+    /// The gyro's output noise std per sample [V].
+    pub noise_std_v: [f64; 3],
+    /// RMS true rate about x, y, z over the window (mean over seeds) [rad/s].
+    pub rate_rms_rad_s: [f64; 3],
+    /// Mean over seeds of the not-excited axes' leak into `K̂` [ppm of scale].
+    pub leak_k_ppm: [[f64; 3]; 3],
+    /// ... and into `b̂` [V].
+    pub leak_bias_v: [f64; 3],
+    /// One row per rate source.
+    pub rows: Vec<Calibration3Row>,
+}
+
+/// One rate source's calibration over the seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Calibration3Row {
+    /// `"truth"` (the true rates), `"analog"` / `"analog_coupled"` (per-axis
+    /// / coupled smoother, analog samples only), `"per_axis"`, `"coupled"`
+    /// (with threshold updates).
+    pub filter: &'static str,
+    /// Threshold update model (`None` for the true rates).
+    pub update: Option<UpdateModel>,
+    /// The true `K` [V/(rad/s)].
+    pub k_true: [[f64; 3]; 3],
+    /// Mean over seeds of `K̂` (NaN = null: not identifiable) [V/(rad/s)].
+    pub k_est: [[f64; 3]; 3],
+    /// Mean over seeds of the regression's (HAC) standard error of `K̂`.
+    pub k_std: [[f64; 3]; 3],
+    /// Standard deviation of `K̂` over the seeds.
+    pub k_std_seeds: [[f64; 3]; 3],
+    /// Mean error `K̂ − K` [ppm of the output's scale].
+    pub k_error_ppm: [[f64; 3]; 3],
+    /// RMS over seeds of the error [ppm of scale].
+    pub k_rms_error_ppm: [[f64; 3]; 3],
+    /// `k_std` [ppm of scale].
+    pub k_std_ppm: [[f64; 3]; 3],
+    /// `identifiable[i][j]`: column `j` excited.
+    pub identifiable: [[bool; 3]; 3],
+    /// The true biases [V].
+    pub bias_true_v: [f64; 3],
+    /// Mean over seeds of `b̂` [V].
+    pub bias_est_v: [f64; 3],
+    /// Mean regression standard error of `b̂` [V].
+    pub bias_std_v: [f64; 3],
+    /// Standard deviation of `b̂` over the seeds [V].
+    pub bias_std_seeds_v: [f64; 3],
+    /// Mean error `b̂ − b` [V].
+    pub bias_error_v: [f64; 3],
+    /// RMS over seeds of the bias error [V].
+    pub bias_rms_error_v: [f64; 3],
+    /// Seeds.
+    pub seeds: usize,
+}
+
+fn summarise3(s: &Scene, plan: &Plan, seeds: &[&[Cal3Seed]]) -> Result<Calibration3, SixAxisError> {
+    let g = gyro3(s);
+    let km = g.sensitivity_matrix();
+    let k_true: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| km[(i, j)]));
+    let scale = g.scale_v_per_rad_s;
+    let noise_std_v = GyroSampler::new(g)
+        .map_err(|e| SixAxisError::Setup(format!("gyro: {e}")))?
+        .noise_std_v();
+    let excited: Vec<usize> = plan
+        .axes
+        .iter()
+        .filter(|a| a.driven && a.axis >= 3)
+        .map(|a| a.axis)
+        .collect();
+    let identifiable = std::array::from_fn(|_| std::array::from_fn(|j| excited.contains(&(3 + j))));
+    let first = seeds.first().copied().unwrap_or(&[]);
+    let n = seeds.len();
+    let nf = n.max(1) as f64;
+    let m3 = |f: &dyn Fn(usize, usize) -> f64| -> [[f64; 3]; 3] {
+        std::array::from_fn(|i| std::array::from_fn(|j| f(i, j)))
+    };
+    let m1 = |f: &dyn Fn(usize) -> f64| -> [f64; 3] { std::array::from_fn(f) };
+    let mean_of =
+        |v: &dyn Fn(&Cal3Seed) -> f64, r: usize| seeds.iter().map(|sd| v(&sd[r])).sum::<f64>() / nf;
+    let sd_of = |v: &dyn Fn(&Cal3Seed) -> f64, r: usize| {
+        let mu = mean_of(v, r);
+        (seeds.iter().map(|sd| (v(&sd[r]) - mu).powi(2)).sum::<f64>() / (nf - 1.0).max(1.0)).sqrt()
+    };
+    let mut rows = Vec::with_capacity(first.len());
+    for (r, head) in first.iter().enumerate() {
+        if seeds.iter().any(|sd| {
+            sd.get(r)
+                .is_none_or(|x| x.filter != head.filter || x.update != head.update)
+        }) {
+            return Err(SixAxisError::Setup(
+                "gyro calibration: seeds disagree on the rate sources".into(),
+            ));
+        }
+        let ppm = |i: usize| 1e6 / scale[i].abs();
+        rows.push(Calibration3Row {
+            filter: head.filter,
+            update: head.update,
+            k_true,
+            k_est: m3(&|i, j| mean_of(&|x| x.k[i][j], r)),
+            k_std: m3(&|i, j| mean_of(&|x| x.k_std[i][j], r)),
+            k_std_seeds: m3(&|i, j| sd_of(&|x| x.k[i][j], r)),
+            k_error_ppm: m3(&|i, j| mean_of(&|x| x.k[i][j] - k_true[i][j], r) * ppm(i)),
+            k_rms_error_ppm: m3(&|i, j| {
+                mean_of(&|x| (x.k[i][j] - k_true[i][j]).powi(2), r).sqrt() * ppm(i)
+            }),
+            k_std_ppm: m3(&|i, j| mean_of(&|x| x.k_std[i][j], r) * ppm(i)),
+            identifiable,
+            bias_true_v: g.bias_v,
+            bias_est_v: m1(&|i| mean_of(&|x| x.b[i], r)),
+            bias_std_v: m1(&|i| mean_of(&|x| x.b_std[i], r)),
+            bias_std_seeds_v: m1(&|i| sd_of(&|x| x.b[i], r)),
+            bias_error_v: m1(&|i| mean_of(&|x| x.b[i] - g.bias_v[i], r)),
+            bias_rms_error_v: m1(&|i| mean_of(&|x| (x.b[i] - g.bias_v[i]).powi(2), r).sqrt()),
+            seeds: n,
+        });
+    }
+    let leaks: Vec<&Leak> = seeds
+        .iter()
+        .filter_map(|sd| sd.iter().find_map(|x| x.leak.as_ref()))
+        .collect();
+    let lf = leaks.len().max(1) as f64;
+    let leak_k_ppm = m3(&|i, j| {
+        if identifiable[i][j] {
+            leaks.iter().map(|l| l.0[i][j]).sum::<f64>() / lf * 1e6 / scale[i].abs()
+        } else {
+            f64::NAN
+        }
+    });
+    Ok(Calibration3 {
+        regressors: excited.iter().map(|&j| AXIS_NAMES[j]).collect(),
+        window_samples: seeds
+            .first()
+            .and_then(|sd| sd.first())
+            .map_or(0, |x| x.points),
+        hac_lag: seeds.first().and_then(|sd| sd.first()).map_or(0, |x| x.lag),
+        seeds: n,
+        k_true,
+        bias_true_v: g.bias_v,
+        scale_v_per_rad_s: scale,
+        identifiable,
+        noise_std_v,
+        rate_rms_rad_s: m1(&|a| leaks.iter().map(|l| l.2[a]).sum::<f64>() / lf),
+        leak_k_ppm,
+        leak_bias_v: m1(&|i| leaks.iter().map(|l| l.1[i]).sum::<f64>() / lf),
+        rows,
+    })
+}
+
+/// The gyro calibration as a text table: per rate source, the mean error of
+/// every identifiable `K` entry (ppm of scale) with its regression standard
+/// error, and the bias errors.
+pub fn table3(c: &Calibration3) -> String {
+    use std::fmt::Write;
+    let mut t = String::new();
+    let axes = ["x", "y", "z"];
+    let cols: Vec<usize> = (0..3).filter(|j| c.identifiable[0][*j]).collect();
+    let missing: Vec<&str> = (0..3)
+        .filter(|j| !c.identifiable[0][*j])
+        .map(|j| ["rx", "ry", "rz"][j])
+        .collect();
+    let _ = writeln!(
+        t,
+        "gyro sensitivity matrix v = b + K w, regressed on the estimated {} rates at the gyro's own {} samples per seed ({} seeds, HAC lag {} samples); columns not identifiable (axis not driven): {}",
+        c.regressors.join(", "),
+        c.window_samples,
+        c.seeds,
+        c.hac_lag,
+        if missing.is_empty() {
+            "none".to_owned()
+        } else {
+            missing.join(", ")
+        }
+    );
+    let _ = writeln!(
+        t,
+        "K_true [V/(rad/s)] rows x,y,z: {}; rate RMS [rad/s] x,y,z: {:.3e} {:.3e} {:.3e}; gyro noise {:.2e} V/sample",
+        c.k_true
+            .iter()
+            .map(|r| format!("[{:.6} {:.6} {:.6}]", r[0], r[1], r[2]))
+            .collect::<Vec<_>>()
+            .join(" "),
+        c.rate_rms_rad_s[0],
+        c.rate_rms_rad_s[1],
+        c.rate_rms_rad_s[2],
+        c.noise_std_v[0]
+    );
+    let mut head = format!("{:<15} {:<13}", "rates", "update");
+    for i in 0..3 {
+        for &j in &cols {
+            let _ = write!(head, " {:>17}", format!("K{}{} ppm", axes[i], axes[j]));
+        }
+    }
+    for a in axes {
+        let _ = write!(head, " {:>12}", format!("b{a} uV"));
+    }
+    let _ = writeln!(t, "{head}");
+    for r in &c.rows {
+        let mut line = format!(
+            "{:<15} {:<13}",
+            r.filter,
+            r.update.map_or("-", crate::record::update_name)
+        );
+        for i in 0..3 {
+            for &j in &cols {
+                let _ = write!(
+                    line,
+                    " {:>17}",
+                    format!(
+                        "{:+.0}/{:.0}/{:.0}",
+                        r.k_error_ppm[i][j], r.k_rms_error_ppm[i][j], r.k_std_ppm[i][j]
+                    )
+                );
+            }
+        }
+        for i in 0..3 {
+            let _ = write!(
+                line,
+                " {:>12}",
+                format!(
+                    "{:+.1}/{:.1}",
+                    r.bias_error_v[i] * 1e6,
+                    r.bias_rms_error_v[i] * 1e6
+                )
+            );
+        }
+        let _ = writeln!(t, "{line}");
+    }
+    let _ = writeln!(
+        t,
+        "(K: mean / RMS over seeds of K_est - K_true, and the regression's HAC standard error of one seed, in ppm of the output's scale; b: mean / RMS of b_est - b_true in uV; truth = the true rates; analog = smoothers without threshold updates; rz leak (true rz motion into the fit): K {} ppm, b {} uV)",
+        c.leak_k_ppm
+            .iter()
+            .flat_map(|r| cols.iter().map(move |&j| format!("{:+.2}", r[j])))
+            .collect::<Vec<_>>()
+            .join(" "),
+        c.leak_bias_v
+            .iter()
+            .map(|b| format!("{:+.3}", b * 1e6))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    t
+}
+
+/// The four leg voltages the coupled filter assumes over slow period
+/// `period` (the driven axes' feedforward through their patterns) [V].
+fn coupled_input(plan: &Plan, period: u64) -> [f64; 4] {
+    let mut u = [0.0; 4];
+    for ap in plan.axes.iter().filter(|a| a.driven) {
+        let uj = ap.feedforward_v[(period % ap.samples_per_cycle as u64) as usize];
+        for (uk, pk) in u.iter_mut().zip(&ap.pattern) {
+            *uk += pk * uj;
+        }
+    }
+    u
 }

@@ -198,7 +198,16 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
         g.noise_density_v_per_sqrt_hz,
         "gyro.noise_density_v_per_sqrt_hz",
     )?;
-    positive(g.bandwidth_hz, "gyro.bandwidth_hz")?;
+    check(
+        g.bandwidth_hz > 0.0 && !g.bandwidth_hz.is_nan(),
+        "gyro.bandwidth_hz",
+        || {
+            format!(
+                "must be > 0, or inf for no low-pass (ideal anti-aliasing at Nyquist) (got {})",
+                g.bandwidth_hz
+            )
+        },
+    )?;
     positive(g.sample_rate_hz, "gyro.sample_rate_hz")?;
     check(
         g.clock_ppm.is_finite() && g.clock_ppm.abs() < 1e5,

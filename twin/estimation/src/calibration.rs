@@ -86,3 +86,89 @@ pub fn weighted_line_fit(points: &[(f64, f64, f64)]) -> Option<LineFit> {
         points: points.len(),
     })
 }
+
+/// An ordinary least-squares fit `y = X β + e` with heteroscedasticity- and
+/// autocorrelation-consistent standard errors.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MultiFit {
+    /// Coefficients `β`, one per design column.
+    pub coef: Vec<f64>,
+    /// Standard errors of `β` (Newey–West, Bartlett kernel).
+    pub std: Vec<f64>,
+    /// RMS residual.
+    pub residual_rms: f64,
+    /// Rows used.
+    pub points: usize,
+}
+
+/// Least squares of `y` on the design columns `columns` (each as long as `y`;
+/// include a column of ones for an intercept): `β = (XᵀX)⁻¹ Xᵀ y`, with the
+/// Newey–West covariance `(XᵀX)⁻¹ S (XᵀX)⁻¹`,
+/// `S = Σ_{|l| ≤ L} (1 − |l|/(L+1)) Σ_t (x_t e_t)(x_{t−l} e_{t−l})ᵀ`, so
+/// residuals correlated over up to `lag = L` rows (a smoother's errors, a
+/// band-limited gyro noise) do not make the errors look smaller than they
+/// are. `None` with fewer rows than columns plus one, mismatched lengths, a
+/// non-finite value, or a singular (collinear) design.
+pub fn least_squares_hac(columns: &[&[f64]], y: &[f64], lag: usize) -> Option<MultiFit> {
+    use nalgebra::{DMatrix, DVector};
+    let p = columns.len();
+    let n = y.len();
+    if p == 0 || n <= p || columns.iter().any(|c| c.len() != n) {
+        return None;
+    }
+    if y.iter()
+        .chain(columns.iter().flat_map(|c| c.iter()))
+        .any(|v| !v.is_finite())
+    {
+        return None;
+    }
+    let x = DMatrix::from_fn(n, p, |t, k| columns[k][t]);
+    let xtx = x.transpose() * &x;
+    let inv = xtx.clone().cholesky()?.inverse();
+    let beta = &inv * (x.transpose() * DVector::from_column_slice(y));
+    let e = DVector::from_column_slice(y) - &x * &beta;
+    // Scores g_t = x_t e_t.
+    let g = DMatrix::from_fn(n, p, |t, k| x[(t, k)] * e[t]);
+    let mut s = g.transpose() * &g;
+    for l in 1..=lag.min(n - 1) {
+        let w = 1.0 - l as f64 / (lag as f64 + 1.0);
+        let a = g.rows(l, n - l);
+        let b = g.rows(0, n - l);
+        let c = a.transpose() * b;
+        s += (&c + c.transpose()) * w;
+    }
+    let cov = &inv * s * &inv;
+    let std: Vec<f64> = (0..p).map(|k| cov[(k, k)].max(0.0).sqrt()).collect();
+    let coef: Vec<f64> = beta.iter().copied().collect();
+    if coef.iter().chain(&std).any(|v| !v.is_finite()) {
+        return None;
+    }
+    Some(MultiFit {
+        coef,
+        std,
+        residual_rms: (e.norm_squared() / n as f64).sqrt(),
+        points: n,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn least_squares_recovers_an_exact_plane_and_rejects_collinear_designs() {
+        let n = 200;
+        let a: Vec<f64> = (0..n).map(|t| (0.3 * t as f64).sin()).collect();
+        let b: Vec<f64> = (0..n).map(|t| (0.17 * t as f64).cos()).collect();
+        let one = vec![1.0; n];
+        let y: Vec<f64> = (0..n).map(|t| 1.35 + 0.091 * a[t] - 0.002 * b[t]).collect();
+        let f = least_squares_hac(&[&one, &a, &b], &y, 5);
+        let Some(f) = f else { panic!("fit failed") };
+        for (c, t) in f.coef.iter().zip([1.35, 0.091, -0.002]) {
+            assert!((c - t).abs() < 1e-12, "{c} vs {t}");
+        }
+        assert!(f.std.iter().all(|s| *s < 1e-12));
+        let twice: Vec<f64> = a.iter().map(|v| 2.0 * v).collect();
+        assert!(least_squares_hac(&[&one, &a, &twice], &y, 5).is_none());
+    }
+}
