@@ -6,7 +6,7 @@
 //! predicted, the estimated-rate errors against the regression's standard
 //! errors, determinism across thread counts, and the scene check that
 //! refuses collinear rotation drives.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::needless_range_loop)]
 
 use std::path::Path;
 
