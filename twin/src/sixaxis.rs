@@ -37,6 +37,11 @@
 //! an equivalent gain `a_j / U` (`U`: the largest peak drive voltage).
 //! The coupled filter models the coupling, so it needs no such stand-in, but
 //! it gets the same process noise on every axis (same disturbance model).
+//!
+//! # Three-axis gyro
+//! With `[gyro] enabled = true` the gyro samples the plant's true body rates
+//! (rx, ry, rz) on its own clock and its sensitivity matrix and biases are
+//! calibrated from each estimator's rates: [`Calibration3`].
 
 use nalgebra::{Complex, DMatrix, SMatrix, SVector, Vector2};
 use rand::SeedableRng;
@@ -1950,17 +1955,21 @@ struct Cal3Seed {
 /// Per gyro output `i` (x, y, z), `v_i = b_i + Σ_j K_ij ω_j` (eq. 21 with
 /// the cross-axis columns; `K = diag(scale) (I + S) Rᵀ`, `Gyro3`'s
 /// definition), `ω` the platform's body rates about x, y, z. Each output,
-/// interpolated (4-point cubic, on the gyro's own clock) to the estimator's
-/// slow-sample node times of the window ([`window_ticks`]), is regressed by
-/// ordinary least squares on a constant and the smoothed rate estimates of
-/// the EXCITED rotation axes (those with a drive of their own, at distinct
-/// frequencies so the regressors are not collinear). Node times rather than
-/// cycle-averaged phases: the excited axes run on different clocks, so no
-/// single phase clock averages both, and a smoothed estimate is a
-/// conditional mean whose error is uncorrelated with it, so regressing on it
-/// does not attenuate the slope (no errors-in-variables bias to average
-/// away). Standard errors are Newey–West over one period of the slowest
-/// regressor: the smoother's errors are correlated over many samples.
+/// at the gyro's OWN sample times in the window (`window_s`; raw samples,
+/// not interpolated), is regressed by ordinary least squares on a constant
+/// and the smoothed rate estimates of the EXCITED rotation axes (those with
+/// a drive of their own, at distinct frequencies so the regressors are not
+/// collinear), carried to the gyro's times by `CalInput::estimates_at`
+/// (Hermite with the filter's model slope). Why not the estimator's node
+/// times: the held input puts a kink in the true rate at every slow sample,
+/// and a cubic through gyro samples across it biases the gain by ~+3700 ppm
+/// at 40 kHz. Why not cycle-averaged phases: the excited axes run on
+/// different clocks, so no single phase clock averages both; and a smoothed
+/// estimate is a conditional mean whose error is uncorrelated with it, so
+/// regressing on it does not attenuate the slope (no errors-in-variables
+/// bias to average away; a systematic estimator error does bias it).
+/// Standard errors are Newey–West over one period of the slowest regressor:
+/// the smoother's errors are correlated over many samples.
 ///
 /// # Identifiability
 /// A column `K_·j` is estimated only if axis `j` is excited. The paper's
