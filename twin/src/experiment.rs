@@ -493,57 +493,20 @@ fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, R
             }
         }
     }
-    let threads = opts.threads.max(1).min(jobs.len().max(1));
-    let mut results: Vec<Option<Result<RunOutput, RunError>>> =
-        (0..jobs.len()).map(|_| None).collect();
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..threads)
-            .map(|t| {
-                let (jobs, vars, ilc_gains, cap) = (&jobs, &vars, &ilc_gains, &cap);
-                scope.spawn(move || {
-                    jobs.iter()
-                        .enumerate()
-                        .skip(t)
-                        .step_by(threads)
-                        .map(|(i, &(ci, vi, seed, kind))| {
-                            let two = kind == FilterKind::TwoState;
-                            let spec = RunSpec {
-                                update: vars[vi],
-                                seed_index: seed,
-                                ilc_gain_v_per_rad: ilc_gains[ci],
-                                keep_trace: two && (seed == 0 || seed == record_seed),
-                                capacitive: cap.clone(),
-                            };
-                            let r = run_with(s, d, &s.cases[ci], &spec, kind);
-                            (i, r)
-                        })
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        for h in handles {
-            match h.join() {
-                Ok(v) => {
-                    for (i, r) in v {
-                        results[i] = Some(r);
-                    }
-                }
-                Err(p) => std::panic::resume_unwind(p),
-            }
-        }
+    let results = crate::jobs::map_in_order(&jobs, opts.threads, |_, &(ci, vi, seed, kind)| {
+        let two = kind == FilterKind::TwoState;
+        let spec = RunSpec {
+            update: vars[vi],
+            seed_index: seed,
+            ilc_gain_v_per_rad: ilc_gains[ci],
+            keep_trace: two && (seed == 0 || seed == record_seed),
+            capacitive: cap.clone(),
+        };
+        run_with(s, d, &s.cases[ci], &spec, kind)
     });
-    let mut outputs = Vec::with_capacity(jobs.len());
-    for r in results {
-        match r {
-            Some(r) => outputs.push(r?),
-            None => {
-                return Err(RunError::Setup {
-                    case: String::new(),
-                    message: "a worker returned no result".into(),
-                });
-            }
-        }
-    }
+    let mut outputs = results
+        .into_iter()
+        .collect::<Result<Vec<RunOutput>, RunError>>()?;
     let sel = Selection {
         min_speed_fraction: s.metrics.min_speed_fraction,
         min_separation_fraction: s.metrics.min_separation_fraction,

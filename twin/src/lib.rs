@@ -9,6 +9,7 @@ pub mod capacitive;
 pub mod derived;
 pub mod electrodes;
 pub mod experiment;
+pub mod jobs;
 pub mod lab;
 pub mod modes;
 pub mod output;

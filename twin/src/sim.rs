@@ -723,7 +723,7 @@ pub fn run_with(
     };
     let mut acc_f = PhaseAccumulator::default();
     let mut acc_s = PhaseAccumulator::default();
-    let mut occurrence: Vec<(u64, u32, i8, u32)> = Vec::new();
+    let mut occurrence = EventPhases::default();
     let mut extra: std::collections::BTreeMap<PhaseKey, PhaseExtra> = Default::default();
     for (i, node) in nodes.iter().enumerate() {
         let cycle = clock.cycle(node.tick);
@@ -732,26 +732,7 @@ pub fn run_with(
         }
         let key = match node.kind {
             NodeKind::Sample => clock.sample_phase(node.tick),
-            NodeKind::Event { sensor, direction } => {
-                let count = match occurrence
-                    .iter_mut()
-                    .find(|o| o.0 == cycle && o.1 == sensor && o.2 == direction)
-                {
-                    Some(o) => {
-                        o.3 += 1;
-                        o.3
-                    }
-                    None => {
-                        occurrence.push((cycle, sensor, direction, 0));
-                        0
-                    }
-                };
-                PhaseKey::Event {
-                    sensor,
-                    direction,
-                    occurrence: count,
-                }
-            }
+            NodeKind::Event { sensor, direction } => occurrence.key(cycle, sensor, direction),
         };
         let t = node_truth(node);
         let x = extra.entry(key).or_default();
@@ -810,6 +791,39 @@ pub fn run_with(
             pose: pose_log,
         }),
     })
+}
+
+/// Phase keys of threshold events: the `k`-th crossing of a sensor in one
+/// direction within a cycle is the same phase in every cycle.
+#[derive(Debug, Default)]
+pub(crate) struct EventPhases {
+    /// `(cycle, sensor, direction, occurrences so far − 1)`.
+    seen: Vec<(u64, u32, i8, u32)>,
+}
+
+impl EventPhases {
+    /// The phase key of the next event of `sensor` in `direction` in `cycle`.
+    pub(crate) fn key(&mut self, cycle: u64, sensor: u32, direction: i8) -> PhaseKey {
+        let count = match self
+            .seen
+            .iter_mut()
+            .find(|o| o.0 == cycle && o.1 == sensor && o.2 == direction)
+        {
+            Some(o) => {
+                o.3 += 1;
+                o.3
+            }
+            None => {
+                self.seen.push((cycle, sensor, direction, 0));
+                0
+            }
+        };
+        PhaseKey::Event {
+            sensor,
+            direction,
+            occurrence: count,
+        }
+    }
 }
 
 /// Per-phase means beyond the rate error (after `finish`, the `_sum` fields

@@ -52,7 +52,7 @@ use twin_estimation::calibration::least_squares_hac;
 use twin_estimation::discretise::{TickCache, discretise};
 use twin_estimation::kalman::{Gaussian, Innovation, Row, predict, update as kalman_update};
 use twin_estimation::metrics::{
-    PhaseAccumulator, PhaseClock, PhaseKey, PhaseStat, Selection, best_two, evaluate, select_phases,
+    PhaseAccumulator, PhaseClock, PhaseStat, Selection, best_two, evaluate, select_phases,
 };
 use twin_estimation::threshold::AxisFilterConfig;
 use twin_estimation::{
@@ -983,7 +983,7 @@ fn phase_stats(
     items: impl Iterator<Item = (u64, Option<(u32, i8)>, f64, f64)>,
 ) -> AxisStats {
     let mut acc = PhaseAccumulator::default();
-    let mut occurrence: Vec<(u64, u32, i8, u32)> = Vec::new();
+    let mut occurrence = crate::sim::EventPhases::default();
     let (mut se, mut sr, mut n) = (0.0, 0.0, 0u64);
     for (tick, ev, est, truth) in items {
         let cycle = clock.cycle(tick);
@@ -997,26 +997,7 @@ fn phase_stats(
                 n += 1;
                 clock.sample_phase(tick)
             }
-            Some((sensor, direction)) => {
-                let count = match occurrence
-                    .iter_mut()
-                    .find(|o| o.0 == cycle && o.1 == sensor && o.2 == direction)
-                {
-                    Some(o) => {
-                        o.3 += 1;
-                        o.3
-                    }
-                    None => {
-                        occurrence.push((cycle, sensor, direction, 0));
-                        0
-                    }
-                };
-                PhaseKey::Event {
-                    sensor,
-                    direction,
-                    occurrence: count,
-                }
-            }
+            Some((sensor, direction)) => occurrence.key(cycle, sensor, direction),
         };
         acc.add(key, est, truth);
     }
@@ -1494,38 +1475,11 @@ pub fn run(
     let plan = plan(s, m)?;
     let variants = crate::experiment::variants(s);
     let jobs: Vec<u64> = (0..2 * u64::from(seeds)).collect();
-    let threads = threads.max(1).min(jobs.len().max(1));
-    type JobResult = Result<SeedOut, SixAxisError>;
-    let mut results: Vec<Option<JobResult>> = (0..jobs.len()).map(|_| None).collect();
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..threads)
-            .map(|t| {
-                let (jobs, plan, variants) = (&jobs, &plan, &variants);
-                scope.spawn(move || {
-                    jobs.iter()
-                        .enumerate()
-                        .skip(t)
-                        .step_by(threads)
-                        .map(|(i, &seed)| (i, run_seed(s, m, plan, variants, seed)))
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        for h in handles {
-            match h.join() {
-                Ok(v) => {
-                    for (i, r) in v {
-                        results[i] = Some(r);
-                    }
-                }
-                Err(p) => std::panic::resume_unwind(p),
-            }
-        }
-    });
-    let mut outs = Vec::with_capacity(jobs.len());
-    for r in results {
-        outs.push(r.ok_or_else(|| SixAxisError::Setup("a worker returned no result".into()))??);
-    }
+    let outs = crate::jobs::map_in_order(&jobs, threads, |_, &seed| {
+        run_seed(s, m, &plan, &variants, seed)
+    })
+    .into_iter()
+    .collect::<Result<Vec<SeedOut>, SixAxisError>>()?;
     let sel = Selection {
         min_speed_fraction: s.metrics.min_speed_fraction,
         min_separation_fraction: s.metrics.min_separation_fraction,
