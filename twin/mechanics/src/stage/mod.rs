@@ -7,6 +7,8 @@
 //! * [`build`] — the rapier model ([`RapierStage`]), in scaled internal units.
 //! * [`linear`] — finite-difference linearisation (M, K, C, B) and the
 //!   exactly discretised 12-state [`LinearPlant`]; [`RapierPlant`].
+//! * [`geometry`] — display geometry (boxes per body) and the linearised
+//!   per-body motion, for viewers.
 //! * [`modal_form`] — [`ModalLinearPlant`]: the same linear plant in real
 //!   modal coordinates (six 2×2 blocks), with exact multi-tick steps.
 //! * [`modes`] — eigen-analysis, participation, free-decay identification.
@@ -28,6 +30,7 @@
 pub mod axis;
 pub mod beam;
 pub mod build;
+pub mod geometry;
 pub mod linear;
 pub mod modal_form;
 pub mod modes;
@@ -35,6 +38,9 @@ pub mod params;
 
 pub use axis::{AxisDrive, AxisDriveConfig, axis_static_gain, rx_pattern};
 pub use build::{RapierConfig, RapierStage};
+pub use geometry::{
+    BodyMotion, DisplayBody, DisplayBox, DisplayGeometry, body_motion, display_geometry,
+};
 pub use linear::{LinearPlant, Linearisation, Mat6x4, RapierPlant};
 pub use modal_form::ModalLinearPlant;
 pub use modes::{DecayFit, ModalRow, Mode, modal_analysis, modal_table};
