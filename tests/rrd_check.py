@@ -13,7 +13,17 @@ Runs the `twin` binary on a reduced Table I scene, reads OUT/run.rrd with
     against the trace's true rate) and `sensors/electrodes/<i>/capacitance`
     holds one readout per tick of the averaged cycles;
   * stage plants (scenes/twin/stage.toml, reduced): `stage/pose/rx` equals
-    the trace's true angle at every slow sample, bit for bit.
+    the trace's true angle at every slow sample, bit for bit;
+  * the 3D stage (same run): `stage/geometry/{frame,platform,leg<k>/segment<i>}`
+    exist, each holds its boxes once (one static Boxes3D row, none on a
+    timeline), the modal `stage/platform` is not drawn, the platform's
+    Transform3D at every slow sample of the last averaged cycles is
+    motion_scale x the recorded f64 pose (rotation vector from the quaternion,
+    and translation, to f32 precision), for the default scale 100 (symmetric
+    stage: rx only) and for `[record] motion_scale = 7` on a stage with one
+    stiffer leg (all six axes move); and consecutive leg segments stay joined
+    (at motion_scale = 1 the shared joint point, read from the boxes, lands
+    at the same place through both segments' transforms).
 Usage: python3 tests/rrd_check.py [path/to/twin]
 Prints 'N passed, M failed' and exits non-zero on any failure.
 """
@@ -148,6 +158,171 @@ def check_stage_pose(d):
         want = trace_series(os.path.join(out, c, "trace_perfect.csv"), "x_true", kinds=("sample",))
         check(f"case {c} stage/pose/rx == trace.csv x_true at samples (bit-exact, {len(want)})",
               same_bits(got, want), f"{len(got)} recorded vs {len(want)}")
+    check_stage_3d(d, store, 100.0, "default motion_scale")
+    check_stage_scales(d)
+
+
+def static_rows(chunks, entity, component):
+    """Rows holding `component` at `entity`: (static rows, timeline rows)."""
+    st, tl = 0, 0
+    for c in chunks:
+        if c.entity_path != "/" + entity:
+            continue
+        rb = c.to_record_batch()
+        if rb.schema.get_field_index(component) < 0:
+            continue
+        n = sum(1 for v in rb.column(rb.schema.get_field_index(component)).to_pylist() if v)
+        if c.is_static:
+            st += n
+        else:
+            tl += n
+    return st, tl
+
+
+def transforms(chunks, entity):
+    """{tick: (translation, quaternion xyzw)} of an entity's Transform3D rows."""
+    out = {}
+    for c in chunks:
+        if c.entity_path != "/" + entity or c.is_static:
+            continue
+        rb = c.to_record_batch()
+        ticks = rb.column(rb.schema.get_field_index("tick")).to_pylist()
+        tr = rb.column(rb.schema.get_field_index("Transform3D:translation")).to_pylist()
+        qu = rb.column(rb.schema.get_field_index("Transform3D:quaternion")).to_pylist()
+        for k, t, q in zip(ticks, tr, qu):
+            out[int(k)] = (t[0], q[0])
+    return out
+
+
+def static_boxes(chunks, entity):
+    """[(centre, half size, quaternion)] of an entity's static Boxes3D."""
+    for c in chunks:
+        if c.entity_path == "/" + entity and c.is_static:
+            rb = c.to_record_batch()
+            if rb.schema.get_field_index("Boxes3D:centers") < 0:
+                continue
+            col = lambda n: rb.column(rb.schema.get_field_index(n)).to_pylist()[0]
+            return list(zip(col("Boxes3D:centers"), col("Boxes3D:half_sizes"), col("Boxes3D:quaternions")))
+    return []
+
+
+def rotvec(q):
+    import math
+    x, y, z, w = q
+    s = math.sqrt(x * x + y * y + z * z)
+    if s == 0.0:
+        return [0.0, 0.0, 0.0]
+    a = 2.0 * math.atan2(s, w)
+    return [a * x / s, a * y / s, a * z / s]
+
+
+def rotate(q, v):
+    """Rotate v by the unit quaternion q = [x, y, z, w]."""
+    x, y, z, w = q
+    # v + 2 w (u x v) + 2 u x (u x v)
+    u = (x, y, z)
+    cross = lambda a, b: (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+    t = [2 * c for c in cross(u, v)]
+    ut = cross(u, t)
+    return [v[i] + w * t[i] + ut[i] for i in range(3)]
+
+
+def box_ends(b):
+    """The two ends of a beam box along its own x axis (yaw about z)."""
+    (cx, cy, cz), (hx, _, _), q = b
+    d = rotate(q, (hx, 0.0, 0.0))
+    return [cx - d[0], cy - d[1], cz - d[2]], [cx + d[0], cy + d[1], cz + d[2]]
+
+
+def check_stage_3d(d, store, scale, label, coupled=False):
+    """Platform Transform3D == scale x the recorded pose at every slow sample
+    (coupled: an asymmetric stage, so translations and ry, rz are non-zero)."""
+    geo = ["stage/geometry/frame", "stage/geometry/platform"] + [
+        f"stage/geometry/leg{k}/segment{i}" for k in range(4) for i in range(3)]
+    paths = entity_paths(store)
+    missing = [e for e in geo if e not in paths]
+    check(f"{label}: stage/geometry entity paths exist", not missing, f"missing {missing}")
+    check(f"{label}: no modal stage/platform on a stage plant", "stage/platform" not in paths)
+    once = [(e, static_rows(store, e, "Boxes3D:half_sizes")) for e in geo]
+    bad = [(e, n) for e, n in once if n != (1, 0)]
+    check(f"{label}: every part's boxes logged once, static", not bad, f"{bad[:3]}")
+    moving = [e for e in geo[1:] if len(transforms(store, e)) == 0]
+    check(f"{label}: platform and every leg segment move", not moving, f"static: {moving}")
+    tf = transforms(store, "stage/geometry/platform")
+    pose = {a: dict(scalar_series(store, f"cases/1/perfect/stage/pose/{a}"))
+            for a in ("x", "y", "z", "rx", "ry", "rz")}
+    # The last 5 averaged cycles x 20 samples of 50 ticks.
+    want_ticks = list(range(5 * 1000 + 50, 10 * 1000 + 1, 50))
+    check(f"{label}: platform transform at every slow sample of the averaged cycles",
+          sorted(tf) == want_ticks, f"{len(tf)} transforms, first {sorted(tf)[:2]}")
+    worst_r, worst_t, peak, peak_off, peak_t = 0.0, 0.0, 0.0, 0.0, 0.0
+    for k in want_ticks:
+        if k not in tf:
+            continue
+        t, q = tf[k]
+        r = rotvec(q)
+        for i, a in enumerate(("rx", "ry", "rz")):
+            want = scale * pose[a][k]
+            worst_r = max(worst_r, abs(r[i] - want) / (abs(want) + 1e-6))
+            if a == "rx":
+                peak = max(peak, abs(want))
+            else:
+                peak_off = max(peak_off, abs(want))
+        for i, a in enumerate(("x", "y", "z")):
+            want = scale * pose[a][k]
+            worst_t = max(worst_t, abs(t[i] - want) / (abs(want) + 1e-12))
+            peak_t = max(peak_t, abs(want))
+    # f32: relative 6e-8 per component, a few roundings; the floors (1e-6 rad,
+    # 1e-12 m) are far below the drawn motion (rx peak printed).
+    check(f"{label}: platform rotation == {scale} x recorded (rx, ry, rz) "
+          f"(peak drawn rx {peak:.4f} rad, ry/rz {peak_off:.1e} rad, worst rel. {worst_r:.1e})",
+          worst_r < 1e-6 and peak > 1e-4 * scale and (not coupled or peak_off > 1e-6 * scale),
+          f"worst {worst_r}, peak {peak}, off-axis {peak_off}")
+    check(f"{label}: platform translation == {scale} x recorded (x, y, z) "
+          f"(peak drawn {peak_t:.1e} m, worst rel. {worst_t:.1e})",
+          worst_t < 1e-6 and (not coupled or peak_t > 1e-9 * scale), f"worst {worst_t}, peak {peak_t}")
+
+
+def check_stage_joined(store):
+    """At motion_scale 1: joint points shared by consecutive segments move alike."""
+    worst, moved = 0.0, float("inf")
+    for k in range(4):
+        segs = [f"stage/geometry/leg{k}/segment{i}" for i in range(3)]
+        tfs = [transforms(store, e) for e in segs]
+        boxes = [static_boxes(store, e) for e in segs]
+        for i in range(2):
+            j = box_ends(boxes[i][-1])[1]
+            j2 = box_ends(boxes[i + 1][0])[0]
+            assert max(abs(a - b) for a, b in zip(j, j2)) < 1e-9, (k, i, j, j2)
+            for tick in sorted(tfs[i])[::37]:
+                p = []
+                for tf in (tfs[i], tfs[i + 1]):
+                    t, q = tf[tick]
+                    r = rotate(q, j)
+                    p.append([r[a] + t[a] for a in range(3)])
+                worst = max(worst, max(abs(a - b) for a, b in zip(*p)))
+                moved = max(0.0, min(moved, max(abs(a - b) for a, b in zip(p[0], j))))
+    # f32 of positions ~3e-3 m: 2.3e-10 m per rounding; joints move ~1e-6 m.
+    check(f"leg segments stay joined at motion_scale 1 (worst gap {worst:.1e} m, "
+          f"smallest joint motion {moved:.1e} m)", worst < 2e-9 and moved > 20 * worst,
+          f"gap {worst}, moved {moved}")
+
+
+def check_stage_scales(d):
+    for scale in (7.0, 1.0):
+        text = open(os.path.join(d, "stage.toml")).read()
+        # 7: leg 0 10 % stiffer, so every axis moves (translations included).
+        stage = "[stage]\nleg_stiffness_scale = [1.1, 1.0, 1.0, 1.0]\n" if scale == 7.0 else "[stage]\n"
+        text = text.replace("[stage]\n", f"[record]\nmotion_scale = {scale}\n\n{stage}", 1)
+        p = os.path.join(d, f"stage_scale{scale}.toml")
+        open(p, "w").write(text)
+        out = os.path.join(d, f"stage_scale{scale}")
+        run(p, "--out", out)
+        store = load_chunks(os.path.join(out, "run.rrd"))
+        if scale == 1.0:
+            check_stage_joined(store)
+        else:
+            check_stage_3d(d, store, scale, f"motion_scale {scale}, leg 0 stiffer", coupled=True)
 
 
 def run(*args):

@@ -726,6 +726,25 @@ fn capacitive_and_gyro_keys_are_checked() {
     expect_parse_error(&text, "enabled", Some(base.lines().count() + 2));
 }
 
+/// `[record] motion_scale` (display exaggeration of the 3D stage) must be a
+/// finite number > 0, reported with its line; unknown `[record]` keys are
+/// refused; the default is 100.
+#[test]
+fn record_motion_scale_is_checked() {
+    let base = without_cases();
+    let cases = &TABLE1[TABLE1.find("[[case]]").unwrap()..];
+    for value in ["0.0", "-5.0", "nan", "inf"] {
+        let text = format!("{base}[record]\nmotion_scale = {value}\n\n{cases}");
+        expect_invalid(&text, "record.motion_scale", base.lines().count() + 2);
+    }
+    let text = format!("{base}[record]\nmotion_sclae = 10.0\n\n{cases}");
+    expect_parse_error(&text, "motion_sclae", Some(base.lines().count() + 2));
+    let ok = parse(bad(), &format!("{base}{cases}")).unwrap();
+    assert_eq!(ok.record.motion_scale, 100.0);
+    let text = format!("{base}[record]\nmotion_scale = 1.0\n\n{cases}");
+    assert_eq!(parse(bad(), &text).unwrap().record.motion_scale, 1.0);
+}
+
 /// `twin electrodes`: the JSON names the documented keys, each array's peak
 /// sits at its threshold level, and the peak moves by less than 1 µrad for a
 /// 10 % gap change and for a 0.1° tilt (the property that makes a symmetric

@@ -304,7 +304,7 @@ fn run(
     };
     let mut rec_line = String::from("recording: off\n");
     if let Some((rec, paths, _guard)) = recording {
-        let stats = twin::record::record_scene(&rec, &s, &result, &table)
+        let stats = twin::record::record_scene(&rec, &s, d.stage.as_deref(), &result, &table)
             .context("recording for the Rerun viewer")?;
         rec.flush_blocking().context("flushing the recording")?;
         drop(rec);

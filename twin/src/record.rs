@@ -1,8 +1,20 @@
 //! Recording a scene run for the Rerun viewer.
 //!
 //! Entity paths (one scheme, documented in the README):
-//! * `stage/platform` — the platform as a box, rotated about x by the true
-//!   angle of the primary run (Transform3D is f32 in Rerun: for display only);
+//! * `stage/platform` — modal plant: the platform as a box, rotated about x
+//!   by the true angle of the primary run (Transform3D is f32 in Rerun: for
+//!   display only);
+//! * stage plants instead: `stage/geometry/frame` (the fixed anchors),
+//!   `stage/geometry/platform` (platform, payload, leg stubs) and
+//!   `stage/geometry/leg<k>/segment<i>` (the rapier leg bodies) as static
+//!   boxes at rest [m], each moving body with a Transform3D per slow sample
+//!   of the primary run's last averaged cycles (at most
+//!   [`MAX_STAGE_FRAMES`]): the platform from its pose, the leg segments
+//!   from the linearisation's static shapes times that pose (also for the
+//!   rapier plant, whose legs are then drawn in their linearised shape), all
+//!   displacements and rotations multiplied by `[record] motion_scale`;
+//!   `stage/geometry` itself carries a static scale of 1000 (the viewer
+//!   shows millimetres; every logged value is in metres);
 //! * `cases/<case>/<update>/axis/rx/{truth,estimate,smoothed}/{angle,rate}` —
 //!   f64 scalars at every filter node (slow samples and threshold events);
 //! * `cases/<case>/<update>/axis/rx/error/rate` (filter − truth),
@@ -33,9 +45,12 @@ use rerun::blueprint::{
 };
 use twin_estimation::NodeKind;
 
+use twin_mechanics::stage::{BodyMotion, DisplayBox, body_motion, display_geometry};
+
 use crate::experiment::SceneResult;
 use crate::scene::{ControlKind, Scene, UpdateModel};
 use crate::sim::{RunOutput, TraceRow};
+use crate::stage::StageModel;
 
 /// Rows per `send_columns` call.
 const CHUNK_ROWS: usize = 16_384;
@@ -98,7 +113,13 @@ pub fn blueprint(s: &Scene, primary: UpdateModel) -> Blueprint {
             format!("{p}/axis/rx/estimate/angle"),
         ]);
         let input = TimeSeriesView::new("input [V]").with_contents([format!("{p}/control/**")]);
-        let stage = Spatial3DView::new("stage").with_origin("stage");
+        let stage = match s.stage.as_ref() {
+            Some(st) if st.plant != crate::scene::PlantKind::Modal => {
+                Spatial3DView::new(format!("stage (motion × {})", s.record.motion_scale))
+            }
+            _ => Spatial3DView::new("stage"),
+        }
+        .with_origin("stage");
         let mut rows = vec![
             ContainerLike::from(Horizontal::new([stage.into(), rate.into()])),
             ContainerLike::from(Horizontal::new([
@@ -474,11 +495,136 @@ fn record_stage(rec: &RecordingStream, run: &RunOutput, tick_s: f64) -> Result<(
     Ok(())
 }
 
+/// Static scale of `stage/geometry` (viewer units per metre): the stage is
+/// drawn in millimetres, its data stay in metres.
+pub const DISPLAY_MM_PER_M: f32 = 1000.0;
+
+/// Most slow samples of the stage's 3D motion recorded (per body).
+pub const MAX_STAGE_FRAMES: usize = 4096;
+
+fn rgb(c: [u8; 3]) -> rerun::Color {
+    rerun::Color::from_rgb(c[0], c[1], c[2])
+}
+
+/// Static boxes of one drawn part, at rest [m].
+fn log_boxes(
+    rec: &RecordingStream,
+    path: &str,
+    boxes: &[DisplayBox],
+    colour: impl Fn(usize) -> [u8; 3],
+) -> Result<(), RecordError> {
+    let f = |v: [f64; 3]| v.map(|x| x as f32);
+    rec.log_static(
+        path,
+        &rerun::Boxes3D::from_centers_and_half_sizes(
+            boxes.iter().map(|b| f(b.centre_m)),
+            boxes.iter().map(|b| f(b.half_size_m)),
+        )
+        .with_quaternions(boxes.iter().map(|b| {
+            let (sn, c) = (0.5 * b.yaw_rad).sin_cos();
+            rerun::Quaternion::from_xyzw([0.0, 0.0, sn as f32, c as f32])
+        }))
+        .with_colors((0..boxes.len()).map(|i| rgb(colour(i))))
+        .with_fill_mode(rerun::components::FillMode::Solid),
+    )?;
+    Ok(())
+}
+
+/// Per-sample transforms of one body, in chunks.
+fn send_motion(
+    rec: &RecordingStream,
+    path: &str,
+    ticks: &[u64],
+    motions: &[BodyMotion],
+    tick_s: f64,
+) -> Result<(), RecordError> {
+    for (t, m) in ticks.chunks(CHUNK_ROWS).zip(motions.chunks(CHUNK_ROWS)) {
+        rec.send_columns(
+            path,
+            tick_columns(t, tick_s),
+            rerun::Transform3D::update_fields()
+                .with_many_translation(m.iter().map(|b| b.translation_m.map(|x| x as f32)))
+                .with_many_quaternion(
+                    m.iter()
+                        .map(|b| rerun::Quaternion::from_xyzw(b.quaternion_xyzw.map(|x| x as f32))),
+                )
+                .columns_of_unit_batches()?,
+        )?;
+    }
+    Ok(())
+}
+
+/// Stage plants: the stage's boxes (static, at rest) and the motion of the
+/// platform and every leg body over the last `window` slow samples of `pose`,
+/// exaggerated by `scale` (module docs).
+fn record_stage_geometry(
+    rec: &RecordingStream,
+    model: &StageModel,
+    pose: &[(u64, [f64; 6])],
+    window: usize,
+    scale: f64,
+    tick_s: f64,
+) -> Result<(), RecordError> {
+    const FRAME: [u8; 3] = [110, 110, 120];
+    const PLATFORM: [[u8; 3]; 3] = [[170, 180, 205], [60, 70, 90], [214, 140, 40]];
+    const LEG: [u8; 3] = [214, 140, 40];
+    let g = display_geometry(&model.params);
+    rec.log_static("stage", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
+    // The data below stay in metres; the viewer's defaults (near clip plane,
+    // grid, camera speed) are made for metre-sized scenes, so the 10 mm stage
+    // is shown in millimetres.
+    rec.log_static(
+        "stage/geometry",
+        &rerun::Transform3D::from_scale(DISPLAY_MM_PER_M),
+    )?;
+    log_boxes(rec, "stage/geometry/frame", &g.frame, |_| FRAME)?;
+    let Some((platform, legs)) = g.bodies.split_first() else {
+        return Ok(());
+    };
+    log_boxes(rec, "stage/geometry/platform", &platform.boxes, |i| {
+        PLATFORM[i.min(2)]
+    })?;
+    let per_leg = (2 * g.segments_per_beam).saturating_sub(1).max(1);
+    let leg_path = |i: usize| format!("stage/geometry/leg{}/segment{}", i / per_leg, i % per_leg);
+    for (i, body) in legs.iter().enumerate() {
+        log_boxes(rec, &leg_path(i), &body.boxes, |_| LEG)?;
+    }
+    let kept = &pose[pose.len().saturating_sub(window)..];
+    if kept.is_empty() {
+        return Ok(());
+    }
+    let ticks: Vec<u64> = kept.iter().map(|(t, _)| *t).collect();
+    // The platform is its own pose (its shape is the identity).
+    let motions: Vec<BodyMotion> = kept
+        .iter()
+        .map(|(_, q)| {
+            body_motion(
+                platform.origin_m,
+                [q[0], q[1], q[2]].map(|v| v * scale),
+                [q[3], q[4], q[5]].map(|v| v * scale),
+            )
+        })
+        .collect();
+    send_motion(rec, "stage/geometry/platform", &ticks, &motions, tick_s)?;
+    for i in 0..legs.len() {
+        let motions: Vec<BodyMotion> = kept
+            .iter()
+            .filter_map(|(_, q)| model.lin.body_motion(&g, 1 + i, q, scale))
+            .collect();
+        if motions.len() == ticks.len() {
+            send_motion(rec, &leg_path(i), &ticks, &motions, tick_s)?;
+        }
+    }
+    Ok(())
+}
+
 /// Record everything of a scene run: the runs of the recorded seed, the stage
-/// of the primary run, and the results table.
+/// of the primary run (`stage`: the scene's stage model for stage plants,
+/// drawn in 3D from its geometry), and the results table.
 pub fn record_scene(
     rec: &RecordingStream,
     s: &Scene,
+    stage: Option<&StageModel>,
     result: &SceneResult,
     table: &str,
 ) -> Result<RecordStats, RecordError> {
@@ -499,7 +645,22 @@ pub fn record_scene(
         };
         record_run(rec, &run_prefix(&case.id, *update), run, &meta, &mut stats)?;
         if !stage_done && *update == primary {
-            record_stage(rec, run, tick_s)?;
+            match (stage, &run.sensor_log) {
+                (Some(model), Some(log)) => {
+                    let window = (u64::from(s.metrics.averaged_cycles)
+                        * u64::from(s.reference.samples_per_cycle))
+                    .min(MAX_STAGE_FRAMES as u64) as usize;
+                    record_stage_geometry(
+                        rec,
+                        model,
+                        &log.pose,
+                        window,
+                        s.record.motion_scale,
+                        tick_s,
+                    )?;
+                }
+                _ => record_stage(rec, run, tick_s)?,
+            }
             stage_done = true;
         }
     }

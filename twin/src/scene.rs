@@ -87,6 +87,9 @@ pub struct Scene {
     /// Per-phase error profiles written as CSV (Fig. 4).
     #[serde(default)]
     pub profile: bool,
+    /// How the Rerun recording draws the run (display only).
+    #[serde(default)]
+    pub record: RecordParams,
     /// The gyro payload and its calibration.
     #[serde(default)]
     pub gyro: GyroParams,
@@ -322,6 +325,27 @@ impl Default for Capacitive {
             inner_radius_m: 0.5e-3,
             outer_radius_m: 1.5e-3,
             gap_m: 5e-6,
+        }
+    }
+}
+
+/// How the Rerun recording draws a run (`[record]`). Display only: results,
+/// traces and the recorded f64 scalars do not depend on it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordParams {
+    /// Stage plants: factor on every displacement and rotation of the 3D
+    /// stage (`stage/geometry/**` transforms), so that the stage's ~1e-3 rad
+    /// and ~µm motion is visible; `stage/pose/*` stays the true f64 pose.
+    /// Default 100 (0.1° of rx drawn as 10°). A finite number > 0; 1 draws
+    /// the true linearised motion.
+    pub motion_scale: f64,
+}
+
+impl Default for RecordParams {
+    fn default() -> Self {
+        Self {
+            motion_scale: 100.0,
         }
     }
 }

@@ -39,6 +39,7 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
         "must not be empty".into()
     })?;
     check(s.seeds >= 1, "seeds", || "must be >= 1".into())?;
+    positive(s.record.motion_scale, "record.motion_scale")?;
     let t = &s.timing;
     positive(t.sample_period_s, "timing.sample_period_s")?;
     check(
