@@ -611,6 +611,8 @@ fn record_stage_geometry(
             .iter()
             .filter_map(|(_, q)| model.lin.body_motion(&g, 1 + i, q, scale))
             .collect();
+        // Every body has a shape (the geometry follows RapierStage's body
+        // order: twin_mechanics' geometry tests), so this always holds.
         if motions.len() == ticks.len() {
             send_motion(rec, &leg_path(i), &ticks, &motions, tick_s)?;
         }
