@@ -472,3 +472,241 @@ fn identify_recovers_a_synthetic_sweep_from_a_file() {
         "{err}"
     );
 }
+
+/// The fast formatter of the lab outputs writes exactly what `{}` writes, and
+/// the fast parsers read exactly what `str::parse` reads: special values,
+/// powers of ten and their neighbours, every exponent, and millions of
+/// random bit patterns and realistic magnitudes.
+#[test]
+fn numfmt_equals_display() {
+    use twin::lab::numfmt::{parse_f64, parse_u64, push_f64};
+    let mut buf = Vec::new();
+    let mut check = |v: f64| {
+        buf.clear();
+        push_f64(&mut buf, v);
+        let want = format!("{v}");
+        assert_eq!(
+            std::str::from_utf8(&buf).unwrap(),
+            want,
+            "bits {:#x}",
+            v.to_bits()
+        );
+        if v.is_finite() {
+            assert_eq!(
+                parse_f64(want.as_bytes()).map(f64::to_bits),
+                Some(v.to_bits())
+            );
+        }
+    };
+    for v in [
+        0.0,
+        -0.0,
+        1.0,
+        -1.0,
+        0.1,
+        1e-5,
+        1e-6,
+        9.999999999999999e-6,
+        1e15,
+        1e16,
+        1e17,
+        123456789012345680.0,
+        f64::MAX,
+        f64::MIN,
+        f64::MIN_POSITIVE,
+        5e-324,
+        -5e-324,
+        f64::NAN,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::EPSILON,
+    ] {
+        check(v);
+    }
+    for e in -324..=308 {
+        let p = format!("1e{e}").parse::<f64>().unwrap();
+        for v in [
+            p,
+            -p,
+            f64::from_bits(p.to_bits() + 1),
+            f64::from_bits(p.to_bits().saturating_sub(1)),
+        ] {
+            check(v);
+        }
+    }
+    let mut state = 0x9E37_79B9_7F4A_7C15_u64;
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    for _ in 0..2_000_000 {
+        check(f64::from_bits(next()));
+        // Realistic magnitudes: 1e-14 .. 1e6 with random mantissas.
+        let r = next();
+        let m = (r >> 11) as f64 / (1u64 << 53) as f64;
+        check((m - 0.5) * 10f64.powi((r % 21) as i32 - 14));
+        // Few significant mantissa bits (dyadic values, where ties live).
+        let x = f64::from_bits(next());
+        check(f64::from_bits(x.to_bits() & !((1u64 << (next() % 53)) - 1)));
+    }
+    for k in 0..60 {
+        check(1.0 + 2f64.powi(-k));
+        check(0.001 + 2f64.powi(-k));
+    }
+    for (text, want) in [
+        ("0", Some(0)),
+        ("+7", Some(7)),
+        ("18446744073709551615", Some(u64::MAX)),
+        ("18446744073709551616", None),
+        ("", None),
+        ("+", None),
+        ("-1", None),
+        ("1.0", None),
+        (" 1", None),
+    ] {
+        assert_eq!(parse_u64(text.as_bytes()), want, "{text:?}");
+        assert_eq!(text.parse::<u64>().ok(), want, "{text:?} (std)");
+    }
+}
+
+/// `twin estimate`'s summary.json has the schema of `twin run`'s: the same
+/// top-level keys (plus `recording`, written only by estimate) and the same
+/// row fields; truth-dependent metrics are null, the update and estimators
+/// are those of the recording's model.
+#[test]
+fn estimate_summary_has_the_schema_of_run_summary() {
+    use std::collections::BTreeSet;
+    let tmp = tempfile::tempdir().unwrap();
+    let run_dir = export_table1(tmp.path());
+    let rec = tmp.path().join("export").join("1").join("perfect");
+    let out = tmp.path().join("est");
+    estimate(
+        &rec.join("analog.csv"),
+        &rec.join("events.csv"),
+        &rec.join("model.toml"),
+        &out,
+    )
+    .unwrap();
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let (run, est) = (
+        read(&run_dir.join("summary.json")),
+        read(&out.join("summary.json")),
+    );
+    let keys = |v: &serde_json::Value| -> BTreeSet<String> {
+        v.as_object().unwrap().keys().cloned().collect()
+    };
+    let mut want = keys(&run);
+    want.insert("recording".to_owned());
+    assert_eq!(keys(&est), want, "top-level keys");
+    let run_rows = run["rows"].as_array().unwrap();
+    let est_rows = est["rows"].as_array().unwrap();
+    assert!(!run_rows.is_empty());
+    let row_keys = keys(&run_rows[0]);
+    for r in run_rows {
+        assert_eq!(keys(r), row_keys, "twin run rows share one schema");
+    }
+    assert_eq!(est_rows.len(), 2, "filter and smoother");
+    for (r, estimator) in est_rows.iter().zip(["filter", "smoother"]) {
+        assert_eq!(keys(r), row_keys, "row fields");
+        assert_eq!(r["estimator"], estimator);
+        assert_eq!(r["update"], "perfect");
+        assert_eq!(r["thresholds"], true);
+        for k in [
+            "best_ppm",
+            "heldout_best_ppm",
+            "implied_scale_ppm",
+            "tracking_rms_rad",
+        ] {
+            assert!(r[k].is_null(), "{k}: no truth in a recording, must be null");
+        }
+    }
+    // The same value types where both are known.
+    for k in ["scene", "seeds", "ilc_search", "calibration"] {
+        assert_eq!(
+            std::mem::discriminant(&run[k]),
+            std::mem::discriminant(&est[k]),
+            "{k}: same JSON type"
+        );
+    }
+    assert_eq!(
+        est["recording"]["analog_rows"].as_u64().map(|n| n > 1),
+        Some(true)
+    );
+}
+
+/// `twin lab-recording` writes a valid recording; `--no-trace` writes the
+/// same rates.csv as the default run, no trace.csv, and removes a stale one.
+#[test]
+fn synthetic_recording_and_no_trace() {
+    use twin::lab::estimate::{EstimateOptions, estimate_with};
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = tmp.path().join("rec");
+    let w = twin::lab::synth::write_recording(&rec, 5000, 7).unwrap();
+    assert_eq!(w.analog_rows, 5000);
+    assert!(w.event_rows > 100, "the drive crosses the levels: {w:?}");
+    let run = |out: &Path, trace: bool| {
+        estimate_with(
+            &rec.join("analog.csv"),
+            &rec.join("events.csv"),
+            &rec.join("model.toml"),
+            out,
+            &EstimateOptions { trace },
+        )
+        .unwrap()
+    };
+    let (full, lean) = (tmp.path().join("full"), tmp.path().join("lean"));
+    let r = run(&full, true);
+    assert_eq!((r.analog_rows, r.event_rows), (5000, w.event_rows));
+    assert_eq!(r.nodes, 4999 + w.event_rows, "every event is a node");
+    std::fs::create_dir_all(&lean).unwrap();
+    std::fs::write(lean.join("trace.csv"), "stale").unwrap();
+    run(&lean, false);
+    assert!(!lean.join("trace.csv").exists(), "stale trace.csv removed");
+    assert_eq!(
+        std::fs::read(full.join("rates.csv")).unwrap(),
+        std::fs::read(lean.join("rates.csv")).unwrap(),
+        "rates.csv does not depend on --no-trace"
+    );
+    let trace = std::fs::read_to_string(full.join("trace.csv")).unwrap();
+    assert_eq!(trace.lines().count() as u64, 1 + r.nodes);
+}
+
+/// The output sink (O_DIRECT where allowed, else buffered) writes exactly the
+/// bytes given, across its 8 MiB staging blocks and for a short tail.
+#[test]
+fn sink_writes_exact_bytes() {
+    // The temporary folder (direct on ext4/xfs) and, where there is one, a
+    // tmpfs (which refuses O_DIRECT: the buffered fallback).
+    let mut dirs = vec![tempfile::tempdir().unwrap()];
+    if Path::new("/dev/shm").is_dir()
+        && let Ok(d) = tempfile::tempdir_in("/dev/shm")
+    {
+        dirs.push(d);
+    }
+    for tmp in &dirs {
+        for total in [0usize, 1, 4095, 4097, (8 << 20) + 12_345, 3 * (8 << 20)] {
+            let data: Vec<u8> = (0..total).map(|i| (i * 31 % 251) as u8).collect();
+            let p = tmp.path().join(format!("f{total}"));
+            let mut s = twin::lab::sink::Sink::create(&p).unwrap();
+            let mut rest = &data[..];
+            let mut k = 1usize;
+            while !rest.is_empty() {
+                let n = rest.len().min(k * 7919 % 1_000_003 + 1);
+                s.write_all(&rest[..n]).unwrap();
+                rest = &rest[n..];
+                k += 1;
+            }
+            s.finish().unwrap().sync_all().unwrap();
+            assert_eq!(
+                std::fs::read(&p).unwrap(),
+                data,
+                "{total} bytes in {:?}",
+                tmp.path()
+            );
+        }
+    }
+}

@@ -62,6 +62,23 @@ enum Command {
         /// Output folder [default: out/estimate].
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Do not write trace.csv (about 80 % of the output bytes): only
+        /// rates.csv and summary.json; a trace.csv already in OUT is removed.
+        #[arg(long)]
+        no_trace: bool,
+    },
+    /// Write a synthetic lab recording of any length (for benchmarking `twin
+    /// estimate`): OUT/{analog.csv, events.csv, model.toml}.
+    LabRecording {
+        /// Analog rows (the first sets the start); about 6 % as many events.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(2..))]
+        rows: u64,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of the analog noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
     },
     /// Print the stage's six modes (linearisation vs rapier free decay,
     /// numerical damping) and the 6×6 axis participation table.
@@ -160,12 +177,19 @@ fn main() -> anyhow::Result<()> {
             events,
             model,
             out,
+            no_trace,
         } => {
             let out = out.unwrap_or_else(|| PathBuf::from("out").join("estimate"));
-            let r = twin::lab::estimate::estimate(&analog, &events, &model, &out)?;
+            let r = twin::lab::estimate::estimate_with(
+                &analog,
+                &events,
+                &model,
+                &out,
+                &twin::lab::estimate::EstimateOptions { trace: !no_trace },
+            )?;
             let total = r.forward_s + r.backward_s + r.output_s;
             print_stdout(&format!(
-                "{} analog rows, {} events, {} nodes in {total:.3} s ({:.2} M input rows/s; forward {:.3} s = {:.2} M rows/s, smoother {:.3} s, output {:.3} s); results in {}\n",
+                "{} analog rows, {} events, {} nodes in {total:.3} s ({:.2} M input rows/s; forward {:.3} s = {:.2} M rows/s, smoother {:.3} s, output {:.3} s of which fsync {:.3} s); results in {}\n",
                 r.analog_rows,
                 r.event_rows,
                 r.nodes,
@@ -174,7 +198,18 @@ fn main() -> anyhow::Result<()> {
                 (r.analog_rows + r.event_rows) as f64 / r.forward_s / 1e6,
                 r.backward_s,
                 r.output_s,
+                r.sync_s,
                 r.out.display()
+            ))
+        }
+        Command::LabRecording { rows, out, seed } => {
+            let r = twin::lab::synth::write_recording(&out, rows, seed)
+                .with_context(|| format!("writing the recording to {}", out.display()))?;
+            print_stdout(&format!(
+                "{} analog rows, {} events in {}\n",
+                r.analog_rows,
+                r.event_rows,
+                out.display()
             ))
         }
         Command::Modes { scene, json } => {
@@ -279,6 +314,9 @@ fn run(
     table.push_str(&twin::experiment::coupling_table(&result.summary.coupling));
     if let Some(x) = &result.summary.six_axis {
         table.push_str(&twin::sixaxis::table(x));
+        if let Some(c) = &x.calibration3 {
+            table.push_str(&twin::sixaxis::table3(c));
+        }
     }
     let primary = twin::experiment::variants(&s)
         .get(1)
