@@ -236,6 +236,19 @@ pub(crate) struct JointRec {
     pub damping: [f64; 3],
 }
 
+/// The pose of one rigid body of the rapier model, world frame, SI: the map
+/// of the body's rest points `p ↦ R (p − o) + translation` for rest origin
+/// `o` (rotation at rest: the identity).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyPose {
+    /// Position of the body origin \[m\] (the platform: its geometric
+    /// centre; a leg body: its centre of mass), the rest origin of
+    /// [`super::DisplayBody::origin_m`].
+    pub translation_m: [f64; 3],
+    /// Rotation from the rest orientation, unit quaternion `[x, y, z, w]`.
+    pub quaternion_xyzw: [f64; 4],
+}
+
 /// The rapier model of the stage (see the module docs).
 pub struct RapierStage {
     pub(crate) world: PhysicsWorld,
@@ -585,6 +598,31 @@ impl RapierStage {
     /// Advances one rapier step `dt` with the held voltages.
     pub fn step(&mut self) {
         self.world.step();
+    }
+
+    /// Every body's true pose (module docs of [`BodyPose`]), platform first
+    /// and then the leg bodies in build order: the order of
+    /// [`super::display_geometry`]'s `bodies`. A body rapier lost (never
+    /// happens) reads NaN.
+    pub fn body_poses(&self) -> Vec<BodyPose> {
+        std::iter::once(self.platform)
+            .chain(self.leg_bodies.iter().copied())
+            .map(|h| match self.world.bodies.get(h) {
+                Some(rb) => {
+                    let p = rb.position();
+                    let t = p.translation / LEN;
+                    let q = p.rotation;
+                    BodyPose {
+                        translation_m: [t.x, t.y, t.z],
+                        quaternion_xyzw: [q.x, q.y, q.z, q.w],
+                    }
+                }
+                None => BodyPose {
+                    translation_m: [f64::NAN; 3],
+                    quaternion_xyzw: [f64::NAN; 4],
+                },
+            })
+            .collect()
     }
 
     /// Platform pose `[x, y, z]` \[m\] of its geometric centre and rotation

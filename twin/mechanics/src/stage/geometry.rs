@@ -233,11 +233,105 @@ mod tests {
         let handles: Vec<_> = std::iter::once(stage.platform)
             .chain(stage.leg_bodies.iter().copied())
             .collect();
-        for (b, h) in g.bodies.iter().zip(handles) {
+        let poses = stage.body_poses();
+        assert_eq!(poses.len(), g.bodies.len());
+        for ((b, h), pose) in g.bodies.iter().zip(handles).zip(&poses) {
             let p = stage.world.bodies.get(h).unwrap().position().translation / LEN;
             let err = (Vector3::new(p.x, p.y, p.z) - Vector3::from(b.origin_m)).norm();
             assert!(err < 1e-15, "origin off by {err} m");
+            // The accessor reads the same bodies in the same order, at rest
+            // unrotated.
+            let err = (Vector3::from(pose.translation_m) - Vector3::from(b.origin_m)).norm();
+            assert!(err < 1e-15, "body_poses origin off by {err} m");
+            assert_eq!(pose.quaternion_xyzw, [0.0, 0.0, 0.0, 1.0]);
         }
+    }
+
+    /// Bound on the leg-to-platform impulse joints' largest gap per their peak
+    /// motion (measured 1.10e-3 below, bound with a 2x margin;
+    /// `tests/rrd_check.py` uses the same number).
+    const RAPIER_CLOSURE_GAP_PER_MOTION: f64 = 2e-3;
+
+    /// Joint points of leg `k` (module docs): `(body 1, body 2, point)` at
+    /// rest, read from the boxes — consecutive leg bodies share the end of
+    /// the first's last box; the last leg body meets the platform at the
+    /// start of the platform's stub box `2 + k`.
+    fn joints_of_leg(g: &DisplayGeometry, k: usize) -> Vec<(usize, usize, Vector3<f64>)> {
+        let n = g.segments_per_beam;
+        let end = |b: &DisplayBox, sign: f64| {
+            let (s, c) = b.yaw_rad.sin_cos();
+            Vector3::from(b.centre_m) + Vector3::new(c, s, 0.0) * (sign * b.half_size_m[0])
+        };
+        let first = 1 + k * (2 * n - 1);
+        let mut v: Vec<_> = (0..(2 * n - 2))
+            .map(|i| {
+                let b1 = first + i;
+                (b1, b1 + 1, end(g.bodies[b1].boxes.last().unwrap(), 1.0))
+            })
+            .collect();
+        let last = first + 2 * n - 2;
+        let j = end(&g.bodies[0].boxes[2 + k], -1.0);
+        assert!((end(g.bodies[last].boxes.last().unwrap(), 1.0) - j).norm() < 1e-15);
+        v.push((last, 0, j));
+        v
+    }
+
+    /// Rapier's true body poses keep the legs joined: driven off rest
+    /// along rx (20 V per leg, the scale of `scenes/twin/stage.toml`'s
+    /// drive, 200 ticks into the transient), every joint point lands at the
+    /// same place through both bodies' poses. The multibody leg joints are
+    /// exact by construction (reduced coordinates: rounding only); the
+    /// leg-to-platform closures are impulse joints whose locked
+    /// translations drift by the solver's error, measured here relative to
+    /// the joint's motion and printed (the bound `tests/rrd_check.py`'s
+    /// rapier check allows on top of f32 rounding).
+    #[test]
+    fn true_bodies_stay_joined() {
+        use super::super::MultiAxisPlant;
+        use super::super::linear::RapierPlant;
+        let params = StageParams::paper_simulation();
+        let mut plant = RapierPlant::new(&params, &RapierConfig::default()).unwrap();
+        let g = display_geometry(&params);
+        let apply = |pose: &super::super::BodyPose, o: [f64; 3], p: &Vector3<f64>| {
+            let [x, y, z, w] = pose.quaternion_xyzw;
+            let q =
+                nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+            q * (p - Vector3::from(o)) + Vector3::from(pose.translation_m)
+        };
+        let joints: Vec<_> = (0..4).flat_map(|k| joints_of_leg(&g, k)).collect();
+        let mut peak = vec![0.0_f64; joints.len()];
+        let (mut chain, mut closure, mut swing): (f64, f64, f64) = (0.0, 0.0, 0.0);
+        for _ in 0..200 {
+            plant.advance_tick(&[20.0, -20.0, -20.0, 20.0]);
+            let poses = plant.body_poses();
+            for (n, (b1, b2, j)) in joints.iter().enumerate() {
+                let p1 = apply(&poses[*b1], g.bodies[*b1].origin_m, j);
+                let p2 = apply(&poses[*b2], g.bodies[*b2].origin_m, j);
+                let gap = (p1 - p2).norm();
+                let moved = (p1 - j).norm();
+                peak[n] = peak[n].max(moved);
+                if *b2 == 0 {
+                    closure = closure.max(gap);
+                    swing = swing.max(moved);
+                } else {
+                    chain = chain.max(gap);
+                }
+            }
+        }
+        let least = peak.iter().copied().fold(f64::INFINITY, f64::min);
+        let ratio = closure / swing;
+        eprintln!(
+            "joint gaps: multibody {chain:.2e} m, closures {closure:.2e} m \
+             = {ratio:.2e} x their peak motion {swing:.2e} m); every joint moves >= {least:.2e} m"
+        );
+        // Every joint moves (peak over the run); a wrong order or origin
+        // would part them by as much.
+        assert!(least > 1e-8, "a joint barely moves ({least} m)");
+        assert!(chain < 1e-15, "multibody joint parted by {chain} m");
+        assert!(
+            ratio < RAPIER_CLOSURE_GAP_PER_MOTION,
+            "closure parted by {ratio} x its motion"
+        );
     }
 
     /// Consecutive leg bodies share their joint point, so the linearised

@@ -495,6 +495,12 @@ impl RapierPlant {
         &self.stage
     }
 
+    /// Every body's true pose, in [`super::display_geometry`]'s body order
+    /// ([`RapierStage::body_poses`]).
+    pub fn body_poses(&self) -> Vec<super::build::BodyPose> {
+        self.stage.body_poses()
+    }
+
     /// Brings the plant to rest at the static pose of `leg_voltages_v`
     /// before a run, without advancing its tick: the voltages are ramped from
     /// their present values by a raised cosine over `ramp_steps` rapier

@@ -37,7 +37,7 @@ pub mod modes;
 pub mod params;
 
 pub use axis::{AxisDrive, AxisDriveConfig, axis_static_gain, rx_pattern};
-pub use build::{RapierConfig, RapierStage};
+pub use build::{BodyPose, RapierConfig, RapierStage};
 pub use geometry::{
     BodyMotion, DisplayBody, DisplayBox, DisplayGeometry, body_motion, display_geometry,
 };
