@@ -23,7 +23,12 @@ Runs the `twin` binary on a reduced Table I scene, reads OUT/run.rrd with
     stage: rx only) and for `[record] motion_scale = 7` on a stage with one
     stiffer leg (all six axes move); and consecutive leg segments stay joined
     (at motion_scale = 1 the shared joint point, read from the boxes, lands
-    at the same place through both segments' transforms).
+    at the same place through both segments' transforms);
+  * the rapier plant (scenes/twin/stage.toml, reduced, 10 us ticks): every
+    leg segment has a transform (rapier's true body pose) at each slow sample
+    of the window, and at motion_scale = 1 the legs stay joined to each other
+    (f32 rounding) and to the platform (f32 rounding + rapier's closure
+    error, measured in twin_mechanics' `true_bodies_stay_joined`).
 Usage: python3 tests/rrd_check.py [path/to/twin]
 Prints 'N passed, M failed' and exits non-zero on any failure.
 """
@@ -160,6 +165,7 @@ def check_stage_pose(d):
               same_bits(got, want), f"{len(got)} recorded vs {len(want)}")
     check_stage_3d(d, store, 100.0, "default motion_scale")
     check_stage_scales(d)
+    check_stage_rapier(d)
 
 
 def static_rows(chunks, entity, component):
@@ -306,6 +312,87 @@ def check_stage_joined(store):
     check(f"leg segments stay joined at motion_scale 1 (worst gap {worst:.1e} m, "
           f"smallest joint motion {moved:.1e} m)", worst < 2e-9 and moved > 20 * worst,
           f"gap {worst}, moved {moved}")
+
+
+# Largest gap of rapier's leg-to-platform impulse joints per their peak
+# motion, measured by twin_mechanics' `true_bodies_stay_joined` (1.10e-3 on a
+# 20 V rx step; bound with a 2x margin, the same constant there).
+RAPIER_CLOSURE_GAP_PER_MOTION = 2e-3
+# f32 of positions ~3e-3 m: 2.3e-10 m per rounding, a few roundings per point.
+F32_POINT_M = 2e-9
+
+
+def check_stage_rapier(d):
+    """The rapier plant at motion_scale 1: every leg body moves from rapier's
+    true pose at every slow sample of the window, and the legs stay joined to
+    each other (multibody joints: f32 rounding only) and to the platform
+    (impulse joints: rounding + rapier's measured closure error)."""
+    scene = reduced("stage.toml", d, seeds=1, cycles=4, averaged=2)
+    out = os.path.join(d, "stage_rapier")
+    # A tick of 10 us = one rapier step (stage.rapier.step_s).
+    run(scene, "--out", out, "--set", "stage.plant=rapier", "--set", "timing.sample_period_s=50e-6",
+        "--set", "timing.ticks_per_sample=5", "--set", "record.motion_scale=1")
+    store = load_chunks(os.path.join(out, "run.rrd"))
+    segs = [[f"stage/geometry/leg{k}/segment{i}" for i in range(3)] for k in range(4)]
+    # The last 2 averaged cycles x 20 samples of 5 ticks.
+    want_ticks = list(range(2 * 100 + 5, 4 * 100 + 1, 5))
+    tfs = {e: transforms(store, e) for leg in segs for e in leg}
+    tfs["stage/geometry/platform"] = transforms(store, "stage/geometry/platform")
+    bad = [(e, len(tf)) for e, tf in tfs.items() if sorted(tf) != want_ticks]
+    check(f"rapier: platform and every leg segment have a transform at each of the "
+          f"{len(want_ticks)} slow samples of the window", not bad, f"{bad[:3]}")
+    if bad:
+        return
+    # Not the linearised drawing: there every leg body's rotation vector is
+    # its static shape times the platform pose, a linear map (to f32: ~1e-7
+    # relative residual of a least-squares fit over the window); rapier's
+    # legs have their own dynamics (fitted residual measured 3-16 %).
+    import numpy as np
+    ticks = want_ticks
+    plat = tfs["stage/geometry/platform"]
+    x = np.array([list(plat[t][0]) + rotvec(plat[t][1]) for t in ticks])
+    fit = float("inf")
+    for e in (e for leg in segs for e in leg):
+        y = np.array([rotvec(tfs[e][t][1]) for t in ticks])
+        c, *_ = np.linalg.lstsq(x, y, rcond=None)
+        fit = min(fit, float(np.linalg.norm(y - x @ c) / np.linalg.norm(y)))
+    check(f"rapier: leg rotations are not a linear map of the platform pose (least relative "
+          f"residual of a linear fit {fit:.1e}; linearised legs: ~1e-7)", fit > 1e-4, f"{fit}")
+    pbox = static_boxes(store, "stage/geometry/platform")
+    chain, closure, moved, swing = 0.0, 0.0, float("inf"), 0.0
+    for k in range(4):
+        boxes = [static_boxes(store, e) for e in segs[k]]
+        # (body 1, body 2, joint point at rest): consecutive segments share the
+        # end of the first's last box; the last meets the platform at the
+        # start of the platform's stub box 2 + k.
+        joints = [(segs[k][i], segs[k][i + 1], box_ends(boxes[i][-1])[1]) for i in range(2)]
+        j = box_ends(pbox[2 + k])[0]
+        assert max(abs(a - b) for a, b in zip(j, box_ends(boxes[2][-1])[1])) < 1e-9, (k, j)
+        joints.append((segs[k][2], "stage/geometry/platform", j))
+        for b1, b2, j in joints:
+            peak = 0.0
+            for tick in want_ticks:
+                p = []
+                for e in (b1, b2):
+                    t, q = tfs[e][tick]
+                    r = rotate(q, j)
+                    p.append([r[a] + t[a] for a in range(3)])
+                gap = max(abs(a - b) for a, b in zip(*p))
+                peak = max(peak, max(abs(a - b) for a, b in zip(p[0], j)))
+                if b2.endswith("platform"):
+                    closure = max(closure, gap)
+                else:
+                    chain = max(chain, gap)
+            moved = min(moved, peak)
+            if b2.endswith("platform"):
+                swing = max(swing, peak)
+    check(f"rapier: leg segments stay joined at motion_scale 1 (worst gap {chain:.1e} m, "
+          f"every joint moves up to >= {moved:.1e} m)", chain < F32_POINT_M and moved > 20 * F32_POINT_M,
+          f"gap {chain}, moved {moved}")
+    tol = F32_POINT_M + RAPIER_CLOSURE_GAP_PER_MOTION * swing
+    check(f"rapier: legs stay joined to the platform (worst gap {closure:.1e} m <= {tol:.1e} m: "
+          f"f32 + {RAPIER_CLOSURE_GAP_PER_MOTION} x peak motion {swing:.1e} m)", closure < tol,
+          f"gap {closure}, tolerance {tol}")
 
 
 def check_stage_scales(d):

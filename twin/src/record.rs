@@ -10,9 +10,11 @@
 //!   boxes at rest [m], each moving body with a Transform3D per slow sample
 //!   of the primary run's last averaged cycles (at most
 //!   [`MAX_STAGE_FRAMES`]): the platform from its pose, the leg segments
-//!   from the linearisation's static shapes times that pose (also for the
-//!   rapier plant, whose legs are then drawn in their linearised shape), all
-//!   displacements and rotations multiplied by `[record] motion_scale`;
+//!   from the linearisation's static shapes times that pose (linearised
+//!   plant) or from rapier's true body poses (rapier plant,
+//!   [`true_body_motion`]: each body's displacement and rotation relative
+//!   to its rest pose exaggerated), all displacements and rotations
+//!   multiplied by `[record] motion_scale`;
 //!   `stage/geometry` itself carries a static scale of 1000 (the viewer
 //!   shows millimetres; every logged value is in metres);
 //! * `cases/<case>/<update>/axis/rx/{truth,estimate,smoothed}/{angle,rate}` —
@@ -45,7 +47,7 @@ use rerun::blueprint::{
 };
 use twin_estimation::NodeKind;
 
-use twin_mechanics::stage::{BodyMotion, DisplayBox, body_motion, display_geometry};
+use twin_mechanics::stage::{BodyMotion, BodyPose, DisplayBox, body_motion, display_geometry};
 
 use crate::experiment::SceneResult;
 use crate::scene::{ControlKind, Scene, UpdateModel};
@@ -502,6 +504,27 @@ pub const DISPLAY_MM_PER_M: f32 = 1000.0;
 /// Most slow samples of the stage's 3D motion recorded (per body).
 pub const MAX_STAGE_FRAMES: usize = 4096;
 
+/// Slow samples of the stage's 3D motion recorded: the last averaged cycles,
+/// at most [`MAX_STAGE_FRAMES`].
+pub fn stage_window(s: &Scene) -> usize {
+    (u64::from(s.metrics.averaged_cycles) * u64::from(s.reference.samples_per_cycle))
+        .min(MAX_STAGE_FRAMES as u64) as usize
+}
+
+/// The drawn motion of a body with rest origin `origin_m` (rest rotation the
+/// identity) at its true pose `pose`, exaggerated by `scale`: displacement
+/// `Δt = t − o` and rotation `Δq = q` relative to rest, drawn as
+/// translation `o + s·Δt` and rotation `exp(s·log Δq)` (the rotation vector
+/// times `s`), so the body's rest points map to
+/// `o + s·Δt + R(s·log Δq) (p − o)`; `s = 1` is rapier's pose itself.
+pub fn true_body_motion(origin_m: [f64; 3], pose: &BodyPose, scale: f64) -> BodyMotion {
+    let [x, y, z, w] = pose.quaternion_xyzw;
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+    let r = q.scaled_axis() * scale;
+    let d: [f64; 3] = std::array::from_fn(|i| (pose.translation_m[i] - origin_m[i]) * scale);
+    body_motion(origin_m, d, [r.x, r.y, r.z])
+}
+
 fn rgb(c: [u8; 3]) -> rerun::Color {
     rerun::Color::from_rgb(c[0], c[1], c[2])
 }
@@ -556,11 +579,14 @@ fn send_motion(
 
 /// Stage plants: the stage's boxes (static, at rest) and the motion of the
 /// platform and every leg body over the last `window` slow samples of `pose`,
-/// exaggerated by `scale` (module docs).
+/// exaggerated by `scale` (module docs); the legs from `bodies` (the rapier
+/// plant's true poses, [`true_body_motion`]) when it is not empty, else
+/// from the linearisation.
 fn record_stage_geometry(
     rec: &RecordingStream,
     model: &StageModel,
     pose: &[(u64, [f64; 6])],
+    bodies: &[(u64, Vec<BodyPose>)],
     window: usize,
     scale: f64,
     tick_s: f64,
@@ -606,6 +632,24 @@ fn record_stage_geometry(
         })
         .collect();
     send_motion(rec, "stage/geometry/platform", &ticks, &motions, tick_s)?;
+    if !bodies.is_empty() {
+        // The rapier plant: every leg body from its own true pose.
+        let kept = &bodies[bodies.len().saturating_sub(window)..];
+        let ticks: Vec<u64> = kept.iter().map(|(t, _)| *t).collect();
+        for (i, body) in legs.iter().enumerate() {
+            let motions: Vec<BodyMotion> = kept
+                .iter()
+                .filter_map(|(_, b)| b.get(1 + i))
+                .map(|p| true_body_motion(body.origin_m, p, scale))
+                .collect();
+            // One pose per body (the accessor follows display_geometry's
+            // order: twin_mechanics' geometry tests), so this always holds.
+            if motions.len() == ticks.len() {
+                send_motion(rec, &leg_path(i), &ticks, &motions, tick_s)?;
+            }
+        }
+        return Ok(());
+    }
     for i in 0..legs.len() {
         let motions: Vec<BodyMotion> = kept
             .iter()
@@ -649,14 +693,12 @@ pub fn record_scene(
         if !stage_done && *update == primary {
             match (stage, &run.sensor_log) {
                 (Some(model), Some(log)) => {
-                    let window = (u64::from(s.metrics.averaged_cycles)
-                        * u64::from(s.reference.samples_per_cycle))
-                    .min(MAX_STAGE_FRAMES as u64) as usize;
                     record_stage_geometry(
                         rec,
                         model,
                         &log.pose,
-                        window,
+                        &log.body_poses,
+                        stage_window(s),
                         s.record.motion_scale,
                         tick_s,
                     )?;

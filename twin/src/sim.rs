@@ -126,6 +126,11 @@ pub struct SensorLog {
     /// Stage plants: `(tick, [x, y, z, rx, ry, rz])` of the platform at
     /// every slow sample [m, rad].
     pub pose: Vec<(u64, [f64; 6])>,
+    /// The rapier plant: `(tick, every body's true pose)` at the slow
+    /// samples of the recorded 3D window ([`crate::record::stage_window`]:
+    /// the last averaged cycles, at most [`crate::record::MAX_STAGE_FRAMES`]),
+    /// bodies in `display_geometry`'s order; empty for other plants.
+    pub body_poses: Vec<(u64, Vec<twin_mechanics::stage::BodyPose>)>,
 }
 
 /// Which estimator a run uses.
@@ -590,6 +595,9 @@ pub fn run_with(
     let mut tracking_sq = 0.0;
     let mut tracking_n = 0u64;
     let mut pose_log: Vec<(u64, [f64; 6])> = Vec::new();
+    let mut body_log: Vec<(u64, Vec<twin_mechanics::stage::BodyPose>)> = Vec::new();
+    // First slow sample whose body poses the 3D recording draws.
+    let body_from = total_samples.saturating_sub(crate::record::stage_window(s) as u64);
     detector.observe(0, plant.angle_rad(), &mut crossings);
     let gyro_err = |e: twin_sensors::SensorError| setup(format!("gyro: {e}"));
     if let Some(g) = gyro.as_mut() {
@@ -661,6 +669,11 @@ pub fn run_with(
             && let TruePlant::Stage(p) = &plant
         {
             pose_log.push((p.tick(), p.pose()));
+            if m >= body_from
+                && let Some(b) = p.body_poses()
+            {
+                body_log.push((p.tick(), b));
+            }
         }
         let angle = plant.angle_rad();
         if !angle.is_finite() || angle.abs() > divergence_limit_rad {
@@ -789,6 +802,7 @@ pub fn run_with(
             gyro: gyro_samples,
             capacitance: cap.as_mut().and_then(CapacitiveThresholds::take_readout),
             pose: pose_log,
+            body_poses: body_log,
         }),
     })
 }

@@ -6,7 +6,7 @@
 use serde::Serialize;
 use twin_mechanics::stage::modes::modal_analysis;
 use twin_mechanics::stage::{
-    AxisDrive, AxisDriveConfig, LinearPlant, Linearisation, MultiAxisPlant, RapierConfig,
+    AxisDrive, AxisDriveConfig, BodyPose, LinearPlant, Linearisation, MultiAxisPlant, RapierConfig,
     RapierPlant, StageParams, axis_static_gain, rx_pattern,
 };
 use twin_mechanics::{MechanicsError, PeriodicDisturbance};
@@ -295,6 +295,15 @@ impl StageDrive {
         match self {
             Self::Linear(p) => p.plant().tick(),
             Self::Rapier(p) => p.plant().tick(),
+        }
+    }
+    /// The rapier plant: every body's true pose, in
+    /// [`twin_mechanics::stage::display_geometry`]'s body order; `None` for
+    /// the linearised plant (its legs are drawn from the linearisation).
+    pub fn body_poses(&self) -> Option<Vec<BodyPose>> {
+        match self {
+            Self::Linear(_) => None,
+            Self::Rapier(p) => Some(p.plant().body_poses()),
         }
     }
 }

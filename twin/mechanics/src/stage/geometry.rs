@@ -1,7 +1,9 @@
 //! Display geometry of the stage for viewers (the Rerun recording of `twin
 //! run`): boxes for the fixed frame, the platform and every leg body of the
 //! rapier model, in the rest configuration, plus the per-body motion of the
-//! linearisation. Nothing here feeds the physics.
+//! linearisation (the rapier model's true body poses:
+//! [`super::RapierStage::body_poses`], same order). Nothing here feeds the
+//! physics.
 //!
 //! The bodies are those of [`super::RapierStage`] in its order (platform
 //! first, then the leg bodies leg-major from the frame to the platform), so
