@@ -288,3 +288,130 @@ fn undriven_axes_moved_by_coupling_need_the_coupled_filter() {
         }
     }
 }
+
+/// Tracking RMS of a driven axis with the per-axis filter of `update` in
+/// the loop.
+fn tracking(a: &AxisSummary, update: UpdateModel) -> f64 {
+    a.tracking
+        .as_ref()
+        .unwrap()
+        .iter()
+        .find(|t| t.update == update)
+        .unwrap()
+        .rms_rad
+}
+
+/// Closed loop on the asymmetric stage: the per-axis filters do not model
+/// the coupling and the periodic input tones (5 % of the peak input) are
+/// modelled by no filter. A PD per driven axis on its timing-aware per-axis
+/// filter (default gains: the one-axis PD's loop gain) must track better
+/// than the feedforward alone on every driven axis, rx by at least 40 %
+/// (measured: z 2.62e-5 -> 1.58e-5, rx 4.74e-5 -> 1.93e-5, ry 3.57e-5 ->
+/// 3.19e-5 rad; a wrong sign or a stale estimate makes it worse).
+#[test]
+fn pd_on_per_axis_filters_tracks_better_than_open_loop_on_asymmetric_stage() {
+    let base = [
+        ASYM,
+        "metrics.cycles=30",
+        "metrics.averaged_cycles=10",
+        "six_axis.coupled=false",
+        "thresholds.updates=[\"timing_aware\"]",
+    ];
+    let with = |c: &str| {
+        let mut v = base.to_vec();
+        v.push(c);
+        study(&v, 2, 2).0
+    };
+    let open = with("six_axis.control=\"none\"");
+    let pd = with("six_axis.control=\"pd\"");
+    let mut driven = 0;
+    for (o, p) in open.axes.iter().zip(&pd.axes) {
+        assert_eq!(o.tracking.is_some(), o.driven, "{}", o.axis);
+        if !o.driven {
+            continue;
+        }
+        driven += 1;
+        let (to, tp) = (
+            tracking(o, UpdateModel::TimingAware),
+            tracking(p, UpdateModel::TimingAware),
+        );
+        // Open loop: one recording for every update model.
+        assert_eq!(to, tracking(o, UpdateModel::None), "{}", o.axis);
+        assert!(tp < to, "{}: pd {tp:e} vs open {to:e}", o.axis);
+        if o.axis == "rx" {
+            assert!(tp < 0.6 * to, "rx: pd {tp:e} vs open {to:e}");
+        }
+    }
+    assert_eq!(driven, 3);
+    // Without the key the summary has no tracking fields (old outputs).
+    let (plain, _) = study(&base, 1, 1);
+    assert!(plain.control.is_none() && plain.axes.iter().all(|a| a.tracking.is_none()));
+}
+
+#[test]
+fn closed_loop_is_identical_for_one_and_two_threads() {
+    let extra = [
+        ASYM,
+        "metrics.cycles=20",
+        "metrics.averaged_cycles=5",
+        "six_axis.control=\"pd\"",
+    ];
+    let (a, _) = study(&extra, 2, 1);
+    let (b, _) = study(&extra, 2, 2);
+    assert_eq!(
+        serde_json::to_string(&a).unwrap(),
+        serde_json::to_string(&b).unwrap()
+    );
+}
+
+#[test]
+fn bad_six_axis_control_keys_name_file_key_and_line() {
+    let src = std::fs::read_to_string(SCENE).unwrap();
+    let path = Path::new("bad.toml");
+    let gain = |key: &str, value: &str| {
+        src.replacen(
+            "samples_per_cycle = 16",
+            &format!("samples_per_cycle = 16\n{key} = {value}"),
+            1,
+        )
+    };
+    for (key, value) in [
+        ("kp_v_per_rad", "-1.0"),
+        ("kd_v_s_per_rad", "nan"),
+        ("kp_v_per_rad", "inf"),
+    ] {
+        let bad = gain(key, value);
+        let e = parse(path, &bad).unwrap_err();
+        match &e {
+            SceneError::Invalid { key: k, line, .. } => {
+                assert_eq!(k, &format!("six_axis.drive[1].{key}"));
+                let want = bad
+                    .lines()
+                    .position(|l| l.starts_with(&format!("{key} = {value}")))
+                    .unwrap()
+                    + 1;
+                assert_eq!(*line, Some(want), "{e}");
+            }
+            other => panic!("{other}"),
+        }
+        assert!(e.to_string().contains(">= 0"), "{e}");
+    }
+    // A misspelt gain key is refused, naming it.
+    let e = parse(path, &gain("kp", "1.0")).unwrap_err();
+    assert!(
+        e.to_string().contains("kp") && e.to_string().contains("kp_v_per_rad"),
+        "{e}"
+    );
+    // ILC is not implemented for the six-axis study: refused, not ignored.
+    let e = parse(
+        path,
+        &src.replacen("coupled = true", "coupled = true\ncontrol = \"ilc\"", 1),
+    )
+    .unwrap_err();
+    assert!(
+        e.to_string().contains("six_axis.control") && e.to_string().contains("\"pd\""),
+        "{e}"
+    );
+    // A good gain is accepted.
+    parse(path, &gain("kp_v_per_rad", "100.0")).unwrap();
+}

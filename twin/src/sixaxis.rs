@@ -68,7 +68,7 @@ use twin_sensors::{
     AnalogSensor, Crossing, Direction, Gyro3, GyroSample, GyroSampler, ThresholdDetector,
 };
 
-use crate::scene::{PlantKind, Scene, UpdateModel};
+use crate::scene::{ControlKind, PlantKind, Scene, UpdateModel};
 use crate::stage::StageModel;
 
 /// Smallest reach `(H H⁺)_nn` of a drivable axis (module docs).
@@ -119,6 +119,13 @@ pub struct SixAxisSection {
     pub undriven_floor_fraction: f64,
     /// Also run the coupled 12-state filter. Default true.
     pub coupled: bool,
+    /// Control of the driven axes (module docs, "Closed loop"): `"none"`
+    /// (open loop: the feedforward) or `"pd"` (per driven axis, a PD on that
+    /// axis's own per-axis filter estimate). Absent (the default): open loop,
+    /// and the summary has no tracking fields (the output of scenes written
+    /// before the key). `"ilc"` is not implemented here and is rejected.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub control: Option<ControlKind>,
 }
 
 impl Default for SixAxisSection {
@@ -130,6 +137,7 @@ impl Default for SixAxisSection {
             analog_gain_error: 0.01,
             undriven_floor_fraction: 1e-3,
             coupled: true,
+            control: None,
         }
     }
 }
@@ -147,6 +155,17 @@ pub struct SixAxisDrive {
     /// Default `reference.samples_per_cycle`.
     #[serde(default)]
     pub samples_per_cycle: Option<u32>,
+    /// PD proportional gain `K_p` of this axis [V per axis unit] (finite,
+    /// >= 0). Default: `control.pd.kp_v_per_rad` scaled by
+    /// `plant.gain_rad_per_v / g` (`g`: this axis's identified static gain
+    /// along its pattern), the same loop gain as the one-axis PD, as
+    /// `scenes/twin/stage.toml` scales the paper's gains.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kp_v_per_rad: Option<f64>,
+    /// PD derivative gain `K_d` [V·s per axis unit] (finite, >= 0). Default:
+    /// `control.pd.kd_v_s_per_rad` scaled as `kp_v_per_rad`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kd_v_s_per_rad: Option<f64>,
 }
 
 /// Checks `[six_axis]`: `(dotted key, message)` of the first bad value.
@@ -203,6 +222,35 @@ pub fn check_section(s: &Scene) -> Result<(), (String, String)> {
                 format!("must be an integer in 4..=100000 (got {n})"),
             );
         }
+        for (key, g) in [
+            ("kp_v_per_rad", d.kp_v_per_rad),
+            ("kd_v_s_per_rad", d.kd_v_s_per_rad),
+        ] {
+            if let Some(g) = g
+                && !(g.is_finite() && g >= 0.0)
+            {
+                return bad(
+                    &format!("drive[{i}].{key}"),
+                    format!("must be finite and >= 0 (got {g})"),
+                );
+            }
+        }
+    }
+    match x.control {
+        Some(ControlKind::Ilc) => {
+            return bad(
+                "control",
+                "\"ilc\" is not implemented for the six-axis study; allowed: \"none\", \"pd\""
+                    .into(),
+            );
+        }
+        Some(ControlKind::Pd) if x.enabled && s.gyro.enabled => {
+            return bad(
+                "control",
+                "\"pd\" cannot be combined with [gyro] enabled (the calibration needs one recording shared by every update model; closed loop gives one per model)".into(),
+            );
+        }
+        _ => {}
     }
     // The gyro calibration regresses on the driven rotation rates: at one
     // frequency (and the same feedforward phase) they are collinear.
@@ -593,6 +641,13 @@ pub struct AxisPlan {
     pub initial_cov: SMatrix<f64, 2, 2>,
     /// True white input disturbance std per tick [V] (driven axes).
     pub true_noise_std_v: f64,
+    /// Reference per sample of the period, `−a cos(2π k / N_s)` (the
+    /// feedforward's nominal response) [axis units] (empty when undriven).
+    pub reference_rad: Vec<f64>,
+    /// Its rate `a ω sin(2π k / N_s)` [axis units/s].
+    pub reference_rate_rad_s: Vec<f64>,
+    /// PD gains `(K_p [V/axis unit], K_d [V·s/axis unit])` (zero when undriven).
+    pub pd_gains: (f64, f64),
 }
 
 /// Builds the study's plan: drivability, identification of all six axes,
@@ -705,6 +760,32 @@ pub fn plan(s: &Scene, m: &StageModel) -> Result<Plan, SixAxisError> {
         }
         .map_err(|e| SixAxisError::Setup(format!("model of {}: {e}", AXIS_NAMES[j])))?;
         let w_drive = std::f64::consts::TAU / (ns as f64 * ts);
+        let theta = std::f64::consts::TAU / ns as f64;
+        let (reference_rad, reference_rate_rad_s, pd_gains) = match d {
+            Some(d) => {
+                // Same loop gain K g as the one-axis PD on the scene's plant.
+                let g = id.gain_rad_per_v.unwrap_or(f64::NAN);
+                let ratio = s.plant.gain_rad_per_v / g;
+                (
+                    (0..ns).map(|k| -amp * (theta * k as f64).cos()).collect(),
+                    (0..ns)
+                        .map(|k| amp * w_drive * (theta * k as f64).sin())
+                        .collect(),
+                    (
+                        d.kp_v_per_rad.unwrap_or(s.control.pd.kp_v_per_rad * ratio),
+                        d.kd_v_s_per_rad
+                            .unwrap_or(s.control.pd.kd_v_s_per_rad * ratio),
+                    ),
+                )
+            }
+            None => (Vec::new(), Vec::new(), (0.0, 0.0)),
+        };
+        if !(pd_gains.0.is_finite() && pd_gains.1.is_finite()) {
+            return Err(SixAxisError::Setup(format!(
+                "PD gains of {} are not finite (identified gain {:?})",
+                AXIS_NAMES[j], id.gain_rad_per_v
+            )));
+        }
         let initial_cov = SMatrix::<f64, 2, 2>::new(
             (s.filter.initial_angle_std_fraction * amp).powi(2),
             0.0,
@@ -733,6 +814,9 @@ pub fn plan(s: &Scene, m: &StageModel) -> Result<Plan, SixAxisError> {
             true_noise_std_v: ((s.disturbance.random_fraction * peak_u).powi(2) * ts
                 / s.timing.tick_s())
             .sqrt(),
+            reference_rad,
+            reference_rate_rad_s,
+            pd_gains,
         });
     }
     // The coupled model in axis units: x̃ = diag(S, S) x.
@@ -790,6 +874,11 @@ struct Recording {
     motion_pp: [f64; 6],
     /// The three-axis gyro's samples on its own clock (`[gyro] enabled`).
     gyro: Vec<GyroSample>,
+    /// The input applied per slow sample, per axis (feedforward or PD) [V].
+    inputs: Vec<[f64; 6]>,
+    /// RMS tracking error `θ − r` per driven axis at the slow samples of its
+    /// averaged cycles [axis units] (0 for undriven axes).
+    tracking_rms_rad: [f64; 6],
 }
 
 /// The kept-cycle range of an axis: `(first kept, cycles)`.
@@ -803,11 +892,40 @@ fn kept(s: &Scene, plan: &Plan, ap: &AxisPlan) -> (PhaseClock, u64, u64) {
     (clock, first, cycles)
 }
 
+/// The per-axis filter of axis `ap` (shared by the offline run and the
+/// closed loop, so both compute the same posteriors).
+fn per_axis_kalman(
+    plan: &Plan,
+    ap: &AxisPlan,
+    update: ThresholdUpdate,
+) -> Result<ThresholdKalman<2, 1>, EstimationError> {
+    let cfg = AxisFilterConfig {
+        model: ap.model,
+        tick_s: plan.tick_s,
+        ticks_per_sample: plan.ticks_per_sample as u32,
+        c_analog: Row::<2>::new(1.0, 0.0),
+        r_analog: ap.noise_std_rad.powi(2),
+        c_threshold: Row::<2>::new(1.0, 0.0),
+        update,
+    };
+    let init = Gaussian {
+        x: Vector2::zeros(),
+        p: ap.initial_cov,
+    };
+    ThresholdKalman::new(cfg, init, 0)
+}
+
+/// Steps the plant and sensors of one seed. `closed`: `None` drives every
+/// axis with its feedforward (open loop); `Some(update)` closes a PD per
+/// driven axis on that axis's per-axis filter (threshold update `update`),
+/// its posterior at the start of each slow period (as the one-axis run
+/// loop): `u = u_ff + K_p (r − θ̂) + K_d (ṙ − θ̂̇)`.
 fn simulate<P: MultiAxisPlant>(
     s: &Scene,
     plan: &Plan,
     plant: &mut P,
     seed: u64,
+    closed: Option<ThresholdUpdate>,
 ) -> Result<Recording, SixAxisError> {
     let base = mix(s.base_seed ^ mix(seed ^ 0x5158_0000));
     let mut rng_plant = ChaCha8Rng::seed_from_u64(mix(base ^ 1));
@@ -896,15 +1014,45 @@ fn simulate<P: MultiAxisPlant>(
             .iter()
             .map(|a| a.amplitude_rad)
             .fold(0.0_f64, f64::max);
+    let est = |source| SixAxisError::Estimation { seed, source };
+    let mut loops: Vec<Option<ThresholdKalman<2, 1>>> = Vec::with_capacity(6);
+    for ap in &plan.axes {
+        loops.push(match closed {
+            Some(update) if ap.driven => Some(per_axis_kalman(plan, ap, update).map_err(est)?),
+            _ => None,
+        });
+    }
+    let ff_pd = if s.control.pd.feedforward { 1.0 } else { 0.0 };
+    let mut scratch: Vec<Node<2>> = Vec::new();
+    let mut inputs: Vec<[f64; 6]> = Vec::with_capacity(total as usize);
+    let mut track = [(0.0_f64, 0u64); 6];
     for m in 0..total {
         let u_nom: [f64; 6] = std::array::from_fn(|j| {
             let ap = &plan.axes[j];
-            if ap.driven {
-                ap.feedforward_v[(m % ap.samples_per_cycle as u64) as usize]
-            } else {
-                0.0
+            if !ap.driven {
+                return 0.0;
+            }
+            let k = (m % ap.samples_per_cycle as u64) as usize;
+            match &loops[j] {
+                None => ap.feedforward_v[k],
+                Some(kf) => {
+                    let x = kf.posterior().0.x;
+                    twin_estimation::control::Pd {
+                        kp_v_per_rad: ap.pd_gains.0,
+                        kd_v_s_per_rad: ap.pd_gains.1,
+                    }
+                    .input_v(
+                        ff_pd * ap.feedforward_v[k],
+                        ap.reference_rad[k],
+                        ap.reference_rate_rad_s[k],
+                        x[0],
+                        x[1],
+                    )
+                }
             }
         });
+        inputs.push(u_nom);
+        let ev_start: [usize; 6] = std::array::from_fn(|j| events[j].len());
         for _ in 0..n {
             let t_s = plant.tick() as f64 * plan.tick_s;
             let mut v = [0.0; 4];
@@ -960,11 +1108,34 @@ fn simulate<P: MultiAxisPlant>(
                 plant.tick()
             )));
         }
-        analog.push(std::array::from_fn(|j| {
-            sensors[j].sample(q[j], &mut rng_analog)
-        }));
+        let y: [f64; 6] = std::array::from_fn(|j| sensors[j].sample(q[j], &mut rng_analog));
+        analog.push(y);
+        for (j, kf) in loops.iter_mut().enumerate() {
+            if let Some(kf) = kf {
+                let ev = if closed == Some(ThresholdUpdate::None) {
+                    &[][..]
+                } else {
+                    &events[j][ev_start[j]..]
+                };
+                scratch.clear();
+                kf.step(&SVector::<f64, 1>::new(u_nom[j]), ev, y[j], &mut scratch)
+                    .map_err(est)?;
+            }
+        }
+        let tick = plant.tick();
+        for (j, ap) in plan.axes.iter().enumerate() {
+            let (clock, first, cycles) = ranges[j];
+            let c = clock.cycle(tick);
+            if ap.driven && c >= first && c < cycles {
+                let r = ap.reference_rad[((m + 1) % ap.samples_per_cycle as u64) as usize];
+                track[j].0 += (q[j] - r).powi(2);
+                track[j].1 += 1;
+            }
+        }
     }
     Ok(Recording {
+        inputs,
+        tracking_rms_rad: track.map(|(sq, n)| if n > 0 { (sq / n as f64).sqrt() } else { 0.0 }),
         analog,
         events,
         truth,
@@ -1048,29 +1219,13 @@ fn per_axis_filter(
 ) -> Result<(Vec<Node<2>>, Vec<Gaussian<2>>), SixAxisError> {
     let est = |source| SixAxisError::Estimation { seed, source };
     let j = ap.axis;
-    let cfg = AxisFilterConfig {
-        model: ap.model,
-        tick_s: plan.tick_s,
-        ticks_per_sample: plan.ticks_per_sample as u32,
-        c_analog: Row::<2>::new(1.0, 0.0),
-        r_analog: ap.noise_std_rad.powi(2),
-        c_threshold: Row::<2>::new(1.0, 0.0),
-        update,
-    };
-    let init = Gaussian {
-        x: Vector2::zeros(),
-        p: ap.initial_cov,
-    };
-    let mut kf = ThresholdKalman::new(cfg, init, 0).map_err(est)?;
+    let mut kf = per_axis_kalman(plan, ap, update).map_err(est)?;
     let n = plan.ticks_per_sample;
     let mut nodes = Vec::with_capacity(rec.analog.len() * 2);
     for (m, y) in rec.analog.iter().enumerate() {
         let start = m as u64 * n;
-        let u = if ap.driven {
-            ap.feedforward_v[m % ap.samples_per_cycle]
-        } else {
-            0.0
-        };
+        // The applied input (the feedforward in open loop).
+        let u = if ap.driven { rec.inputs[m][j] } else { 0.0 };
         let ev = if update == ThresholdUpdate::None {
             &[][..]
         } else {
@@ -1132,7 +1287,7 @@ fn coupled_filter(
         let end = start + n;
         let mut u = SVector::<f64, 4>::zeros();
         for ap in plan.axes.iter().filter(|a| a.driven) {
-            let uj = ap.feedforward_v[m % ap.samples_per_cycle];
+            let uj = rec.inputs[m][ap.axis];
             for k in 0..4 {
                 u[k] += ap.pattern[k] * uj;
             }
@@ -1230,23 +1385,37 @@ fn run_seed(
     variants: &[UpdateModel],
     seed: u64,
 ) -> Result<SeedOut, SixAxisError> {
-    let rec = match m.kind {
-        PlantKind::Rapier => {
-            let mut p = RapierPlant::new(&m.params, &m.config)?;
-            simulate(s, plan, &mut p, seed)?
-        }
-        _ => {
-            let mut p = LinearPlant::new(&m.lin, m.tick_s)?;
-            simulate(s, plan, &mut p, seed)?
+    let sim = |closed: Option<ThresholdUpdate>| -> Result<Recording, SixAxisError> {
+        match m.kind {
+            PlantKind::Rapier => {
+                let mut p = RapierPlant::new(&m.params, &m.config)?;
+                simulate(s, plan, &mut p, seed, closed)
+            }
+            _ => {
+                let mut p = LinearPlant::new(&m.lin, m.tick_s)?;
+                simulate(s, plan, &mut p, seed, closed)
+            }
         }
     };
+    // Open loop: one recording shared by every update model. Closed loop:
+    // the trajectory depends on the filter closing the loop, so one
+    // recording per update model (its per-axis filters in the loop), and
+    // the coupled filter runs on that recording's samples and inputs.
+    let closed = s.six_axis.control == Some(ControlKind::Pd);
+    let rec0 = if closed { None } else { Some(sim(None)?) };
     let ranges: Vec<(PhaseClock, u64, u64)> =
         plan.axes.iter().map(|ap| kept(s, plan, ap)).collect();
-    let truth_at = |tick: u64, j: usize| rec.truth.get(tick as usize).map_or(f64::NAN, |t| t[j]);
     let mut out: SeedStats = Vec::with_capacity(variants.len());
-    let cal = s.gyro.enabled.then(|| CalInput::new(s, plan, &rec));
+    let mut tracking: Vec<[f64; 6]> = Vec::with_capacity(variants.len());
+    let mut motion_pp: Option<[f64; 6]> = rec0.as_ref().map(|r| r.motion_pp);
+    let cal = match (&rec0, s.gyro.enabled) {
+        (Some(r), true) => Some(CalInput::new(s, plan, r)),
+        _ => None,
+    };
     let mut cal_out: Vec<Cal3Seed> = Vec::new();
-    if let Some(c) = &cal {
+    if let (Some(c), Some(rec)) = (&cal, &rec0) {
+        let truth_at =
+            |tick: u64, j: usize| rec.truth.get(tick as usize).map_or(f64::NAN, |t| t[j]);
         let regs: Vec<Vec<f64>> = c
             .excited
             .iter()
@@ -1258,12 +1427,24 @@ fn run_seed(
     }
     for &v in variants {
         let update = crate::sim::threshold_update(v);
+        let rec_v;
+        let rec: &Recording = match &rec0 {
+            Some(r) => r,
+            None => {
+                rec_v = sim(Some(update))?;
+                &rec_v
+            }
+        };
+        motion_pp.get_or_insert(rec.motion_pp);
+        tracking.push(rec.tracking_rms_rad);
+        let truth_at =
+            |tick: u64, j: usize| rec.truth.get(tick as usize).map_or(f64::NAN, |t| t[j]);
         let mut per: [[[AxisStats; 6]; 2]; 2] = Default::default();
         let mut cal_regs: Vec<(usize, Vec<f64>)> = Vec::new();
         for ap in &plan.axes {
             let j = ap.axis;
             let (clock, first, cycles) = ranges[j];
-            let (nodes, smoothed) = per_axis_filter(plan, ap, &rec, update, seed)?;
+            let (nodes, smoothed) = per_axis_filter(plan, ap, rec, update, seed)?;
             if let Some(c) = cal.as_ref().filter(|c| c.excited.contains(&j)) {
                 let ticks: Vec<u64> = nodes.iter().map(|nd| nd.tick).collect();
                 let (a, b) = (ap.model.a, ap.model.b);
@@ -1316,7 +1497,7 @@ fn run_seed(
             cal_out.push(c.fit(name, Some(v), &regs)?);
         }
         if s.six_axis.coupled {
-            let (nodes, tags, smoothed) = coupled_filter(plan, &rec, update, seed)?;
+            let (nodes, tags, smoothed) = coupled_filter(plan, rec, update, seed)?;
             if let Some(c) = &cal {
                 let regs: Vec<Vec<f64>> = c
                     .excited
@@ -1373,7 +1554,7 @@ fn run_seed(
         }
         out.push(per);
     }
-    Ok((out, rec.motion_pp, cal_out))
+    Ok((out, motion_pp.unwrap_or([f64::NAN; 6]), cal_out, tracking))
 }
 
 /// One result of one axis.
@@ -1432,6 +1613,22 @@ pub struct AxisSummary {
     pub analog_noise_std_rad: f64,
     /// Results per filter kind, update model and estimator.
     pub results: Vec<AxisResult>,
+    /// With `six_axis.control` given: per update model (the one closing
+    /// the loop; the same recording for every model in open loop), the
+    /// RMS tracking error of a driven axis.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<Vec<Tracking>>,
+}
+
+/// The tracking error of one driven axis under one update model.
+#[derive(Debug, Clone, Serialize)]
+pub struct Tracking {
+    /// Threshold update model of the per-axis filter in the loop (open
+    /// loop: of the filters run on the shared recording).
+    pub update: UpdateModel,
+    /// Mean over the main seeds of the RMS of `θ − r` at the slow samples
+    /// of the averaged cycles [axis units].
+    pub rms_rad: f64,
 }
 
 /// `summary.json` `"six_axis"`.
@@ -1447,6 +1644,11 @@ pub struct SixAxisSummary {
     pub rank: usize,
     /// Axes with reach >= [`MIN_REACH`].
     pub drivable: Vec<&'static str>,
+    /// `six_axis.control` when given: `"none"` (open loop) or `"pd"` (per
+    /// driven axis, a PD on its per-axis filter; the coupled filter runs on
+    /// the same samples and applied inputs without closing the loop).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub control: Option<ControlKind>,
     /// Per axis.
     pub axes: Vec<AxisSummary>,
     /// The three-axis gyro's sensitivity-matrix calibration (`[gyro]
@@ -1548,6 +1750,16 @@ pub fn run(
             levels_rad: ap.levels_rad.clone(),
             analog_noise_std_rad: ap.noise_std_rad,
             results,
+            tracking: (s.six_axis.control.is_some() && ap.driven).then(|| {
+                variants
+                    .iter()
+                    .enumerate()
+                    .map(|(vi, &v)| Tracking {
+                        update: v,
+                        rms_rad: mean(outs[..main_n].iter().map(|o| o.3[vi][j])),
+                    })
+                    .collect()
+            }),
         });
     }
     let calibration3 = if s.gyro.enabled {
@@ -1562,6 +1774,7 @@ pub fn run(
         seeds,
         singular_values_rad_per_v: plan.drivability.singular_values_rad_per_v.clone(),
         rank: plan.drivability.rank,
+        control: s.six_axis.control,
         drivable: (0..6)
             .filter(|k| plan.drivability.reach[*k] >= MIN_REACH)
             .map(|k| AXIS_NAMES[k])
@@ -1659,12 +1872,31 @@ pub fn table(x: &SixAxisSummary) -> String {
         t,
         "(smoother's cycle-averaged relative velocity error [ppm]: best phase, mean over seeds; held = phases chosen on the main seeds, measured on the held-out ones; axis = six per-axis 2-state filters, 12st = coupled 12-state filter; same runs; NaN: no phase faster than min_speed_fraction of a·ω; rms = RMS velocity error at the slow samples [rad/s])"
     );
+    if let Some(c) = x.control {
+        let _ = writeln!(
+            t,
+            "tracking RMS of theta - r per driven axis and update model in the loop (control = {c:?}):"
+        );
+        for a in &x.axes {
+            for tr in a.tracking.iter().flatten() {
+                let _ = writeln!(
+                    t,
+                    "  {:<3} {:<13} {:>9.3e} rad",
+                    a.axis,
+                    crate::record::update_name(tr.update),
+                    tr.rms_rad
+                );
+            }
+        }
+    }
     t
 }
 
 /// One seed's output: phase statistics, peak-to-peak motion per axis, and
 /// the gyro calibrations (empty without `[gyro] enabled`).
-type SeedOut = (SeedStats, [f64; 6], Vec<Cal3Seed>);
+/// One seed: statistics, motion p-p per axis, gyro calibration rows and
+/// tracking RMS per update model and axis.
+type SeedOut = (SeedStats, [f64; 6], Vec<Cal3Seed>, Vec<[f64; 6]>);
 
 /// The three-axis gyro of `s` (`[gyro]`, the same for all three axes).
 pub fn gyro3(s: &Scene) -> Gyro3 {
