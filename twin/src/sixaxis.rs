@@ -38,6 +38,27 @@
 //! The coupled filter models the coupling, so it needs no such stand-in, but
 //! it gets the same process noise on every axis (same disturbance model).
 //!
+//! # Closed loop
+//! `six_axis.control = "pd"` closes, per driven axis `j`, a PD on that
+//! axis's own per-axis filter: at the start of slow period `k` (the filter's
+//! posterior at that tick, as the one-axis run loop `sim::run_one`)
+//! `u_j = u_ff,j(k) + K_p,j (r_j(k) − θ̂_j) + K_d,j (ṙ_j(k) − θ̂̇_j)` (section
+//! IV-C; `u_ff` only with `control.pd.feedforward`), held over the period and
+//! applied through the axis's leg pattern. `r_j(k) = −a cos(2π k / N_s)` is the
+//! feedforward's nominal response. The loop is closed by the per-axis filter
+//! of each threshold update model in turn, so the plant runs once per update
+//! model (open loop: once for all). The coupled 12-state filter does NOT close
+//! the loop: it runs on the same recording (the same samples, events and
+//! applied inputs), open-loop-on-the-same-data, so the per-axis vs coupled
+//! comparison stays on identical samples. Gains per drive
+//! (`kp_v_per_rad`, `kd_v_s_per_rad`) default to `control.pd`'s scaled by
+//! `plant.gain_rad_per_v / g_j`: the one-axis PD's loop gain `K g`. The
+//! summary's `tracking` is the RMS of `θ_j − r_j` at the slow samples of the
+//! averaged cycles (the one-axis run's tracking metric), present whenever
+//! `six_axis.control` is given (`"none"` gives the open-loop figure). ILC is
+//! not implemented here; the scene's `[[case]]` `control` still selects the
+//! one-axis run's controller only (the six-axis study runs once per scene).
+//!
 //! # Three-axis gyro
 //! With `[gyro] enabled = true` the gyro samples the plant's true body rates
 //! (rx, ry, rz) on its own clock and its sensitivity matrix and biases are
@@ -155,8 +176,8 @@ pub struct SixAxisDrive {
     /// Default `reference.samples_per_cycle`.
     #[serde(default)]
     pub samples_per_cycle: Option<u32>,
-    /// PD proportional gain `K_p` of this axis [V per axis unit] (finite,
-    /// >= 0). Default: `control.pd.kp_v_per_rad` scaled by
+    /// PD proportional gain `K_p` of this axis [V per axis unit] (finite
+    /// and at least 0). Default: `control.pd.kp_v_per_rad` scaled by
     /// `plant.gain_rad_per_v / g` (`g`: this axis's identified static gain
     /// along its pattern), the same loop gain as the one-axis PD, as
     /// `scenes/twin/stage.toml` scales the paper's gains.
