@@ -13,9 +13,9 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use crate::discretise::{ContinuousModel, TickCache, discretise};
+use crate::discretise::{ContinuousModel, TickCache};
 use crate::kalman::{Gaussian, Innovation, Row, predict, update};
-use crate::threshold::{Node, NodeKind, ThresholdEvent, ThresholdUpdate};
+use crate::threshold::{Node, NodeKind, ThresholdEvent, ThresholdUpdate, timing_rows};
 use crate::{EstimationError, Result};
 
 /// The augmented state's size.
@@ -91,18 +91,9 @@ impl AugmentedKalman {
         crate::kalman::check(&initial, "initial augmented state")?;
         let model = augmented_model(&cfg);
         let cache = TickCache::new(&model, cfg.tick_s, cfg.ticks_per_sample as usize)?;
-        let half = discretise(&cfg.axis, 0.5 * cfg.tick_s)?;
-        let a_inv = half
-            .a
-            .try_inverse()
-            .ok_or(EstimationError::InvalidParameter {
-                name: "model",
-                reason: "half-tick transition is singular".to_owned(),
-            })?;
-        let row2 = Row::<2>::new(1.0, 0.0) * a_inv;
-        let half_input = (row2 * half.b)[(0, 0)];
-        let rate2 = Row::<2>::new(1.0, 0.0) * cfg.axis.a;
-        let rate_input = (Row::<2>::new(1.0, 0.0) * cfg.axis.b)[(0, 0)];
+        let (row2, half_b, rate2, rate_b) =
+            timing_rows(&cfg.axis, &Row::<2>::new(1.0, 0.0), cfg.tick_s)?;
+        let (half_input, rate_input) = (half_b[(0, 0)], rate_b[(0, 0)]);
         Ok(Self {
             half_row: Row::<NA>::new(row2[(0, 0)], row2[(0, 1)], 0.0, 0.0),
             half_input,

@@ -96,6 +96,32 @@ pub struct AxisFilterConfig<const NX: usize, const NU: usize> {
     pub update: ThresholdUpdate,
 }
 
+/// The rows of the timing-aware update of a level seen through `c`: the
+/// level was crossed at mid-tick, so the event measures
+/// `c A_h⁻¹ (x − B_h u)` (A_h, B_h over `tick_s / 2`), returned as the row
+/// `c A_h⁻¹` and input row `c A_h⁻¹ B_h`; and the crossing speed
+/// `c (A x + B u)` as the rows `c A`, `c B`.
+///
+/// # Errors
+/// A half-tick transition that cannot be discretised or inverted.
+#[allow(clippy::type_complexity)]
+pub(crate) fn timing_rows<const NX: usize, const NU: usize>(
+    model: &ContinuousModel<NX, NU>,
+    c: &Row<NX>,
+    tick_s: f64,
+) -> Result<(Row<NX>, SMatrix<f64, 1, NU>, Row<NX>, SMatrix<f64, 1, NU>)> {
+    let half = discretise(model, 0.5 * tick_s)?;
+    let a_inv = half
+        .a
+        .try_inverse()
+        .ok_or(EstimationError::InvalidParameter {
+            name: "model",
+            reason: "half-tick transition is singular".to_owned(),
+        })?;
+    let half_row = c * a_inv;
+    Ok((half_row, half_row * half.b, c * model.a, c * model.b))
+}
+
 /// The threshold-event Kalman filter of one axis.
 #[derive(Debug, Clone)]
 pub struct ThresholdKalman<const NX: usize, const NU: usize> {
@@ -132,18 +158,8 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
         }
         crate::kalman::check(&initial, "initial state")?;
         let cache = TickCache::new(&cfg.model, cfg.tick_s, cfg.ticks_per_sample as usize)?;
-        let half = discretise(&cfg.model, 0.5 * cfg.tick_s)?;
-        let a_inv = half
-            .a
-            .try_inverse()
-            .ok_or(EstimationError::InvalidParameter {
-                name: "model",
-                reason: "half-tick transition is singular".to_owned(),
-            })?;
-        let half_tick_row = cfg.c_threshold * a_inv;
-        let half_tick_input = half_tick_row * half.b;
-        let rate_row = cfg.c_threshold * cfg.model.a;
-        let rate_input = cfg.c_threshold * cfg.model.b;
+        let (half_tick_row, half_tick_input, rate_row, rate_input) =
+            timing_rows(&cfg.model, &cfg.c_threshold, cfg.tick_s)?;
         Ok(Self {
             cfg,
             cache,
