@@ -308,22 +308,35 @@ fn circle_once(w: &[f64], y: &[Complex<f64>]) -> Result<(Fit, f64)> {
     let zeta = b / (2.0 * wn);
     let resonance = c + Complex::from_polar(radius, psi0);
     let gain = (2.0 * zeta * 2.0 * radius / wn).copysign(resonance.re);
-    // Residual of the fitted model in receptance units.
+    // Residual in receptance units: the mobility divided by jω.
+    let h = w.iter().zip(y).map(|(&wi, yi)| yi / Complex::new(0.0, wi));
+    Ok(with_residual(wn, zeta, gain, w, h))
+}
+
+/// The fit `(ω_n, ζ, gain)` and the RMS of its residual against the
+/// receptances `h` at the frequencies `w` [rad/s].
+fn with_residual(
+    wn: f64,
+    zeta: f64,
+    gain: f64,
+    w: &[f64],
+    h: impl Iterator<Item = Complex<f64>>,
+) -> (Fit, f64) {
     let rms = (w
         .iter()
-        .zip(y)
-        .map(|(&wi, yi)| (yi / Complex::new(0.0, wi) - receptance(wn, zeta, gain, wi)).norm_sqr())
+        .zip(h)
+        .map(|(&wi, hi)| (hi - receptance(wn, zeta, gain, wi)).norm_sqr())
         .sum::<f64>()
-        / n as f64)
+        / w.len() as f64)
         .sqrt();
-    Ok((
+    (
         Fit {
             wn,
             zeta,
             gain: Some(gain),
         },
         rms,
-    ))
+    )
 }
 
 /// Circle fit of the mobility near resonance (see the module doc). Needs at
@@ -403,21 +416,7 @@ fn frf_ls_once(w: &[f64], h: &[Complex<f64>]) -> Result<(Fit, f64)> {
     let wn = theta[0].sqrt();
     let zeta = theta[1] / (2.0 * wn);
     let gain = theta[2] / theta[0];
-    let rms = (w
-        .iter()
-        .zip(h)
-        .map(|(&wi, hi)| (hi - receptance(wn, zeta, gain, wi)).norm_sqr())
-        .sum::<f64>()
-        / n as f64)
-        .sqrt();
-    Ok((
-        Fit {
-            wn,
-            zeta,
-            gain: Some(gain),
-        },
-        rms,
-    ))
+    Ok(with_residual(wn, zeta, gain, w, h.iter().copied()))
 }
 
 /// Least-squares fit of the second-order receptance over every point (the
