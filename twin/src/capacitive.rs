@@ -15,7 +15,7 @@ use std::sync::Arc;
 use rand::Rng;
 use rand_distr::StandardNormal;
 use twin_estimation::ThresholdEvent;
-use twin_sensors::{Direction, ElectrodeArray, PeakDetector, PeakDetectorConfig, PeakOutcome};
+use twin_sensors::{ElectrodeArray, PeakDetector, PeakDetectorConfig, PeakOutcome};
 
 use crate::scene::Scene;
 
@@ -243,10 +243,7 @@ impl CapacitiveThresholds {
                             tick: (e.peak_time_ticks.ceil().max(1.0) as u64).min(tick),
                             sensor: e.sensor as u32,
                             level: e.level_rad,
-                            direction: match e.direction {
-                                Direction::Rising => 1,
-                                Direction::Falling => -1,
-                            },
+                            direction: e.direction.code(),
                         });
                     }
                     PeakOutcome::Rejected { .. } => self.rejected += 1,

@@ -20,9 +20,7 @@ use twin_estimation::{
     EstimationError, Node, NodeKind, ThresholdEvent, ThresholdKalman, ThresholdUpdate,
 };
 use twin_mechanics::{ModalAxis, ModalPlant, ModalPlantConfig, PeriodicDisturbance, Plant};
-use twin_sensors::{
-    AnalogSensor, Crossing, Direction, Gyro3, GyroSample, GyroSampler, ThresholdDetector,
-};
+use twin_sensors::{AnalogSensor, Crossing, GyroSample, GyroSampler, ThresholdDetector};
 
 use crate::capacitive::{CapacitiveSetup, CapacitiveThresholds};
 use std::sync::Arc;
@@ -322,7 +320,7 @@ struct Streams {
 }
 
 /// SplitMix64 finaliser: decorrelates seeds built from small integers.
-fn mix(mut z: u64) -> u64 {
+pub(crate) fn mix(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
@@ -339,6 +337,16 @@ impl Streams {
             readout: ChaCha8Rng::seed_from_u64(mix(s ^ 4)),
             gyro: ChaCha8Rng::seed_from_u64(mix(s ^ 5)),
         }
+    }
+}
+
+/// The estimator's event for a detected crossing.
+pub(crate) fn threshold_event(c: &Crossing) -> ThresholdEvent {
+    ThresholdEvent {
+        tick: c.tick,
+        sensor: c.sensor as u32,
+        level: c.level_rad,
+        direction: c.direction.code(),
     }
 }
 
@@ -522,21 +530,7 @@ pub fn run_with(
         _ => None,
     };
     let mut gyro = if s.gyro.enabled {
-        let g = &s.gyro;
-        Some(
-            GyroSampler::new(Gyro3 {
-                scale_v_per_rad_s: [g.scale_v_per_rad_s; 3],
-                bias_v: [g.bias_v; 3],
-                noise_density_v_per_sqrt_hz: [g.noise_density_v_per_sqrt_hz; 3],
-                bandwidth_hz: g.bandwidth_hz,
-                sample_rate_hz: g.sample_rate_hz,
-                clock_ppm: g.clock_ppm,
-                cross_axis: g.cross_axis,
-                misalignment_rad: g.misalignment_rad,
-                ..Gyro3::default()
-            })
-            .map_err(|e| setup(e.to_string()))?,
-        )
+        Some(GyroSampler::new(crate::sixaxis::gyro3(s)).map_err(|e| setup(e.to_string()))?)
     } else {
         None
     };
@@ -640,15 +634,7 @@ pub fn run_with(
             }
             crossings.clear();
             detector.observe(tick, plant.angle_rad(), &mut crossings);
-            events.extend(crossings.iter().map(|c| ThresholdEvent {
-                tick: c.tick,
-                sensor: c.sensor as u32,
-                level: c.level_rad,
-                direction: match c.direction {
-                    Direction::Rising => 1,
-                    Direction::Falling => -1,
-                },
-            }));
+            events.extend(crossings.iter().map(threshold_event));
             if let Some(c) = cap.as_mut() {
                 // The estimator's angle, extrapolated from the period's start.
                 let aux = x_hat + v_hat * (tick - start_tick) as f64 * d.tick_s;

@@ -85,11 +85,10 @@ use twin_mechanics::stage::modes::AXIS_NAMES;
 use twin_mechanics::stage::{
     LinearPlant, Linearisation, MultiAxisPlant, RapierPlant, modal_analysis,
 };
-use twin_sensors::{
-    AnalogSensor, Crossing, Direction, Gyro3, GyroSample, GyroSampler, ThresholdDetector,
-};
+use twin_sensors::{AnalogSensor, Crossing, Gyro3, GyroSample, GyroSampler, ThresholdDetector};
 
 use crate::scene::{ControlKind, PlantKind, Scene, UpdateModel};
+use crate::sim::mix;
 use crate::stage::StageModel;
 
 /// Smallest reach `(H H⁺)_nn` of a drivable axis (module docs).
@@ -875,14 +874,6 @@ pub fn plan(s: &Scene, m: &StageModel) -> Result<Plan, SixAxisError> {
     })
 }
 
-/// SplitMix64 finaliser (as the run loop's streams).
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 /// What one seed's plant and sensors produced.
 struct Recording {
     /// Analog samples per slow sample, six axes.
@@ -1111,15 +1102,7 @@ fn simulate<P: MultiAxisPlant>(
                 }
                 crossings.clear();
                 detectors[j].observe(tick, q[j], &mut crossings);
-                events[j].extend(crossings.iter().map(|c| ThresholdEvent {
-                    tick: c.tick,
-                    sensor: c.sensor as u32,
-                    level: c.level_rad,
-                    direction: match c.direction {
-                        Direction::Rising => 1,
-                        Direction::Falling => -1,
-                    },
-                }));
+                events[j].extend(crossings.iter().map(crate::sim::threshold_event));
             }
         }
         let q = pose(plant);
@@ -1520,11 +1503,11 @@ fn run_seed(
         if s.six_axis.coupled {
             let (nodes, tags, smoothed) = coupled_filter(plan, rec, update, seed)?;
             if let Some(c) = &cal {
+                let ticks: Vec<u64> = nodes.iter().map(|nd| nd.tick).collect();
                 let regs: Vec<Vec<f64>> = c
                     .excited
                     .iter()
                     .map(|&j| {
-                        let ticks: Vec<u64> = nodes.iter().map(|nd| nd.tick).collect();
                         let model = &plan.coupled_model;
                         let deriv = |i: usize, period: u64| {
                             let x = smoothed[i].x;

@@ -36,6 +36,15 @@ impl Direction {
             Direction::Falling => -1.0,
         }
     }
+
+    /// `+1` for [`Direction::Rising`], `−1` for [`Direction::Falling`] (the
+    /// event files' and the estimator's direction code).
+    pub fn code(self) -> i8 {
+        match self {
+            Direction::Rising => 1,
+            Direction::Falling => -1,
+        }
+    }
 }
 
 /// One detected threshold crossing.
