@@ -369,6 +369,18 @@ impl Csv {
         self.buf.get(r.0..r.1).unwrap_or(&[])
     }
 
+    /// The current row's time column (`tick` or `time_s`) broke `rule`.
+    fn non_monotonic(&self, rule: &'static str, tick: u64, previous: u64) -> LabError {
+        LabError::NonMonotonic {
+            file: self.file.clone(),
+            line: self.line,
+            name: self.header.split(',').next().unwrap_or("tick").to_owned(),
+            rule,
+            tick,
+            previous,
+        }
+    }
+
     fn value_error(&self, column: usize, text: &[u8], message: impl Into<String>) -> LabError {
         let name = self
             .header
@@ -472,20 +484,9 @@ impl AnalogReader {
         if let Some(previous) = self.last
             && tick <= previous
         {
-            return Err(LabError::NonMonotonic {
-                file: self.csv.file.clone(),
-                line: self.csv.line,
-                name: self
-                    .csv
-                    .header
-                    .split(',')
-                    .next()
-                    .unwrap_or("tick")
-                    .to_owned(),
-                rule: "strictly increasing",
-                tick,
-                previous,
-            });
+            return Err(self
+                .csv
+                .non_monotonic("strictly increasing", tick, previous));
         }
         self.last = Some(tick);
         Ok(Some(AnalogRow {
@@ -577,20 +578,7 @@ impl EventReader {
         if let Some(previous) = self.last
             && tick < previous
         {
-            return Err(LabError::NonMonotonic {
-                file: self.csv.file.clone(),
-                line: self.csv.line,
-                name: self
-                    .csv
-                    .header
-                    .split(',')
-                    .next()
-                    .unwrap_or("tick")
-                    .to_owned(),
-                rule: "non-decreasing",
-                tick,
-                previous,
-            });
+            return Err(self.csv.non_monotonic("non-decreasing", tick, previous));
         }
         self.last = Some(tick);
         Ok(Some(EventRow {
