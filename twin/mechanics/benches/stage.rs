@@ -17,7 +17,8 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use criterion::{Criterion, criterion_group};
+use criterion::measurement::WallTime;
+use criterion::{BenchmarkGroup, Criterion, criterion_group};
 use twin_mechanics::stage::{
     LinearPlant, Linearisation, ModalLinearPlant, MultiAxisPlant, RapierConfig, RapierPlant,
     StageParams,
@@ -54,6 +55,24 @@ fn dense(lin: &Linearisation, tick_s: f64) -> LinearPlant {
     }
 }
 
+/// One tick per iteration with a changing drive, then `read` (the pose, or
+/// one component).
+fn bench_ticks<P: MultiAxisPlant, R>(
+    group: &mut BenchmarkGroup<'_, WallTime>,
+    name: &str,
+    plant: &mut P,
+    read: impl Fn(&P) -> R,
+) {
+    let mut k = 0_u64;
+    group.bench_function(name, |b| {
+        b.iter(|| {
+            plant.advance_tick(black_box(&drive(k)));
+            k += 1;
+            black_box(read(plant))
+        })
+    });
+}
+
 fn stage(c: &mut Criterion) {
     let (params, cfg, lin) = linearisation();
     let mut group = c.benchmark_group("stage_tick");
@@ -61,42 +80,16 @@ fn stage(c: &mut Criterion) {
         Ok(p) => p,
         Err(e) => panic!("rapier plant failed: {e}"),
     };
-    let mut k = 0_u64;
-    group.bench_function("rapier_default_step", |b| {
-        b.iter(|| {
-            rapier.advance_tick(&drive(k));
-            k += 1;
-            black_box(rapier.pose())
-        })
-    });
+    bench_ticks(&mut group, "rapier_default_step", &mut rapier, |p| p.pose());
     for tick_s in [8.0e-6, 1.0e-6] {
         let us = tick_s * 1e6;
-        let mut plant = dense(&lin, tick_s);
-        let mut k = 0_u64;
-        group.bench_function(format!("linear_{us:.0}us"), |b| {
-            b.iter(|| {
-                plant.advance_tick(black_box(&drive(k)));
-                k += 1;
-                black_box(plant.pose())
-            })
-        });
-        let mut plant = modal(&lin, tick_s);
-        let mut k = 0_u64;
-        group.bench_function(format!("modal_{us:.0}us"), |b| {
-            b.iter(|| {
-                plant.advance_tick(black_box(&drive(k)));
-                k += 1;
-                black_box(plant.pose())
-            })
-        });
-        let mut plant = modal(&lin, tick_s);
-        let mut k = 0_u64;
-        group.bench_function(format!("modal_{us:.0}us_rx_only"), |b| {
-            b.iter(|| {
-                plant.advance_tick(black_box(&drive(k)));
-                k += 1;
-                black_box(plant.component(3))
-            })
+        let name = format!("linear_{us:.0}us");
+        bench_ticks(&mut group, &name, &mut dense(&lin, tick_s), |p| p.pose());
+        let name = format!("modal_{us:.0}us");
+        bench_ticks(&mut group, &name, &mut modal(&lin, tick_s), |p| p.pose());
+        let name = format!("modal_{us:.0}us_rx_only");
+        bench_ticks(&mut group, &name, &mut modal(&lin, tick_s), |p| {
+            p.component(3)
         });
     }
     group.finish();
