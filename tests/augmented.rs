@@ -7,8 +7,8 @@
 
 use std::path::Path;
 
-use twin::experiment::{RunOptions, Summary, run_scene};
 use twin::scene::{Scene, UpdateModel, parse};
+use twin::study::experiment::{RunOptions, Summary, run_scene};
 
 const TABLE1: &str = include_str!("../scenes/paper/table1.toml");
 

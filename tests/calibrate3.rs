@@ -10,9 +10,11 @@
 
 use std::path::Path;
 
-use twin::derived::Derived;
+use twin::model::derived::Derived;
 use twin::scene::{load_with_overrides, parse};
-use twin::sixaxis::{Calibration3, Calibration3Row, SixAxisSummary, run};
+use twin::study::sixaxis::calibrate3::{Calibration3, Calibration3Row};
+use twin::study::sixaxis::run;
+use twin::study::sixaxis::summary::SixAxisSummary;
 
 const SCENE: &str = "scenes/twin/calibrate3.toml";
 /// A noiseless gyro on a noiseless stage (the analog sensors keep their

@@ -9,9 +9,9 @@
 
 use std::path::Path;
 
-use twin::derived::Derived;
-use twin::experiment::{RunOptions, Summary, run_scene_with};
+use twin::model::derived::Derived;
 use twin::scene::load_with_overrides;
+use twin::study::experiment::{RunOptions, Summary, run_scene_with};
 
 const SCENE: &str = "scenes/twin/calibrate_stage.toml";
 const NO_CROSS: &str = "gyro.cross_axis=[[0.0,0.0,0.0],[0.0,0.0,0.0],[0.0,0.0,0.0]]";

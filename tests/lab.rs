@@ -6,8 +6,8 @@
 
 use std::path::{Path, PathBuf};
 
-use twin::experiment::{RunOptions, run_scene};
 use twin::lab::estimate::estimate;
+use twin::study::experiment::{RunOptions, run_scene};
 
 /// Table I with 1 seed and 30 cycles (the round trip needs a run, not statistics).
 fn export_table1(dir: &Path) -> PathBuf {
@@ -19,7 +19,7 @@ fn export_table1(dir: &Path) -> PathBuf {
         ],
     )
     .unwrap();
-    let d = twin::derived::Derived::new(&scene).unwrap();
+    let d = twin::model::derived::Derived::new(&scene).unwrap();
     let result = run_scene(
         &scene,
         &RunOptions {
@@ -30,7 +30,7 @@ fn export_table1(dir: &Path) -> PathBuf {
     )
     .unwrap();
     let run_dir = dir.join("run");
-    twin::output::write_all(&run_dir, &scene, &d, &result).unwrap();
+    twin::io::output::write_all(&run_dir, &scene, &d, &result).unwrap();
     let export = dir.join("export");
     twin::lab::export::export_recording(&export, &scene, &d, &result).unwrap();
     run_dir

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use twin::experiment::{RunOptions, Summary, run_scene};
+use twin::study::experiment::{RunOptions, Summary, run_scene};
 use twin_estimation::ContinuousModel;
 use twin_estimation::discretise::discretise;
 use twin_mechanics::ModalAxis;
@@ -25,7 +25,12 @@ fn reduced_table1(seeds: u32) -> Summary {
     .summary
 }
 
-fn row<'a>(s: &'a Summary, case: &str, update: &str, estimator: &str) -> &'a twin::experiment::Row {
+fn row<'a>(
+    s: &'a Summary,
+    case: &str,
+    update: &str,
+    estimator: &str,
+) -> &'a twin::study::experiment::Row {
     s.rows
         .iter()
         .find(|r| {

@@ -9,8 +9,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use twin::experiment::{RunOptions, run_scene};
 use twin::scene::{ControlKind, Scene, SceneError, UpdateModel, load, parse};
+use twin::study::experiment::{RunOptions, run_scene};
 
 const TABLE1: &str = include_str!("../scenes/paper/table1.toml");
 
@@ -496,7 +496,7 @@ fn files(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 #[test]
 fn outputs_do_not_depend_on_threads() {
     let s = reduced_table1();
-    let d = twin::derived::Derived::new(&s).unwrap();
+    let d = twin::model::derived::Derived::new(&s).unwrap();
     let mut runs = Vec::new();
     for threads in [1, 2, 3] {
         let r = run_scene(
@@ -511,7 +511,7 @@ fn outputs_do_not_depend_on_threads() {
         assert_eq!(r.summary.seeds, 2);
         assert!(r.summary.ilc_search.is_empty(), "the ILC gain was searched");
         let dir = tempfile::tempdir().unwrap();
-        twin::output::write_all(dir.path(), &s, &d, &r).unwrap();
+        twin::io::output::write_all(dir.path(), &s, &d, &r).unwrap();
         runs.push((threads, files(dir.path()), dir));
     }
     let (_, first, _) = &runs[0];

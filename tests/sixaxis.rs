@@ -9,9 +9,11 @@
 
 use std::path::Path;
 
-use twin::derived::Derived;
+use twin::model::derived::Derived;
+use twin::model::six_axis::drive::drivability;
 use twin::scene::{SceneError, UpdateModel, load_with_overrides, parse};
-use twin::sixaxis::{AxisSummary, SixAxisSummary, drivability, run};
+use twin::study::sixaxis::run;
+use twin::study::sixaxis::summary::{AxisSummary, SixAxisSummary};
 use twin_mechanics::stage::{modal_analysis, rx_pattern};
 
 const SCENE: &str = "scenes/twin/sixaxis.toml";
@@ -201,7 +203,8 @@ fn bad_six_axis_keys_name_file_key_and_line() {
         err.contains("six_axis.drive[1].axis") && err.contains("z, rx, ry"),
         "{err}"
     );
-    let (key, message) = twin::sixaxis::check_drivable(&s, d.stage.as_ref().unwrap()).unwrap_err();
+    let (key, message) =
+        twin::model::six_axis::drive::check_drivable(&s, d.stage.as_ref().unwrap()).unwrap_err();
     assert_eq!(key, "six_axis.drive[1].axis");
     assert!(message.contains("axis rz cannot be driven"), "{message}");
 }
@@ -245,10 +248,10 @@ fn stage_model_json_shows_the_identified_model_the_filter_used() {
     .unwrap();
     let d = Derived::new(&s).unwrap();
     let id = d.identified.clone().unwrap();
-    let r = twin::experiment::run_scene_with(
+    let r = twin::study::experiment::run_scene_with(
         &s,
         &d,
-        &twin::experiment::RunOptions {
+        &twin::study::experiment::RunOptions {
             threads: 1,
             seeds: Some(1),
             record_seed: None,
@@ -256,7 +259,7 @@ fn stage_model_json_shows_the_identified_model_the_filter_used() {
     )
     .unwrap();
     let dir = tempfile::tempdir().unwrap();
-    twin::output::write_all(dir.path(), &s, &d, &r).unwrap();
+    twin::io::output::write_all(dir.path(), &s, &d, &r).unwrap();
     let text = std::fs::read_to_string(dir.path().join("1").join("model.json")).unwrap();
     let json: serde_json::Value = serde_json::from_str(&text).unwrap();
     let c = &json["continuous"];

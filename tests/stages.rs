@@ -10,9 +10,9 @@
 use std::path::Path;
 use std::process::Command;
 
-use twin::derived::Derived;
-use twin::experiment::{RunOptions, run_scene_with};
+use twin::model::derived::Derived;
 use twin::scene::{SceneError, load_with_overrides, parse};
+use twin::study::experiment::{RunOptions, run_scene_with};
 use twin_mechanics::stage::modal_analysis;
 
 const STAGE: &str = "scenes/twin/stage.toml";

@@ -26,7 +26,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use twin::experiment::{RunOptions, run_scene};
+use twin::study::experiment::{RunOptions, run_scene};
 use twin_estimation::augmented::{AugmentedConfig, AugmentedKalman, NA};
 use twin_estimation::discretise::{ContinuousModel, Discrete, discretise};
 use twin_estimation::kalman::{self, Gaussian, Row};

@@ -1,21 +1,30 @@
 //! # twin
 //!
-//! The application layer of the microstage twin: scene files, the run loop
-//! that couples plant, sensors and estimator tick by tick, the metrics of the
-//! paper's Table I, and the files a run writes.
+//! The application layer of the microstage twin, as a stack of layers whose
+//! imports point one way (`tests/layers.rs` fails on a circle or an upward
+//! import):
+//!
+//! 1. [`scene`]: scene data, loading, `--set` overrides and validation;
+//! 2. [`model`]: what a scene implies: derived constants, the stage model and
+//!    its identification, capacitive and gyro setup, filter configurations;
+//! 3. [`sim`]: the simulated runs: random streams, the one-axis run loop, the
+//!    six-axis simulation;
+//! 4. [`study`]: studies over runs: the scene runner, the Table I reduction,
+//!    coupling sweeps, the six-axis study, calibration, jobs;
+//! 5. [`io`]: files and views: atomic writes, the trace format, JSON outputs,
+//!    text tables, the Rerun recorder;
+//! 6. [`lab`]: recorded lab data: `twin estimate`, identification, export.
+//!
+//! The binary (`main.rs`) is the clap skeleton over these.
 
-pub mod calibrate;
-pub mod capacitive;
-pub mod derived;
-pub mod electrodes;
-pub mod experiment;
-pub mod jobs;
-pub mod lab;
-pub mod modes;
-pub mod output;
-pub mod record;
 pub mod scene;
+
+pub mod model;
+
 pub mod sim;
-pub mod sixaxis;
-pub mod stage;
-pub mod validate;
+
+pub mod study;
+
+pub mod io;
+
+pub mod lab;

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
-use twin::experiment::{RunOptions, run_scene_with};
+use twin::study::experiment::{RunOptions, run_scene_with};
 
 /// Digital twin of a piezoelectric MEMS microstage for gyroscope calibration.
 #[derive(Debug, Parser)]
@@ -214,14 +214,14 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Modes { scene, json } => {
             let s = twin::scene::load(&scene)?;
-            let r = twin::modes::modes(&s)
+            let r = twin::study::modes::modes(&s)
                 .with_context(|| format!("{}: modal analysis", scene.display()))?;
             if let Some(path) = json {
                 let text = serde_json::to_string_pretty(&r)?;
-                twin::output::write_atomic(&path, text.as_bytes())
+                twin::io::output::write_atomic(&path, text.as_bytes())
                     .with_context(|| format!("writing {}", path.display()))?;
             }
-            print_stdout(&twin::modes::table(&r))
+            print_stdout(&twin::study::modes::table(&r))
         }
         Command::Electrodes {
             scene,
@@ -229,21 +229,21 @@ fn main() -> anyhow::Result<()> {
             points,
         } => {
             let s = twin::scene::load(&scene)?;
-            let (r, csv) = twin::electrodes::electrodes(&s, points as usize)
+            let (r, csv) = twin::study::electrodes::electrodes(&s, points as usize)
                 .map_err(|e| anyhow::anyhow!("{}: electrodes: {e}", scene.display()))?;
             if let Some(path) = json {
                 let text = serde_json::to_string_pretty(&r)?;
-                twin::output::write_atomic(&path, text.as_bytes())
+                twin::io::output::write_atomic(&path, text.as_bytes())
                     .with_context(|| format!("writing {}", path.display()))?;
             }
-            print_stdout(&format!("{}{csv}", twin::electrodes::header(&r)))
+            print_stdout(&format!("{}{csv}", twin::study::electrodes::header(&r)))
         }
         Command::Identify { sweep, json } => {
             let ids = twin::lab::identify::identify(&sweep)?;
             if let Some(path) = json {
                 let text =
                     serde_json::to_string_pretty(&twin::lab::identify::to_json(&sweep, &ids))?;
-                twin::output::write_atomic(&path, text.as_bytes())
+                twin::io::output::write_atomic(&path, text.as_bytes())
                     .with_context(|| format!("writing {}", path.display()))?;
             }
             print_stdout(&twin::lab::identify::table(&ids))
@@ -264,14 +264,14 @@ fn run(
     export_recording: Option<&Path>,
 ) -> anyhow::Result<()> {
     let s = twin::scene::load_with_overrides(scene, overrides)?;
-    let d = twin::derived::Derived::new(&s)
+    let d = twin::model::derived::Derived::new(&s)
         .with_context(|| format!("{}: deriving the model", scene.display()))?;
     if let Some(m) = &d.stage {
-        twin::sixaxis::check_drivable(&s, m).map_err(|(key, message)| {
+        twin::model::six_axis::drive::check_drivable(&s, m).map_err(|(key, message)| {
             let src = std::fs::read_to_string(scene).unwrap_or_default();
             twin::scene::SceneError::Invalid {
                 file: scene.to_owned(),
-                line: twin::validate::locate(&src, &key),
+                line: twin::scene::validate::locate(&src, &key),
                 key,
                 message,
             }
@@ -290,13 +290,13 @@ fn run(
     .with_context(|| format!("running {}", scene.display()))?;
     let sim_s = start.elapsed().as_secs_f64();
     let dir = out.unwrap_or_else(|| PathBuf::from("out").join(&s.name));
-    twin::output::write_all(&dir, &s, &d, &result)
+    twin::io::output::write_all(&dir, &s, &d, &result)
         .with_context(|| format!("writing results to {}", dir.display()))?;
     if let Some(export) = export_recording {
         twin::lab::export::export_recording(export, &s, &d, &result)
             .with_context(|| format!("exporting the recording to {}", export.display()))?;
     }
-    let mut table = twin::output::table(&result);
+    let mut table = twin::io::output::table(&result);
     if let Some(i) = &d.identified {
         table.push_str(&format!(
             "identified from the {:?} twin (free decay + 1 V step): f_n = {:.3} ± {:.3} Hz, zeta = {:.5} ± {:.5}, gain = {:.6e} rad/V (linearisation: {:.3} Hz, {:.5}, {:.6e} rad/V)\n",
@@ -311,18 +311,17 @@ fn run(
             i.linear_gain_rad_per_v
         ));
     }
-    table.push_str(&twin::experiment::coupling_table(&result.summary.coupling));
+    table.push_str(&twin::study::experiment::coupling_table(
+        &result.summary.coupling,
+    ));
     if let Some(x) = &result.summary.six_axis {
-        table.push_str(&twin::sixaxis::table(x));
+        table.push_str(&twin::io::sixaxis_tables::table(x));
         if let Some(c) = &x.calibration3 {
-            table.push_str(&twin::sixaxis::table3(c));
+            table.push_str(&twin::io::sixaxis_tables::table3(c));
         }
     }
-    let primary = twin::experiment::variants(&s)
-        .get(1)
-        .copied()
-        .unwrap_or(twin::scene::UpdateModel::None);
-    let blueprint = twin::record::blueprint(&s, primary);
+    let primary = s.primary_update();
+    let blueprint = twin::io::record::blueprint(&s, primary);
     let rec_start = std::time::Instant::now();
     let recording = match sink {
         Sink::None => None,
@@ -342,7 +341,7 @@ fn run(
     };
     let mut rec_line = String::from("recording: off\n");
     if let Some((rec, paths, _guard)) = recording {
-        let stats = twin::record::record_scene(&rec, &s, d.stage.as_deref(), &result, &table)
+        let stats = twin::io::record::record_scene(&rec, &s, d.stage.as_deref(), &result, &table)
             .context("recording for the Rerun viewer")?;
         rec.flush_blocking().context("flushing the recording")?;
         drop(rec);

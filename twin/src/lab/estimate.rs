@@ -31,7 +31,7 @@
 //!
 //! Nothing half-written: outputs are streamed to temporary names and renamed
 //! only when every pass has succeeded (`summary.json`, small, through
-//! [`crate::output::write_atomic`]); the node logs live in a temporary folder
+//! [`crate::io::output::write_atomic`]); the node logs live in a temporary folder
 //! removed on success and on failure. A bad row is found in pass 1, before
 //! any output exists.
 
@@ -49,9 +49,8 @@ use twin_estimation::{EstimationError, Node, NodeKind, ThresholdEvent, Threshold
 use super::formats::{AnalogReader, AnalogRow, EventReader, LabError, load_model};
 use super::numfmt::{push_f64, push_i64, push_u64};
 use super::sink::Sink;
-use crate::experiment::{Row, Summary};
-use crate::record::update_name;
 use crate::scene::UpdateModel;
+use crate::study::experiment::{Row, Summary};
 
 /// Nodes per chunk of the backward and output passes.
 pub const CHUNK: usize = 1 << 16;
@@ -690,7 +689,7 @@ pub fn estimate_with(
         "analog": analog_path.display().to_string(),
         "events": events_path.display().to_string(),
         "model": model_path.display().to_string(),
-        "update": update_name(update),
+        "update": update.name(),
         "analog_rows": analog_rows,
         "event_rows": event_rows,
         "event_nodes": node_count - samples,
@@ -725,7 +724,7 @@ pub fn estimate_with(
         std::fs::remove_file(&trace_path).map_err(io_out(&trace_path))?;
     }
     std::fs::rename(&rates_tmp, &rates_path).map_err(io_out(&rates_path))?;
-    crate::output::write_atomic(&out.join("summary.json"), text.as_bytes())
+    crate::io::output::write_atomic(&out.join("summary.json"), text.as_bytes())
         .map_err(io_out(&out.join("summary.json")))?;
     let output_s = t2.elapsed().as_secs_f64();
     drop(cleanup);
@@ -742,7 +741,7 @@ pub fn estimate_with(
 }
 
 /// `summary.json` of a recording in the schema of `twin run`'s
-/// ([`crate::experiment::Summary`], built from the same types): one row per
+/// ([`crate::study::experiment::Summary`], built from the same types): one row per
 /// estimator (filter, smoother) of the model's update; every quantity that
 /// needs the truth (errors in ppm, phase selection, tracking error) or a
 /// scene (selection rules, drive frequency, peak reference rate, capacitive
@@ -808,7 +807,7 @@ pub const RATES_HEADER: &str =
     "tick,time_s,rate_filter_rad_s,rate_filter_std_rad_s,rate_smooth_rad_s,rate_smooth_std_rad_s\n";
 
 /// Format the trace and rate rows of a run of records into `tr` and `ra`
-/// (cleared first; bytes equal to [`crate::output::trace_csv`]'s `{}`
+/// (cleared first; bytes equal to [`crate::io::output::trace_csv`]'s `{}`
 /// formatting, see [`super::numfmt`]); returns the largest |rate| of the
 /// filter and the smoother.
 #[allow(clippy::too_many_arguments)]

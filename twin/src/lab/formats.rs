@@ -678,7 +678,7 @@ pub fn load_model(path: &Path) -> Result<LoadedModel, LabError> {
     let bad = |key: &str, message: String| LabError::ModelInvalid {
         file: path.to_owned(),
         key: key.to_owned(),
-        line: crate::validate::locate(&src, key),
+        line: crate::scene::validate::locate(&src, key),
         message,
     };
     let pos = |key: &str, v: f64| {

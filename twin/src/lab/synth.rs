@@ -69,7 +69,7 @@ pub fn write_recording(dir: &Path, rows: u64, seed: u64) -> std::io::Result<Synt
     let noise = Normal::new(0.0, m.analog_noise_std_rad).map_err(std::io::Error::other)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     std::fs::create_dir_all(dir)?;
-    crate::output::write_atomic(&dir.join("model.toml"), model_toml(&m).as_bytes())?;
+    crate::io::output::write_atomic(&dir.join("model.toml"), model_toml(&m).as_bytes())?;
     let create = |name: &str| -> std::io::Result<std::io::BufWriter<std::fs::File>> {
         Ok(std::io::BufWriter::with_capacity(
             1 << 20,

@@ -10,11 +10,11 @@ use serde_json::json;
 use twin_estimation::NodeKind;
 use twin_estimation::discretise::discretise;
 
-use crate::derived::Derived;
-use crate::experiment::{SceneResult, phase_name};
-use crate::record::update_name;
+use crate::model::derived::Derived;
+use crate::model::filter::{filter_config, initial_estimate};
 use crate::scene::{Scene, UpdateModel};
-use crate::sim::{TraceRow, filter_config, initial_estimate};
+use crate::sim::run::TraceRow;
+use crate::study::experiment::{SceneResult, phase_name};
 
 /// Write `contents` to `path` atomically: a temporary file in the same folder,
 /// flushed and renamed over the target, so a reader never sees half a file.
@@ -123,7 +123,7 @@ pub fn model_json(
         "r_analog_rad2": cfg.r_analog,
         "c_threshold": [cfg.c_threshold[(0, 0)], cfg.c_threshold[(0, 1)]],
         "threshold_levels_rad": s.thresholds.levels_rad,
-        "threshold_updates": s.thresholds.updates.iter().map(|u| update_name(*u)).collect::<Vec<_>>(),
+        "threshold_updates": s.thresholds.updates.iter().map(|u| u.name()).collect::<Vec<_>>(),
         "initial_state": [x0.x[0], x0.x[1]],
         "initial_covariance": mat(&x0.p),
         "true_analog_gain": 1.0 + case.analog_gain_error,
@@ -141,10 +141,7 @@ pub fn model_json(
 pub fn write_all(dir: &Path, s: &Scene, d: &Derived, r: &SceneResult) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
     let json = serde_json::to_string_pretty(&r.summary).map_err(std::io::Error::other)?;
-    let primary = crate::experiment::variants(s)
-        .get(1)
-        .copied()
-        .unwrap_or(UpdateModel::None);
+    let primary = s.primary_update();
     for (ci, update, run) in &r.traces {
         let case_dir = dir.join(&s.cases[*ci].id);
         if let Some(rows) = &run.trace {
@@ -153,7 +150,7 @@ pub fn write_all(dir: &Path, s: &Scene, d: &Derived, r: &SceneResult) -> std::io
                 write_atomic(&case_dir.join("trace.csv"), csv.as_bytes())?;
             }
             write_atomic(
-                &case_dir.join(format!("trace_{}.csv", update_name(*update))),
+                &case_dir.join(format!("trace_{}.csv", update.name())),
                 csv.as_bytes(),
             )?;
         }
@@ -161,7 +158,7 @@ pub fn write_all(dir: &Path, s: &Scene, d: &Derived, r: &SceneResult) -> std::io
     if r.recorded_seed != 0 {
         for (ci, update, run) in &r.recorded {
             if let Some(rows) = &run.trace {
-                let name = format!("trace_{}_seed{}.csv", update_name(*update), r.recorded_seed);
+                let name = format!("trace_{}_seed{}.csv", update.name(), r.recorded_seed);
                 write_atomic(
                     &dir.join(&s.cases[*ci].id).join(name),
                     trace_csv(rows, d.tick_s).as_bytes(),
@@ -187,7 +184,7 @@ pub fn write_all(dir: &Path, s: &Scene, d: &Derived, r: &SceneResult) -> std::io
                     let _ = writeln!(
                         csv,
                         "{},{},{},{angle},{rate},{err},{rel}",
-                        update_name(p.update),
+                        p.update.name(),
                         p.estimator,
                         phase_name(k)
                     );
@@ -229,7 +226,7 @@ pub fn table(r: &SceneResult) -> String {
             "{:<4} {:<28} {:<13} {:<w$} | {:>9.0} {:>9.0} {:>9.0} | {:>9.0} {:>9.0}",
             row.case,
             label,
-            update_name(row.update),
+            row.update.name(),
             row.estimator,
             row.best_ppm,
             row.second_ppm,
@@ -267,7 +264,7 @@ pub fn table(r: &SceneResult) -> String {
                 t,
                 "{:<4} {:<13} | {:>9.4} {:>10.6} {:>10.0} {:>10.0} {:>10.0} {:>6.2} {:>3}/{:<3} | {:>11.3e} {:>11.3e}",
                 row.case,
-                update_name(row.update),
+                row.update.name(),
                 g.true_gain,
                 g.mean_gain,
                 g.mean_gain_error_ppm,
@@ -298,7 +295,7 @@ pub fn table(r: &SceneResult) -> String {
                 t,
                 "{:<4} {:<13} {:<w$} {:<18} | {:>12.0} {:>12.3} {:>12.0}",
                 c.case,
-                update_name(c.update),
+                c.update.name(),
                 c.estimator,
                 c.method,
                 c.gain_error_ppm,

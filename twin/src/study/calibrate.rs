@@ -13,7 +13,7 @@ use twin_estimation::calibration::{two_point, weighted_line_fit};
 use twin_estimation::metrics::{PhaseKey, PhaseStat, Selection, best_two, select_phases};
 
 use crate::scene::{Scene, UpdateModel};
-use crate::sim::RunOutput;
+use crate::sim::run::RunOutput;
 
 /// One calibration result (mean and RMS over seeds).
 #[derive(Debug, Clone, Serialize)]

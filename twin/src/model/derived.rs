@@ -7,8 +7,8 @@ use twin_estimation::{ContinuousModel, EstimationError};
 
 use std::sync::Arc;
 
+use crate::model::stage::{Identified, StageError, StageModel};
 use crate::scene::Scene;
-use crate::stage::{Identified, StageError, StageModel};
 
 /// Why a scene's constants could not be derived.
 #[derive(Debug, thiserror::Error)]
@@ -63,7 +63,7 @@ pub struct Derived {
 impl Derived {
     /// Derive from a validated scene. For a stage plant (`[stage].plant` =
     /// `"rapier"` or `"linearised"`) the stage is built and its rx axis
-    /// identified from the twin ([`crate::stage::identify`]); the filter
+    /// identified from the twin ([`crate::model::stage::identify`]); the filter
     /// model and feedforward then use the identified `f_n, ζ, g` instead of
     /// `[plant]`'s (still times `1 + filter.model_*_error_fraction`).
     ///
@@ -85,7 +85,7 @@ impl Derived {
         let p = &s.plant;
         let stage = StageModel::from_scene(s)?;
         let identified = match &stage {
-            Some(m) => Some(crate::stage::identify(
+            Some(m) => Some(crate::model::stage::identify(
                 m,
                 ts,
                 u64::from(s.timing.ticks_per_sample),

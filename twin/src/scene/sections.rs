@@ -1,121 +1,11 @@
-//! Scene files: TOML descriptions of an experiment (plant, timing, sensors,
-//! disturbances, control cases, metrics). Every key has a documented default;
-//! unknown keys, wrong types and out-of-range values are errors naming the
-//! file, the key and, where known, its line.
-
-use std::path::{Path, PathBuf};
+//! The sections of a scene file, each a plain struct with `Default`: every
+//! field's doc gives its unit, its default and why that default.
 
 use serde::{Deserialize, Serialize};
 
-/// A scene-file error: file, key, line (where known) and what is allowed.
-#[derive(Debug, thiserror::Error)]
-pub enum SceneError {
-    /// The file cannot be read.
-    #[error("{file}: cannot read: {source}")]
-    Io {
-        /// The scene file.
-        file: PathBuf,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// TOML syntax, an unknown key or a wrong type (the parser's message names
-    /// the key, line and column).
-    #[error("{file}: {message}")]
-    Parse {
-        /// The scene file.
-        file: PathBuf,
-        /// The parser's message.
-        message: String,
-    },
-    /// A value out of its allowed range.
-    #[error("{file}{}: key `{key}`: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
-    Invalid {
-        /// The scene file.
-        file: PathBuf,
-        /// Dotted key path, e.g. `plant.damping_ratio` or `case[2].control`.
-        key: String,
-        /// 1-based line of the key, where the file has it.
-        line: Option<usize>,
-        /// What is wrong and what is allowed.
-        message: String,
-    },
-}
-
-/// A whole scene.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Scene {
-    /// Scene name (used for the default output folder).
-    pub name: String,
-    /// Free text.
-    #[serde(default)]
-    pub description: String,
-    /// Number of Monte-Carlo seeds `S` (the paper's Fig. 5 averages 15). The
-    /// selection-free figures use a second, independent set of `S` seeds.
-    #[serde(default = "default_seeds")]
-    pub seeds: u32,
-    /// Base seed of all random streams.
-    #[serde(default = "default_base_seed")]
-    pub base_seed: u64,
-    /// Time base.
-    #[serde(default)]
-    pub timing: Timing,
-    /// The modal axis.
-    #[serde(default)]
-    pub plant: PlantParams,
-    /// The periodic reference.
-    #[serde(default)]
-    pub reference: Reference,
-    /// Disturbances acting on the plant input.
-    #[serde(default)]
-    pub disturbance: Disturbance,
-    /// The analog sensor.
-    #[serde(default)]
-    pub analog: Analog,
-    /// Threshold sensors.
-    #[serde(default)]
-    pub thresholds: Thresholds,
-    /// What the filter believes.
-    #[serde(default)]
-    pub filter: FilterParams,
-    /// Controllers.
-    #[serde(default)]
-    pub control: Control,
-    /// Accuracy metrics.
-    #[serde(default)]
-    pub metrics: Metrics,
-    /// Per-phase error profiles written as CSV (Fig. 4).
-    #[serde(default)]
-    pub profile: bool,
-    /// How the Rerun recording draws the run (display only).
-    #[serde(default)]
-    pub record: RecordParams,
-    /// The gyro payload and its calibration.
-    #[serde(default)]
-    pub gyro: GyroParams,
-    /// The six-axis stage (geometry preset, asymmetry, rapier settings) and
-    /// which true plant the run loop steps. Absent: the modal plant of
-    /// `[plant]`.
-    #[serde(default)]
-    pub stage: Option<StageSection>,
-    /// A sweep of one asymmetry knob of the stage (`twin run` runs the
-    /// scene's cases once per value and summarises the cross-axis motion).
-    #[serde(default)]
-    pub coupling: Option<CouplingSection>,
-    /// The cases (rows of Table I).
-    #[serde(rename = "case")]
-    pub cases: Vec<Case>,
-    /// The six-axis estimation study (`crate::sixaxis`). Default: off.
-    #[serde(default)]
-    pub six_axis: crate::sixaxis::SixAxisSection,
-}
-
-fn default_seeds() -> u32 {
-    15
-}
-fn default_base_seed() -> u64 {
-    2015
-}
+use crate::scene::{
+    ControlKind, CouplingKnob, PlantKind, StagePreset, ThresholdSensor, UpdateModel,
+};
 
 /// The time base (eq. 4): `T_t = T_s / N`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -242,18 +132,6 @@ impl Default for Analog {
     }
 }
 
-/// Threshold update model, as named in scenes and outputs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum UpdateModel {
-    /// No threshold sensing.
-    None,
-    /// The paper's `R = 0` update at the recorded tick.
-    Perfect,
-    /// Clock-resolution-aware update (mid-tick, `R_t = ẏ² T_t²/12`).
-    TimingAware,
-}
-
 /// Threshold sensors (eqs. 5–6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -277,18 +155,6 @@ impl Default for Thresholds {
             capacitive: Capacitive::default(),
         }
     }
-}
-
-/// The threshold sensor model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ThresholdSensor {
-    /// Crossings of the true angle on the fast clock (eq. 6), known at once.
-    Ideal,
-    /// Symmetric annular-sector electrode arrays with their peaks at the
-    /// levels; the capacitance is read on the fast clock with noise and a peak
-    /// detector emits late events.
-    Capacitive,
 }
 
 /// Capacitive threshold sensors (paper Fig. 2).
@@ -546,18 +412,6 @@ impl Default for Metrics {
     }
 }
 
-/// Control law of a case.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ControlKind {
-    /// Open loop: the nominal-model feedforward.
-    None,
-    /// PD on the estimate.
-    Pd,
-    /// Proportional ILC.
-    Ilc,
-}
-
 /// One case (a row group of Table I).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -572,30 +426,6 @@ pub struct Case {
     /// perturbed `C_p`). Default 0.
     #[serde(default)]
     pub analog_gain_error: f64,
-}
-
-/// The true plant the run loop steps.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PlantKind {
-    /// The second-order modal axis of `[plant]` (default).
-    #[default]
-    Modal,
-    /// The full rapier simulation of the stage, driven along rx.
-    Rapier,
-    /// The exactly discretised linearisation of the rapier model (12 states).
-    Linearised,
-}
-
-/// A stage geometry preset of `twin_mechanics::stage::StageParams`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StagePreset {
-    /// The simulation study's stage (rx ≈ 1.2 kHz, ζ = 0.05).
-    #[default]
-    PaperSimulation,
-    /// The experimental prototype (rx ≈ 678 Hz, ζ = 0.018).
-    Prototype,
 }
 
 /// `[stage]`: the six-axis stage and the plant selection.
@@ -665,32 +495,6 @@ impl Default for StageRapier {
     }
 }
 
-/// An asymmetry knob swept by `[coupling]`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CouplingKnob {
-    /// Stiffness multiplier of leg 0 (the (+,+) leg); 1 = symmetric.
-    LegStiffnessScale,
-    /// Centre-of-mass offset along x [m]; 0 = symmetric.
-    ComOffsetXM,
-    /// Centre-of-mass offset along z [m]; 0 = symmetric.
-    ComOffsetZM,
-    /// In-plane misalignment of leg 0 [rad]; 0 = symmetric.
-    LegMisalignmentRad,
-}
-
-impl CouplingKnob {
-    /// The knob's name as spelled in scenes.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::LegStiffnessScale => "leg_stiffness_scale",
-            Self::ComOffsetXM => "com_offset_x_m",
-            Self::ComOffsetZM => "com_offset_z_m",
-            Self::LegMisalignmentRad => "leg_misalignment_rad",
-        }
-    }
-}
-
 /// `[coupling]`: sweep one asymmetry knob over stage variants.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -699,86 +503,4 @@ pub struct CouplingSection {
     pub knob: CouplingKnob,
     /// Its values (at least one).
     pub values: Vec<f64>,
-}
-
-/// Parse and validate a scene file.
-pub fn load(path: &Path) -> Result<Scene, SceneError> {
-    let src = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
-        file: path.to_owned(),
-        source,
-    })?;
-    parse(path, &src)
-}
-
-/// Parse and validate a scene file with `key=value` overrides (dotted keys,
-/// TOML values), e.g. `timing.ticks_per_sample=100`.
-pub fn load_with_overrides(path: &Path, overrides: &[String]) -> Result<Scene, SceneError> {
-    if overrides.is_empty() {
-        return load(path);
-    }
-    let src = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
-        file: path.to_owned(),
-        source,
-    })?;
-    let mut doc: toml::Table = toml::from_str(&src).map_err(|e| SceneError::Parse {
-        file: path.to_owned(),
-        message: e.to_string().trim_end().to_owned(),
-    })?;
-    for o in overrides {
-        let bad = |message: String| SceneError::Invalid {
-            file: path.to_owned(),
-            key: o.clone(),
-            line: None,
-            message,
-        };
-        let (key, value) = o.split_once('=').ok_or_else(|| {
-            bad("an override is KEY=VALUE, e.g. timing.ticks_per_sample=100".into())
-        })?;
-        let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
-            .ok()
-            .and_then(|mut t| t.remove("v"))
-            .unwrap_or_else(|| toml::Value::String(value.to_owned()));
-        let parts: Vec<&str> = key.trim().split('.').collect();
-        let (last, tables) = parts.split_last().ok_or_else(|| bad("empty key".into()))?;
-        let mut t = &mut doc;
-        for part in tables {
-            t = t
-                .entry((*part).to_owned())
-                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
-                .as_table_mut()
-                .ok_or_else(|| bad(format!("`{part}` is not a table")))?;
-        }
-        t.insert((*last).to_owned(), value);
-    }
-    let text = toml::to_string(&doc).map_err(|e| SceneError::Parse {
-        file: path.to_owned(),
-        message: e.to_string(),
-    })?;
-    // Lines must point into the user's file, not into the rebuilt text.
-    parse(path, &text).map_err(|e| match e {
-        SceneError::Invalid {
-            file, key, message, ..
-        } => SceneError::Invalid {
-            line: crate::validate::locate(&src, &key),
-            file,
-            key,
-            message,
-        },
-        other => other,
-    })
-}
-
-/// Parse and validate scene text; `path` names it in errors.
-pub fn parse(path: &Path, src: &str) -> Result<Scene, SceneError> {
-    let scene: Scene = toml::from_str(src).map_err(|e| SceneError::Parse {
-        file: path.to_owned(),
-        message: e.to_string().trim_end().to_owned(),
-    })?;
-    crate::validate::validate(&scene).map_err(|(key, message)| SceneError::Invalid {
-        file: path.to_owned(),
-        line: crate::validate::locate(src, &key),
-        key,
-        message,
-    })?;
-    Ok(scene)
 }

@@ -2,7 +2,8 @@
 
 use std::collections::BTreeSet;
 
-use crate::scene::{ControlKind, Scene, UpdateModel};
+use crate::scene::six_axis::SixAxisDrive;
+use crate::scene::{ControlKind, PlantKind, Scene, UpdateModel};
 
 /// `(dotted key, message)` of the first invalid value.
 pub type Invalid = (String, String);
@@ -334,11 +335,11 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
     fraction(m.min_speed_fraction, "metrics.min_speed_fraction")?;
     fraction(m.min_separation_fraction, "metrics.min_separation_fraction")?;
     if let Some(st) = &s.stage {
-        crate::stage::check_section(st)?;
-        if st.plant == crate::scene::PlantKind::Rapier {
+        crate::scene::stage::check_section(st)?;
+        if st.plant == PlantKind::Rapier {
             let tick_s = t.tick_s();
             check(
-                crate::stage::steps_per_tick(tick_s, st.rapier.step_s).is_some(),
+                crate::scene::stage::steps_per_tick(tick_s, st.rapier.step_s).is_some(),
                 "stage.rapier.step_s",
                 || {
                     format!(
@@ -356,7 +357,7 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
         check(
             s.stage
                 .as_ref()
-                .is_some_and(|st| st.plant != crate::scene::PlantKind::Modal),
+                .is_some_and(|st| st.plant != PlantKind::Modal),
             "coupling",
             || {
                 "needs stage.plant = \"linearised\" or \"rapier\" (the modal plant has no other axes)".into()
@@ -372,8 +373,8 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
                 format!("value {i} = {v} must be finite")
             })?;
             if let Some(st) = &s.stage {
-                let variant = crate::stage::with_knob(st, c.knob, v);
-                crate::stage::check_section(&variant).map_err(|(_, m)| {
+                let variant = crate::scene::stage::with_knob(st, c.knob, v);
+                crate::scene::stage::check_section(&variant).map_err(|(_, m)| {
                     (
                         "coupling.values".to_owned(),
                         format!("value {i} = {v}: {m}"),
@@ -417,7 +418,7 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
             )?;
         }
     }
-    crate::sixaxis::check_section(s)?;
+    check_six_axis(s)?;
     Ok(())
 }
 
@@ -450,4 +451,142 @@ pub fn locate(src: &str, key: &str) -> Option<usize> {
     }
     let start = span?.start;
     Some(src.get(..start)?.matches('\n').count() + 1)
+}
+
+/// Checks `[six_axis]`: `(dotted key, message)` of the first bad value.
+fn check_six_axis(s: &Scene) -> Result<(), Invalid> {
+    let x = &s.six_axis;
+    let bad = |key: &str, message: String| Err((format!("six_axis.{key}"), message));
+    // The values are checked whether or not the study is enabled.
+    if x.enabled
+        && !s
+            .stage
+            .as_ref()
+            .is_some_and(|st| st.plant != PlantKind::Modal)
+    {
+        return bad(
+            "enabled",
+            "needs a [stage] table with plant = \"linearised\" or \"rapier\"".into(),
+        );
+    }
+    if x.enabled && s.coupling.is_some() {
+        return bad(
+            "enabled",
+            "cannot be combined with [coupling]: set the stage's asymmetry in [stage]".into(),
+        );
+    }
+    if (x.enabled && x.drive.is_empty()) || x.drive.len() > 4 {
+        return bad(
+            "drive",
+            format!(
+                "must list 1..=4 [[six_axis.drive]] tables (four leg voltages: at most four patterns; got {})",
+                x.drive.len()
+            ),
+        );
+    }
+    let mut seen = Vec::new();
+    for (i, d) in x.drive.iter().enumerate() {
+        if seen.contains(&d.axis) {
+            return bad(
+                &format!("drive[{i}].axis"),
+                format!("axis {:?} is driven twice", d.axis),
+            );
+        }
+        seen.push(d.axis);
+        if !(d.amplitude_rad.is_finite() && d.amplitude_rad > 0.0 && d.amplitude_rad < 0.1) {
+            return bad(
+                &format!("drive[{i}].amplitude_rad"),
+                format!("must be in (0, 0.1) rad (got {})", d.amplitude_rad),
+            );
+        }
+        if let Some(n) = d.samples_per_cycle
+            && !(4..=100_000).contains(&n)
+        {
+            return bad(
+                &format!("drive[{i}].samples_per_cycle"),
+                format!("must be an integer in 4..=100000 (got {n})"),
+            );
+        }
+        for (key, g) in [
+            ("kp_v_per_rad", d.kp_v_per_rad),
+            ("kd_v_s_per_rad", d.kd_v_s_per_rad),
+        ] {
+            if let Some(g) = g
+                && !(g.is_finite() && g >= 0.0)
+            {
+                return bad(
+                    &format!("drive[{i}].{key}"),
+                    format!("must be finite and >= 0 (got {g})"),
+                );
+            }
+        }
+    }
+    match x.control {
+        Some(ControlKind::Ilc) => {
+            return bad(
+                "control",
+                "\"ilc\" is not implemented for the six-axis study; allowed: \"none\", \"pd\""
+                    .into(),
+            );
+        }
+        Some(ControlKind::Pd) if x.enabled && s.gyro.enabled => {
+            return bad(
+                "control",
+                "\"pd\" cannot be combined with [gyro] enabled (the calibration needs one recording shared by every update model; closed loop gives one per model)".into(),
+            );
+        }
+        _ => {}
+    }
+    // The gyro calibration regresses on the driven rotation rates: at one
+    // frequency (and the same feedforward phase) they are collinear.
+    if x.enabled && s.gyro.enabled {
+        let ns = |d: &SixAxisDrive| d.samples_per_cycle.unwrap_or(s.reference.samples_per_cycle);
+        let rot: Vec<(usize, &SixAxisDrive)> = x
+            .drive
+            .iter()
+            .enumerate()
+            .filter(|(_, d)| d.axis.index() >= 3)
+            .collect();
+        for (k, (i, d)) in rot.iter().enumerate() {
+            if let Some((i0, _)) = rot[..k].iter().find(|(_, e)| ns(e) == ns(d)) {
+                return bad(
+                    &format!("drive[{i}].samples_per_cycle"),
+                    format!(
+                        "with [gyro] enabled the driven rotation axes need distinct frequencies (drive[{i0}] also has {} samples per cycle): at one frequency their rates are collinear and the cross-axis terms cannot be separated",
+                        ns(d)
+                    ),
+                );
+            }
+        }
+    }
+    if x.threshold_fractions.len() > 8 {
+        return bad("threshold_fractions", "at most 8 levels".into());
+    }
+    for (i, f) in x.threshold_fractions.iter().enumerate() {
+        if !(f.is_finite() && *f > 0.0 && *f < 1.0) {
+            return bad(
+                "threshold_fractions",
+                format!("fraction {i} = {f} must be in (0, 1)"),
+            );
+        }
+        if x.threshold_fractions[..i].contains(f) {
+            return bad("threshold_fractions", format!("fraction {f} is repeated"));
+        }
+    }
+    if !(x.analog_gain_error.is_finite() && x.analog_gain_error > -1.0) {
+        return bad(
+            "analog_gain_error",
+            format!("must be finite and > -1 (got {})", x.analog_gain_error),
+        );
+    }
+    if !(x.undriven_floor_fraction.is_finite()
+        && x.undriven_floor_fraction > 0.0
+        && x.undriven_floor_fraction <= 1.0)
+    {
+        return bad(
+            "undriven_floor_fraction",
+            format!("must be in (0, 1] (got {})", x.undriven_floor_fraction),
+        );
+    }
+    Ok(())
 }

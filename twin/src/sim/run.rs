@@ -6,27 +6,27 @@
 //! analog sensor samples at the period's end; the filter takes the period's
 //! events in time order and then the analog sample.
 
-use nalgebra::{SVector, Vector2};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use twin_estimation::augmented::{AugmentedConfig, AugmentedKalman, NA};
+use nalgebra::SVector;
+use twin_estimation::augmented::{AugmentedKalman, NA};
 use twin_estimation::control::{Ilc, Pd};
-use twin_estimation::kalman::{Gaussian, Row};
+use twin_estimation::kalman::Gaussian;
 use twin_estimation::late::LateEventFilter;
 use twin_estimation::metrics::{PhaseAccumulator, PhaseClock, PhaseKey, PhaseStat};
 use twin_estimation::smoother::rts_smooth;
-use twin_estimation::threshold::AxisFilterConfig;
-use twin_estimation::{
-    EstimationError, Node, NodeKind, ThresholdEvent, ThresholdKalman, ThresholdUpdate,
-};
+use twin_estimation::{EstimationError, Node, NodeKind, ThresholdEvent, ThresholdKalman};
 use twin_mechanics::{ModalAxis, ModalPlant, ModalPlantConfig, PeriodicDisturbance, Plant};
 use twin_sensors::{AnalogSensor, Crossing, GyroSample, GyroSampler, ThresholdDetector};
 
-use crate::capacitive::{CapacitiveSetup, CapacitiveThresholds};
+use crate::model::capacitive::{CapacitiveSetup, CapacitiveThresholds};
 use std::sync::Arc;
 
-use crate::derived::Derived;
+use crate::model::derived::Derived;
+use crate::model::filter::{
+    augmented_config, filter_config, initial_augmented, initial_estimate, threshold_event,
+};
 use crate::scene::{Case, ControlKind, Scene, ThresholdSensor, UpdateModel};
+use crate::sim::phases::EventPhases;
+use crate::sim::streams::Streams;
 
 /// A failure of one run.
 #[derive(Debug, thiserror::Error)]
@@ -120,13 +120,13 @@ pub struct SensorLog {
     pub gyro: Vec<GyroSample>,
     /// Capacitive thresholds: the noisy readout of every array at every tick
     /// of the averaged cycles (at most [`MAX_READOUT_SAMPLES`] per array).
-    pub capacitance: Option<crate::capacitive::CapacitanceReadout>,
+    pub capacitance: Option<crate::model::capacitive::CapacitanceReadout>,
     /// Stage plants: `(tick, [x, y, z, rx, ry, rz])` of the platform at
     /// every slow sample [m, rad].
     pub pose: Vec<(u64, [f64; 6])>,
     /// The rapier plant: `(tick, every body's true pose)` at the slow
-    /// samples of the recorded 3D window ([`crate::record::stage_window`]:
-    /// the last averaged cycles, at most [`crate::record::MAX_STAGE_FRAMES`]),
+    /// samples of the recorded 3D window ([`crate::scene::Scene::stage_window`]:
+    /// the last averaged cycles, at most [`crate::scene::MAX_STAGE_FRAMES`]),
     /// bodies in `display_geometry`'s order; empty for other plants.
     pub body_poses: Vec<(u64, Vec<twin_mechanics::stage::BodyPose>)>,
 }
@@ -257,7 +257,7 @@ impl RunFilter {
 #[allow(clippy::large_enum_variant)]
 enum TruePlant {
     Modal(ModalPlant),
-    Stage(crate::stage::StageDrive),
+    Stage(crate::model::stage::StageDrive),
 }
 
 impl TruePlant {
@@ -309,77 +309,6 @@ impl TruePlant {
     }
 }
 
-/// Random streams of a run. They depend only on the base seed and the seed
-/// index, so every case and update model of a seed sees the same noise.
-struct Streams {
-    plant: ChaCha8Rng,
-    analog: ChaCha8Rng,
-    disturbance: ChaCha8Rng,
-    readout: ChaCha8Rng,
-    gyro: ChaCha8Rng,
-}
-
-/// SplitMix64 finaliser: decorrelates seeds built from small integers.
-pub(crate) fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-impl Streams {
-    fn new(base_seed: u64, seed_index: u64) -> Self {
-        let s = mix(base_seed ^ mix(seed_index));
-        Self {
-            plant: ChaCha8Rng::seed_from_u64(mix(s ^ 1)),
-            analog: ChaCha8Rng::seed_from_u64(mix(s ^ 2)),
-            disturbance: ChaCha8Rng::seed_from_u64(mix(s ^ 3)),
-            readout: ChaCha8Rng::seed_from_u64(mix(s ^ 4)),
-            gyro: ChaCha8Rng::seed_from_u64(mix(s ^ 5)),
-        }
-    }
-}
-
-/// The estimator's event for a detected crossing.
-pub(crate) fn threshold_event(c: &Crossing) -> ThresholdEvent {
-    ThresholdEvent {
-        tick: c.tick,
-        sensor: c.sensor as u32,
-        level: c.level_rad,
-        direction: c.direction.code(),
-    }
-}
-
-/// The estimation crate's update model for a scene's.
-pub fn threshold_update(u: UpdateModel) -> ThresholdUpdate {
-    match u {
-        UpdateModel::None => ThresholdUpdate::None,
-        UpdateModel::Perfect => ThresholdUpdate::Perfect,
-        UpdateModel::TimingAware => ThresholdUpdate::TimingAware,
-    }
-}
-
-/// The filter configuration of a scene.
-pub fn filter_config(s: &Scene, d: &Derived, update: UpdateModel) -> AxisFilterConfig<2, 1> {
-    AxisFilterConfig {
-        model: d.filter_model,
-        tick_s: d.tick_s,
-        ticks_per_sample: s.timing.ticks_per_sample,
-        c_analog: Row::<2>::new(1.0, 0.0),
-        r_analog: d.analog_noise_std_rad.powi(2),
-        c_threshold: Row::<2>::new(1.0, 0.0),
-        update: threshold_update(update),
-    }
-}
-
-/// The filter's initial state: at the reference's start, at rest.
-pub fn initial_estimate(d: &Derived) -> Gaussian<2> {
-    Gaussian {
-        x: Vector2::new(d.reference_rad[0], 0.0),
-        p: d.initial_cov,
-    }
-}
-
 /// What to run: one update model and seed of a case.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
@@ -393,35 +322,6 @@ pub struct RunSpec {
     pub keep_trace: bool,
     /// Tabulated electrodes when the scene's thresholds are capacitive.
     pub capacitive: Option<Arc<CapacitiveSetup>>,
-}
-
-/// The gain-augmented filter's configuration of a scene.
-pub fn augmented_config(s: &Scene, d: &Derived, update: UpdateModel) -> AugmentedConfig {
-    AugmentedConfig {
-        axis: d.filter_model,
-        gain_walk_psd_per_s: s.filter.gain_walk_psd_per_s,
-        offset_walk_psd_rad2_per_s: s.filter.offset_walk_psd_rad2_per_s,
-        tick_s: d.tick_s,
-        ticks_per_sample: s.timing.ticks_per_sample,
-        r_analog: d.analog_noise_std_rad.powi(2),
-        update: threshold_update(update),
-    }
-}
-
-/// The augmented filter's initial state: [`initial_estimate`] with the
-/// nominal gain 1 and offset 0, `σ_γ = filter.initial_gain_std`,
-/// `σ_β = filter.initial_offset_std_fraction` × amplitude, uncorrelated.
-pub fn initial_augmented(s: &Scene, d: &Derived) -> Gaussian<NA> {
-    let two = initial_estimate(d);
-    let mut x = SVector::<f64, NA>::zeros();
-    x[0] = two.x[0];
-    x[1] = two.x[1];
-    x[2] = 1.0;
-    let mut p = nalgebra::SMatrix::<f64, NA, NA>::zeros();
-    p.fixed_view_mut::<2, 2>(0, 0).copy_from(&two.p);
-    p[(2, 2)] = s.filter.initial_gain_std.powi(2);
-    p[(3, 3)] = (s.filter.initial_offset_std_fraction * d.amplitude_rad).powi(2);
-    Gaussian { x, p }
 }
 
 /// Run one case with one update model and one seed (the 2-state filter).
@@ -530,7 +430,7 @@ pub fn run_with(
         _ => None,
     };
     let mut gyro = if s.gyro.enabled {
-        Some(GyroSampler::new(crate::sixaxis::gyro3(s)).map_err(|e| setup(e.to_string()))?)
+        Some(GyroSampler::new(crate::model::gyro::gyro3(s)).map_err(|e| setup(e.to_string()))?)
     } else {
         None
     };
@@ -591,7 +491,7 @@ pub fn run_with(
     let mut pose_log: Vec<(u64, [f64; 6])> = Vec::new();
     let mut body_log: Vec<(u64, Vec<twin_mechanics::stage::BodyPose>)> = Vec::new();
     // First slow sample whose body poses the 3D recording draws.
-    let body_from = total_samples.saturating_sub(crate::record::stage_window(s) as u64);
+    let body_from = total_samples.saturating_sub(s.stage_window() as u64);
     detector.observe(0, plant.angle_rad(), &mut crossings);
     let gyro_err = |e: twin_sensors::SensorError| setup(format!("gyro: {e}"));
     if let Some(g) = gyro.as_mut() {
@@ -791,39 +691,6 @@ pub fn run_with(
             body_poses: body_log,
         }),
     })
-}
-
-/// Phase keys of threshold events: the `k`-th crossing of a sensor in one
-/// direction within a cycle is the same phase in every cycle.
-#[derive(Debug, Default)]
-pub(crate) struct EventPhases {
-    /// `(cycle, sensor, direction, occurrences so far − 1)`.
-    seen: Vec<(u64, u32, i8, u32)>,
-}
-
-impl EventPhases {
-    /// The phase key of the next event of `sensor` in `direction` in `cycle`.
-    pub(crate) fn key(&mut self, cycle: u64, sensor: u32, direction: i8) -> PhaseKey {
-        let count = match self
-            .seen
-            .iter_mut()
-            .find(|o| o.0 == cycle && o.1 == sensor && o.2 == direction)
-        {
-            Some(o) => {
-                o.3 += 1;
-                o.3
-            }
-            None => {
-                self.seen.push((cycle, sensor, direction, 0));
-                0
-            }
-        };
-        PhaseKey::Event {
-            sensor,
-            direction,
-            occurrence: count,
-        }
-    }
 }
 
 /// Per-phase means beyond the rate error (after `finish`, the `_sum` fields

@@ -9,7 +9,7 @@
 //!   `stage/geometry/leg<k>/segment<i>` (the rapier leg bodies) as static
 //!   boxes at rest [m], each moving body with a Transform3D per slow sample
 //!   of the primary run's last averaged cycles (at most
-//!   [`MAX_STAGE_FRAMES`]): the platform from its pose, the leg segments
+//!   [`crate::scene::MAX_STAGE_FRAMES`]): the platform from its pose, the leg segments
 //!   from the linearisation's static shapes times that pose (linearised
 //!   plant) or from rapier's true body poses (rapier plant,
 //!   [`true_body_motion`]: each body's displacement and rotation relative
@@ -49,10 +49,10 @@ use twin_estimation::NodeKind;
 
 use twin_mechanics::stage::{BodyMotion, BodyPose, DisplayBox, body_motion, display_geometry};
 
-use crate::experiment::SceneResult;
+use crate::model::stage::StageModel;
 use crate::scene::{ControlKind, Scene, UpdateModel};
-use crate::sim::{RunOutput, TraceRow};
-use crate::stage::StageModel;
+use crate::sim::run::{RunOutput, TraceRow};
+use crate::study::experiment::SceneResult;
 
 /// Rows per `send_columns` call.
 const CHUNK_ROWS: usize = 16_384;
@@ -75,18 +75,9 @@ pub struct RecordStats {
     pub scalars: u64,
 }
 
-/// The update name used in paths and outputs.
-pub fn update_name(u: UpdateModel) -> &'static str {
-    match u {
-        UpdateModel::None => "none",
-        UpdateModel::Perfect => "perfect",
-        UpdateModel::TimingAware => "timing_aware",
-    }
-}
-
 /// The entity prefix of one run.
 pub fn run_prefix(case: &str, u: UpdateModel) -> String {
-    format!("cases/{case}/{}", update_name(u))
+    format!("cases/{case}/{}", u.name())
 }
 
 /// The default layout: one tab per case (its first threshold update, or the
@@ -237,7 +228,7 @@ fn send_at_ticks(
 fn record_sensors(
     rec: &RecordingStream,
     prefix: &str,
-    log: &crate::sim::SensorLog,
+    log: &crate::sim::run::SensorLog,
     tick_s: f64,
     stats: &mut RecordStats,
 ) -> Result<(), RecordError> {
@@ -501,16 +492,6 @@ fn record_stage(rec: &RecordingStream, run: &RunOutput, tick_s: f64) -> Result<(
 /// drawn in millimetres, its data stay in metres.
 pub const DISPLAY_MM_PER_M: f32 = 1000.0;
 
-/// Most slow samples of the stage's 3D motion recorded (per body).
-pub const MAX_STAGE_FRAMES: usize = 4096;
-
-/// Slow samples of the stage's 3D motion recorded: the last averaged cycles,
-/// at most [`MAX_STAGE_FRAMES`].
-pub fn stage_window(s: &Scene) -> usize {
-    (u64::from(s.metrics.averaged_cycles) * u64::from(s.reference.samples_per_cycle))
-        .min(MAX_STAGE_FRAMES as u64) as usize
-}
-
 /// The drawn motion of a body with rest origin `origin_m` (rest rotation the
 /// identity) at its true pose `pose`, exaggerated by `scale`: displacement
 /// `Δt = t − o` and rotation `Δq = q` relative to rest, drawn as
@@ -676,10 +657,7 @@ pub fn record_scene(
 ) -> Result<RecordStats, RecordError> {
     let mut stats = RecordStats::default();
     let tick_s = s.timing.tick_s();
-    let primary = crate::experiment::variants(s)
-        .get(1)
-        .copied()
-        .unwrap_or(UpdateModel::None);
+    let primary = s.primary_update();
     let mut stage_done = false;
     for (ci, update, run) in &result.recorded {
         let case = &s.cases[*ci];
@@ -698,7 +676,7 @@ pub fn record_scene(
                         model,
                         &log.pose,
                         &log.body_poses,
-                        stage_window(s),
+                        s.stage_window(),
                         s.record.motion_scale,
                         tick_s,
                     )?;

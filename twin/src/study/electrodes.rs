@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use serde::Serialize;
 use twin_sensors::{Perturbation, analyse_arrays};
 
-use crate::capacitive::{angle_range, arrays};
+use crate::model::capacitive::{angle_range, arrays};
 use crate::scene::Scene;
 
 /// One array's figures.

@@ -6,10 +6,10 @@ use serde::Serialize;
 use twin_estimation::control::{GainSearch, search_ilc_gain};
 use twin_estimation::metrics::{PhaseKey, PhaseStat, Selection, best_two, evaluate, select_phases};
 
-use crate::capacitive::CapacitiveSetup;
-use crate::derived::Derived;
+use crate::model::capacitive::CapacitiveSetup;
+use crate::model::derived::Derived;
 use crate::scene::{Case, ControlKind, Scene, ThresholdSensor, UpdateModel};
-use crate::sim::{FilterKind, RunError, RunOutput, RunSpec, run_one, run_with};
+use crate::sim::run::{FilterKind, RunError, RunOutput, RunSpec, run_one, run_with};
 
 /// Run options that do not change results.
 #[derive(Debug, Clone, Copy)]
@@ -143,7 +143,7 @@ pub struct Summary {
     /// ILC gain searches.
     pub ilc_search: Vec<IlcSearchReport>,
     /// Gyro calibrations (scenes with `[gyro] enabled = true`).
-    pub calibration: Vec<crate::calibrate::CalibrationRow>,
+    pub calibration: Vec<crate::study::calibrate::CalibrationRow>,
     /// Selection rules used.
     pub min_speed_fraction: f64,
     /// Selection rules used.
@@ -154,13 +154,13 @@ pub struct Summary {
     pub peak_rate_rad_s: f64,
     /// Stage plants: the rx model identified from the twin.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub identified: Option<crate::stage::Identified>,
+    pub identified: Option<crate::model::stage::Identified>,
     /// `[coupling]` scenes: one entry per knob value.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub coupling: Vec<CouplingRow>,
     /// `[six_axis]` scenes: the six-axis estimation study.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub six_axis: Option<crate::sixaxis::SixAxisSummary>,
+    pub six_axis: Option<crate::study::sixaxis::summary::SixAxisSummary>,
 }
 
 /// One stage variant of a `[coupling]` sweep: the driven axis's accuracy
@@ -221,21 +221,6 @@ pub struct SceneResult {
     pub profiles: Vec<Profile>,
     /// Chosen ILC gain per case index.
     pub ilc_gains: Vec<Option<f64>>,
-}
-
-/// The update models a scene runs: without thresholds, then each listed update.
-pub fn variants(s: &Scene) -> Vec<UpdateModel> {
-    let mut v = vec![UpdateModel::None];
-    if !s.thresholds.levels_rad.is_empty() {
-        v.extend(
-            s.thresholds
-                .updates
-                .iter()
-                .copied()
-                .filter(|u| *u != UpdateModel::None),
-        );
-    }
-    v
 }
 
 /// A readable phase name.
@@ -307,17 +292,17 @@ pub fn run_scene_with(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<Scene
     let mut result = run_cases(s, d, opts)?;
     if let (true, Some(m)) = (s.six_axis.enabled, &d.stage) {
         let seeds = opts.seeds.unwrap_or(s.seeds).max(1);
-        result.summary.six_axis = Some(crate::sixaxis::run(s, m, seeds, opts.threads).map_err(
-            |e| RunError::Setup {
+        result.summary.six_axis = Some(
+            crate::study::sixaxis::run(s, m, seeds, opts.threads).map_err(|e| RunError::Setup {
                 case: String::new(),
                 message: e.to_string(),
-            },
-        )?);
+            })?,
+        );
     }
     if let (Some(c), Some(st)) = (&s.coupling, &s.stage) {
         for &value in &c.values {
             let variant = Scene {
-                stage: Some(crate::stage::with_knob(st, c.knob, value)),
+                stage: Some(crate::scene::stage::with_knob(st, c.knob, value)),
                 coupling: None,
                 ..s.clone()
             };
@@ -326,10 +311,7 @@ pub fn run_scene_with(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<Scene
                 message: format!("coupling {} = {value}: {e}", c.knob.name()),
             })?;
             let r = run_cases(&variant, &dv, opts)?;
-            let primary = variants(&variant)
-                .get(1)
-                .copied()
-                .unwrap_or(UpdateModel::None);
+            let primary = variant.primary_update();
             let row = r
                 .summary
                 .rows
@@ -377,7 +359,7 @@ pub fn coupling_table(rows: &[CouplingRow]) -> String {
         t,
         "coupling sweep (case {}, update {}, filter; peak-to-peak over the averaged cycles [rad], translations / half the platform's x side):",
         rows[0].case,
-        crate::record::update_name(rows[0].update)
+        rows[0].update.name()
     );
     let _ = writeln!(
         t,
@@ -427,7 +409,7 @@ fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, R
             ),
         });
     }
-    let vars = variants(s);
+    let vars = s.update_models();
     let mut ilc_gains = Vec::new();
     let mut ilc_reports = Vec::new();
     for case in &s.cases {
@@ -493,17 +475,18 @@ fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, R
             }
         }
     }
-    let results = crate::jobs::map_in_order(&jobs, opts.threads, |_, &(ci, vi, seed, kind)| {
-        let two = kind == FilterKind::TwoState;
-        let spec = RunSpec {
-            update: vars[vi],
-            seed_index: seed,
-            ilc_gain_v_per_rad: ilc_gains[ci],
-            keep_trace: two && (seed == 0 || seed == record_seed),
-            capacitive: cap.clone(),
-        };
-        run_with(s, d, &s.cases[ci], &spec, kind)
-    });
+    let results =
+        crate::study::jobs::map_in_order(&jobs, opts.threads, |_, &(ci, vi, seed, kind)| {
+            let two = kind == FilterKind::TwoState;
+            let spec = RunSpec {
+                update: vars[vi],
+                seed_index: seed,
+                ilc_gain_v_per_rad: ilc_gains[ci],
+                keep_trace: two && (seed == 0 || seed == record_seed),
+                capacitive: cap.clone(),
+            };
+            run_with(s, d, &s.cases[ci], &spec, kind)
+        });
     let mut outputs = results
         .into_iter()
         .collect::<Result<Vec<RunOutput>, RunError>>()?;
@@ -554,7 +537,7 @@ fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResult, R
                     let (main, held) = stats.split_at(seeds as usize);
                     if s.gyro.enabled {
                         let (m, h) = set.split_at(seeds as usize);
-                        calibration.extend(crate::calibrate::calibrate(
+                        calibration.extend(crate::study::calibrate::calibrate(
                             s, &case.id, update, estimator, m, h, &sel,
                         ));
                     }
@@ -619,7 +602,7 @@ fn mean(v: impl IntoIterator<Item = f64>) -> f64 {
 fn gain_row(runs: &[RunOutput]) -> Option<GainRow> {
     let g: Vec<_> = runs.iter().filter_map(|r| r.analog_gain).collect();
     let first = g.first()?;
-    let err = |e: &crate::sim::AnalogGainEstimate| e.gain - e.true_gain;
+    let err = |e: &crate::sim::run::AnalogGainEstimate| e.gain - e.true_gain;
     Some(GainRow {
         runs: g.len() as u32,
         true_gain: first.true_gain,

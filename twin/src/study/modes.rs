@@ -7,8 +7,9 @@ use serde::Serialize;
 use twin_mechanics::stage::modes::{AXIS_NAMES, participation_table};
 use twin_mechanics::stage::{Linearisation, modal_analysis, modal_table};
 
+use crate::model::stage::{StageError, rapier_config};
 use crate::scene::Scene;
-use crate::stage::{StageError, rapier_config, stage_params};
+use crate::scene::stage::stage_params;
 
 /// One mode of the report.
 #[derive(Debug, Clone, Serialize)]

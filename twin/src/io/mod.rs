@@ -1,0 +1,6 @@
+//! Files and views of results: atomic writes, the outputs of `twin run`
+//! (summary.json, traces, models, tables) and the Rerun recorder.
+
+pub mod output;
+pub mod record;
+pub mod sixaxis_tables;

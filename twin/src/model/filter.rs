@@ -1,0 +1,82 @@
+//! The estimator configurations a scene implies: the 2-state threshold
+//! filter, the gain-augmented filter, their initial states, and the
+//! translation of detected crossings into the estimator's events.
+
+use nalgebra::{SVector, Vector2};
+use twin_estimation::augmented::{AugmentedConfig, NA};
+use twin_estimation::kalman::{Gaussian, Row};
+use twin_estimation::threshold::AxisFilterConfig;
+use twin_estimation::{ThresholdEvent, ThresholdUpdate};
+use twin_sensors::Crossing;
+
+use crate::model::derived::Derived;
+use crate::scene::{Scene, UpdateModel};
+
+/// The estimator's event for a detected crossing.
+pub fn threshold_event(c: &Crossing) -> ThresholdEvent {
+    ThresholdEvent {
+        tick: c.tick,
+        sensor: c.sensor as u32,
+        level: c.level_rad,
+        direction: c.direction.code(),
+    }
+}
+
+/// The estimation crate's update model for a scene's.
+pub fn threshold_update(u: UpdateModel) -> ThresholdUpdate {
+    match u {
+        UpdateModel::None => ThresholdUpdate::None,
+        UpdateModel::Perfect => ThresholdUpdate::Perfect,
+        UpdateModel::TimingAware => ThresholdUpdate::TimingAware,
+    }
+}
+
+/// The filter configuration of a scene.
+pub fn filter_config(s: &Scene, d: &Derived, update: UpdateModel) -> AxisFilterConfig<2, 1> {
+    AxisFilterConfig {
+        model: d.filter_model,
+        tick_s: d.tick_s,
+        ticks_per_sample: s.timing.ticks_per_sample,
+        c_analog: Row::<2>::new(1.0, 0.0),
+        r_analog: d.analog_noise_std_rad.powi(2),
+        c_threshold: Row::<2>::new(1.0, 0.0),
+        update: threshold_update(update),
+    }
+}
+
+/// The filter's initial state: at the reference's start, at rest.
+pub fn initial_estimate(d: &Derived) -> Gaussian<2> {
+    Gaussian {
+        x: Vector2::new(d.reference_rad[0], 0.0),
+        p: d.initial_cov,
+    }
+}
+
+/// The gain-augmented filter's configuration of a scene.
+pub fn augmented_config(s: &Scene, d: &Derived, update: UpdateModel) -> AugmentedConfig {
+    AugmentedConfig {
+        axis: d.filter_model,
+        gain_walk_psd_per_s: s.filter.gain_walk_psd_per_s,
+        offset_walk_psd_rad2_per_s: s.filter.offset_walk_psd_rad2_per_s,
+        tick_s: d.tick_s,
+        ticks_per_sample: s.timing.ticks_per_sample,
+        r_analog: d.analog_noise_std_rad.powi(2),
+        update: threshold_update(update),
+    }
+}
+
+/// The augmented filter's initial state: [`initial_estimate`] with the
+/// nominal gain 1 and offset 0, `σ_γ = filter.initial_gain_std`,
+/// `σ_β = filter.initial_offset_std_fraction` × amplitude, uncorrelated.
+pub fn initial_augmented(s: &Scene, d: &Derived) -> Gaussian<NA> {
+    let two = initial_estimate(d);
+    let mut x = SVector::<f64, NA>::zeros();
+    x[0] = two.x[0];
+    x[1] = two.x[1];
+    x[2] = 1.0;
+    let mut p = nalgebra::SMatrix::<f64, NA, NA>::zeros();
+    p.fixed_view_mut::<2, 2>(0, 0).copy_from(&two.p);
+    p[(2, 2)] = s.filter.initial_gain_std.powi(2);
+    p[(3, 3)] = (s.filter.initial_offset_std_fraction * d.amplitude_rad).powi(2);
+    Gaussian { x, p }
+}
