@@ -15,7 +15,7 @@ use nalgebra::{SMatrix, SVector};
 
 use crate::discretise::{ContinuousModel, TickCache};
 use crate::kalman::{Gaussian, Innovation, Row, predict, update};
-use crate::threshold::{Node, NodeKind, ThresholdEvent, ThresholdUpdate, timing_rows};
+use crate::threshold::{HalfTick, Node, NodeKind, ThresholdEvent, ThresholdRow, ThresholdUpdate};
 use crate::{EstimationError, Result};
 
 /// The augmented state's size.
@@ -91,14 +91,13 @@ impl AugmentedKalman {
         crate::kalman::check(&initial, "initial augmented state")?;
         let model = augmented_model(&cfg);
         let cache = TickCache::new(&model, cfg.tick_s, cfg.ticks_per_sample as usize)?;
-        let (row2, half_b, rate2, rate_b) =
-            timing_rows(&cfg.axis, &Row::<2>::new(1.0, 0.0), cfg.tick_s)?;
-        let (half_input, rate_input) = (half_b[(0, 0)], rate_b[(0, 0)]);
+        let half = HalfTick::new(&cfg.axis, cfg.tick_s)?;
+        let axis = ThresholdRow::new(&cfg.axis, &half, &Row::<2>::new(1.0, 0.0), cfg.tick_s);
         Ok(Self {
-            half_row: Row::<NA>::new(row2[(0, 0)], row2[(0, 1)], 0.0, 0.0),
-            half_input,
-            rate_row: Row::<NA>::new(rate2[(0, 0)], rate2[(0, 1)], 0.0, 0.0),
-            rate_input,
+            half_row: Row::<NA>::new(axis.half_row[(0, 0)], axis.half_row[(0, 1)], 0.0, 0.0),
+            half_input: axis.half_input[(0, 0)],
+            rate_row: Row::<NA>::new(axis.rate_row[(0, 0)], axis.rate_row[(0, 1)], 0.0, 0.0),
+            rate_input: axis.rate_input[(0, 0)],
             cfg,
             cache,
             posterior: initial,

@@ -96,60 +96,224 @@ pub struct AxisFilterConfig<const NX: usize, const NU: usize> {
     pub update: ThresholdUpdate,
 }
 
-/// The rows of the timing-aware update of a level seen through `c`: the
-/// level was crossed at mid-tick, so the event measures
-/// `c A_h⁻¹ (x − B_h u)` (A_h, B_h over `tick_s / 2`), returned as the row
-/// `c A_h⁻¹` and input row `c A_h⁻¹ B_h`; and the crossing speed
-/// `c (A x + B u)` as the rows `c A`, `c B`.
-///
-/// # Errors
-/// A half-tick transition that cannot be discretised or inverted.
-#[allow(clippy::type_complexity)]
-pub(crate) fn timing_rows<const NX: usize, const NU: usize>(
-    model: &ContinuousModel<NX, NU>,
-    c: &Row<NX>,
+/// The half-tick discretisation behind the timing-aware update: `A_h, B_h`
+/// over `T_t / 2` and `A_h⁻¹`, computed once per filter and shared by all of
+/// its threshold rows.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct HalfTick<const NX: usize, const NU: usize> {
+    /// `A_h, B_h, Q_h` over half a tick.
+    half: Discrete<NX, NU>,
+    /// `A_h⁻¹`.
+    a_inv: SMatrix<f64, NX, NX>,
+}
+
+impl<const NX: usize, const NU: usize> HalfTick<NX, NU> {
+    /// Discretise `model` over `tick_s / 2` and invert its transition.
+    ///
+    /// # Errors
+    /// A half-tick transition that cannot be discretised or inverted.
+    pub(crate) fn new(model: &ContinuousModel<NX, NU>, tick_s: f64) -> Result<Self> {
+        let half = discretise(model, 0.5 * tick_s)?;
+        let a_inv = half
+            .a
+            .try_inverse()
+            .ok_or(EstimationError::InvalidParameter {
+                name: "model",
+                reason: "half-tick transition is singular".to_owned(),
+            })?;
+        Ok(Self { half, a_inv })
+    }
+}
+
+/// One threshold sensor's output row `C_t` (eq. 5) and the rows of its
+/// timing-aware update: the level was crossed at mid-tick, so the event
+/// measures `C_t A_h⁻¹ (x − B_h u)` (`A_h, B_h` over `T_t / 2`), kept as the
+/// row `C_t A_h⁻¹` and input row `C_t A_h⁻¹ B_h`; the crossing speed
+/// `C_t (A_c x + B_c u)` as the rows `C_t A_c`, `C_t B_c`. Shared by the
+/// 2-state, the augmented and the multi-row filters, so all of them take a
+/// threshold event through the same arithmetic.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ThresholdRow<const NX: usize, const NU: usize> {
+    /// `C_t`.
+    pub(crate) c: Row<NX>,
+    /// `C_t A_h⁻¹`.
+    pub(crate) half_row: Row<NX>,
+    /// `C_t A_h⁻¹ B_h`.
+    pub(crate) half_input: SMatrix<f64, 1, NU>,
+    /// `C_t A_c`.
+    pub(crate) rate_row: Row<NX>,
+    /// `C_t B_c`.
+    pub(crate) rate_input: SMatrix<f64, 1, NU>,
+    /// `T_t` [s].
     tick_s: f64,
-) -> Result<(Row<NX>, SMatrix<f64, 1, NU>, Row<NX>, SMatrix<f64, 1, NU>)> {
-    let half = discretise(model, 0.5 * tick_s)?;
-    let a_inv = half
-        .a
-        .try_inverse()
-        .ok_or(EstimationError::InvalidParameter {
-            name: "model",
-            reason: "half-tick transition is singular".to_owned(),
-        })?;
-    let half_row = c * a_inv;
-    Ok((half_row, half_row * half.b, c * model.a, c * model.b))
+}
+
+impl<const NX: usize, const NU: usize> ThresholdRow<NX, NU> {
+    /// The rows of `c` for `model` whose half-tick discretisation is `half`
+    /// (computed by [`HalfTick::new`] over the same `tick_s`).
+    pub(crate) fn new(
+        model: &ContinuousModel<NX, NU>,
+        half: &HalfTick<NX, NU>,
+        c: &Row<NX>,
+        tick_s: f64,
+    ) -> Self {
+        let half_row = c * half.a_inv;
+        Self {
+            c: *c,
+            half_row,
+            half_input: half_row * half.half.b,
+            rate_row: c * model.a,
+            rate_input: c * model.b,
+            tick_s,
+        }
+    }
+
+    /// The threshold update of an event at `level` on the estimate `g` at
+    /// the event's tick, under the input `u` held over the period.
+    ///
+    /// * [`ThresholdUpdate::TimingAware`]: `C_t A_h⁻¹ x = y_t0 + C_t A_h⁻¹ B_h u`
+    ///   with variance `ẏ_t² T_t² / 12`, `ẏ_t = C_t (A_c x̂ + B_c u)` the
+    ///   crossing speed predicted from `g`.
+    /// * otherwise the perfect update `C_t x = y_t0`, R = 0 (eqs. 13–14
+    ///   corrected).
+    ///
+    /// # Errors
+    /// A singular innovation variance or a non-PSD result
+    /// ([`kalman::update`](crate::kalman::update)).
+    #[inline]
+    pub(crate) fn update(
+        &self,
+        g: &Gaussian<NX>,
+        level: f64,
+        u: &SVector<f64, NU>,
+        mode: ThresholdUpdate,
+    ) -> Result<(Gaussian<NX>, Innovation)> {
+        match mode {
+            ThresholdUpdate::TimingAware => {
+                let speed = (self.rate_row * g.x + self.rate_input * u)[(0, 0)];
+                let r = speed * speed * self.tick_s * self.tick_s / 12.0;
+                let y = level + (self.half_input * u)[(0, 0)];
+                update(g, &self.half_row, y, r, "timing-aware threshold update")
+            }
+            _ => update(
+                g,
+                &self.c,
+                level,
+                0.0,
+                "perfect threshold update (eqs. 13-14)",
+            ),
+        }
+    }
+}
+
+/// The interval prediction shared by the threshold filters (eqs. 11–12 and
+/// 15–16 corrected): `A, B, Q` over any whole number of ticks from a
+/// [`TickCache`] of at least one slow period, grown on demand.
+#[derive(Debug, Clone)]
+pub(crate) struct IntervalStep<const NX: usize, const NU: usize> {
+    model: ContinuousModel<NX, NU>,
+    tick_s: f64,
+    ticks_per_sample: u32,
+    cache: TickCache<NX, NU>,
+}
+
+impl<const NX: usize, const NU: usize> IntervalStep<NX, NU> {
+    /// A cache of `0..=ticks_per_sample` ticks of `tick_s` for `model`.
+    ///
+    /// # Errors
+    /// `ticks_per_sample == 0`, a bad `tick_s` or a failed discretisation.
+    pub(crate) fn new(
+        model: &ContinuousModel<NX, NU>,
+        tick_s: f64,
+        ticks_per_sample: u32,
+    ) -> Result<Self> {
+        if ticks_per_sample == 0 {
+            return Err(EstimationError::InvalidParameter {
+                name: "ticks_per_sample",
+                reason: "must be >= 1".to_owned(),
+            });
+        }
+        let cache = TickCache::new(model, tick_s, ticks_per_sample as usize)?;
+        Ok(Self {
+            model: *model,
+            tick_s,
+            ticks_per_sample,
+            cache,
+        })
+    }
+
+    /// The discretisation cache.
+    pub(crate) fn cache(&self) -> &TickCache<NX, NU> {
+        &self.cache
+    }
+
+    /// The prediction of `g` over `ticks` ticks under the held input `u`
+    /// (eqs. 11–12 and 15–16 corrected, [`kalman::predict`](crate::kalman::predict)),
+    /// with `A, B, Q` as [`discrete_over`](Self::discrete_over) gives them.
+    ///
+    /// # Errors
+    /// A failed discretisation.
+    #[inline]
+    pub(crate) fn predict(
+        &mut self,
+        g: &Gaussian<NX>,
+        ticks: u64,
+        u: &SVector<f64, NU>,
+    ) -> Result<Gaussian<NX>> {
+        if ticks <= self.cache.max_ticks() as u64 {
+            return Ok(predict(g, self.cache.get(ticks)?, u));
+        }
+        let d = self.discrete_over(ticks)?;
+        Ok(predict(g, &d, u))
+    }
+
+    /// `A, B, Q` over `ticks` ticks (see [`ThresholdKalman::discrete_over`]).
+    pub(crate) fn discrete_over(&mut self, ticks: u64) -> Result<Discrete<NX, NU>> {
+        let max = self.cache.max_ticks() as u64;
+        if ticks <= max {
+            return self.cache.get(ticks).copied();
+        }
+        let cap = (64 * u64::from(self.ticks_per_sample)).max(4096);
+        if ticks > cap {
+            return discretise(&self.model, ticks as f64 * self.tick_s);
+        }
+        let new_max = ticks.max(max + max / 2).min(cap);
+        self.cache = TickCache::new(&self.model, self.tick_s, new_max as usize)?;
+        self.cache.get(ticks).copied()
+    }
+}
+
+/// Checks that an event at `tick` lies in the period `(start, end]` and not
+/// before `cur`, the tick of the previous node.
+pub(crate) fn check_event_tick(tick: u64, start: u64, end: u64, cur: u64) -> Result<()> {
+    if tick <= start || tick > end || tick < cur {
+        return Err(EstimationError::EventOutOfPeriod { tick, start, end });
+    }
+    Ok(())
 }
 
 /// The threshold-event Kalman filter of one axis.
 #[derive(Debug, Clone)]
 pub struct ThresholdKalman<const NX: usize, const NU: usize> {
     cfg: AxisFilterConfig<NX, NU>,
-    cache: TickCache<NX, NU>,
-    /// `C_t A_h⁻¹` and `C_t A_h⁻¹ B_h` over half a tick (timing-aware update).
-    half_tick_row: Row<NX>,
-    half_tick_input: SMatrix<f64, 1, NU>,
-    /// `C_t A_c` and `C_t B_c`: the predicted crossing speed.
-    rate_row: Row<NX>,
-    rate_input: SMatrix<f64, 1, NU>,
+    step: IntervalStep<NX, NU>,
+    /// `C_t` and the rows of its timing-aware update.
+    threshold: ThresholdRow<NX, NU>,
     posterior: Gaussian<NX>,
     tick: u64,
 }
 
 impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
     /// A filter whose posterior at `start_tick` is `initial`.
+    ///
+    /// # Errors
+    /// `ticks_per_sample == 0`, a non-positive `r_analog`, an invalid initial
+    /// state, or a model that cannot be discretised.
     pub fn new(
         cfg: AxisFilterConfig<NX, NU>,
         initial: Gaussian<NX>,
         start_tick: u64,
     ) -> Result<Self> {
-        if cfg.ticks_per_sample == 0 {
-            return Err(EstimationError::InvalidParameter {
-                name: "ticks_per_sample",
-                reason: "must be >= 1".to_owned(),
-            });
-        }
         if !(cfg.r_analog.is_finite() && cfg.r_analog > 0.0) {
             return Err(EstimationError::InvalidParameter {
                 name: "r_analog",
@@ -157,16 +321,13 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
             });
         }
         crate::kalman::check(&initial, "initial state")?;
-        let cache = TickCache::new(&cfg.model, cfg.tick_s, cfg.ticks_per_sample as usize)?;
-        let (half_tick_row, half_tick_input, rate_row, rate_input) =
-            timing_rows(&cfg.model, &cfg.c_threshold, cfg.tick_s)?;
+        let step = IntervalStep::new(&cfg.model, cfg.tick_s, cfg.ticks_per_sample)?;
+        let half = HalfTick::new(&cfg.model, cfg.tick_s)?;
+        let threshold = ThresholdRow::new(&cfg.model, &half, &cfg.c_threshold, cfg.tick_s);
         Ok(Self {
             cfg,
-            cache,
-            half_tick_row,
-            half_tick_input,
-            rate_row,
-            rate_input,
+            step,
+            threshold,
             posterior: initial,
             tick: start_tick,
         })
@@ -179,7 +340,7 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
 
     /// The discretisation cache (`A`, `B`, `Q` for 0..=N ticks).
     pub fn cache(&self) -> &TickCache<NX, NU> {
-        &self.cache
+        self.step.cache()
     }
 
     /// The current posterior and its tick.
@@ -196,6 +357,9 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
     /// Process one slow period: the input `u` held over it, the threshold events
     /// inside it (ticks in `(k⁻, k⁻ + N]`, in time order) and the analog sample
     /// `y_analog` at its end. Appends one node per event and one for the sample.
+    ///
+    /// # Errors
+    /// As [`step_interval`](Self::step_interval).
     pub fn step(
         &mut self,
         u: &SVector<f64, NU>,
@@ -216,6 +380,10 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
     /// `max(64 N, 4096)` ticks; a longer interval (a gap in the recording) is
     /// discretised on the spot without caching. Results are bit-identical to
     /// [`step`](Self::step) when `end_tick − k⁻ = N`.
+    ///
+    /// # Errors
+    /// `end_tick` not after the posterior's tick, an event outside the period
+    /// or out of order, or a failed update.
     pub fn step_interval(
         &mut self,
         u: &SVector<f64, NU>,
@@ -234,17 +402,11 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
         let mut g = self.posterior;
         if self.cfg.update != ThresholdUpdate::None {
             for e in events {
-                if e.tick <= start || e.tick > end_tick || e.tick < cur {
-                    return Err(EstimationError::EventOutOfPeriod {
-                        tick: e.tick,
-                        start,
-                        end: end_tick,
-                    });
-                }
+                check_event_tick(e.tick, start, end_tick, cur)?;
                 let interval = e.tick - cur;
-                let d = self.discrete_over(interval)?;
-                let prior = predict(&g, &d, u);
-                let (post, innovation) = self.threshold_update(&prior, e, u)?;
+                let prior = self.step.predict(&g, interval, u)?;
+                let (post, innovation) =
+                    self.threshold.update(&prior, e.level, u, self.cfg.update)?;
                 nodes.push(Node {
                     tick: e.tick,
                     kind: NodeKind::Event {
@@ -262,8 +424,7 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
             }
         }
         let interval = end_tick - cur;
-        let d = self.discrete_over(interval)?;
-        let prior = predict(&g, &d, u);
+        let prior = self.step.predict(&g, interval, u)?;
         let (post, innovation) = update(
             &prior,
             &self.cfg.c_analog,
@@ -289,47 +450,10 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
     /// (see [`step_interval`](Self::step_interval)). The cached entry for `n`
     /// ticks is `discretise(model, n T_t)` whatever the cache size, so growing
     /// never changes a result.
+    ///
+    /// # Errors
+    /// A failed discretisation.
     pub fn discrete_over(&mut self, ticks: u64) -> Result<Discrete<NX, NU>> {
-        let max = self.cache.max_ticks() as u64;
-        if ticks <= max {
-            return self.cache.get(ticks).copied();
-        }
-        let cap = (64 * u64::from(self.cfg.ticks_per_sample)).max(4096);
-        if ticks > cap {
-            return discretise(&self.cfg.model, ticks as f64 * self.cfg.tick_s);
-        }
-        let new_max = ticks.max(max + max / 2).min(cap);
-        self.cache = TickCache::new(&self.cfg.model, self.cfg.tick_s, new_max as usize)?;
-        self.cache.get(ticks).copied()
-    }
-
-    /// The threshold update of one event (eqs. 13–14 corrected, or timing-aware).
-    fn threshold_update(
-        &self,
-        prior: &Gaussian<NX>,
-        e: &ThresholdEvent,
-        u: &SVector<f64, NU>,
-    ) -> Result<(Gaussian<NX>, Innovation)> {
-        match self.cfg.update {
-            ThresholdUpdate::TimingAware => {
-                let speed = (self.rate_row * prior.x + self.rate_input * u)[(0, 0)];
-                let r = speed * speed * self.cfg.tick_s * self.cfg.tick_s / 12.0;
-                let y = e.level + (self.half_tick_input * u)[(0, 0)];
-                update(
-                    prior,
-                    &self.half_tick_row,
-                    y,
-                    r,
-                    "timing-aware threshold update",
-                )
-            }
-            _ => update(
-                prior,
-                &self.cfg.c_threshold,
-                e.level,
-                0.0,
-                "perfect threshold update (eqs. 13-14)",
-            ),
-        }
+        self.step.discrete_over(ticks)
     }
 }
