@@ -28,12 +28,14 @@ pub mod identify;
 pub mod kalman;
 pub mod late;
 pub mod metrics;
+pub mod multi;
 pub mod smoother;
 pub mod threshold;
 
 pub use discretise::{ContinuousModel, Discrete, TickCache};
 pub use error::EstimationError;
 pub use kalman::{Gaussian, Innovation};
+pub use multi::{MultiRowConfig, MultiRowKalman, MultiRun, RowEvent};
 pub use threshold::{Node, NodeKind, ThresholdEvent, ThresholdKalman, ThresholdUpdate};
 
 /// Result alias of this crate.
