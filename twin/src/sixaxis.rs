@@ -70,11 +70,12 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 use twin_estimation::calibration::least_squares_hac;
-use twin_estimation::discretise::{TickCache, discretise};
-use twin_estimation::kalman::{Gaussian, Innovation, Row, predict, update as kalman_update};
+use twin_estimation::discretise::discretise;
+use twin_estimation::kalman::{Gaussian, Row};
 use twin_estimation::metrics::{
     PhaseAccumulator, PhaseClock, PhaseStat, Selection, best_two, evaluate, select_phases,
 };
+use twin_estimation::multi::{AnalogRow, MultiRowConfig, MultiRowKalman, MultiRun, merge_events};
 use twin_estimation::threshold::AxisFilterConfig;
 use twin_estimation::{
     ContinuousModel, EstimationError, Node, NodeKind, ThresholdEvent, ThresholdKalman,
@@ -1242,50 +1243,63 @@ fn per_axis_filter(
     Ok((nodes, smoothed))
 }
 
-/// The coupled 12-state threshold filter: per slow period, the events of all
-/// axes in time order (those at one tick form one node: prediction over the
-/// interval, eqs. 11–12 and 15–16 corrected, then one scalar update per event,
-/// eqs. 13–14 corrected with `C_t = e_jᵀ`, or the timing-aware update of
-/// [`ThresholdUpdate::TimingAware`] with `C_t A_h⁻¹` and the predicted speed
-/// `x̂[6 + j]`), then the six analog samples as sequential scalar updates
-/// (eq. 9 corrected, one node). The RTS smoother (eqs. 17–18 corrected) runs
-/// over the nodes. Returns the nodes, the `(axis, sensor, direction)` events
-/// of each node, and the smoothed states.
-#[allow(clippy::type_complexity)]
+/// What the coupled filter produced for one seed.
+struct CoupledRun {
+    /// One node per event tick and per slow sample.
+    nodes: Vec<Node<12>>,
+    /// The `(axis, sensor, direction)` events of each node (empty for a sample).
+    tags: Vec<Vec<(usize, u32, i8)>>,
+    /// The RTS-smoothed state at each node.
+    smoothed: Vec<Gaussian<12>>,
+}
+
+/// The coupled 12-state threshold filter, [`MultiRowKalman`] with one
+/// threshold row `C_t = e_jᵀ` per axis and the six analog outputs (module
+/// docs of [`twin_estimation::multi`]: events of all axes in time order,
+/// those at one tick one node, eqs. 11–16 corrected; the analog samples as
+/// sequential scalar updates, eq. 9 corrected), then the RTS smoother
+/// (eqs. 17–18 corrected) over its nodes.
 fn coupled_filter(
     plan: &Plan,
     rec: &Recording,
     update: ThresholdUpdate,
     seed: u64,
-) -> Result<(Vec<Node<12>>, Vec<Vec<(usize, u32, i8)>>, Vec<Gaussian<12>>), SixAxisError> {
+) -> Result<CoupledRun, SixAxisError> {
     let est = |source| SixAxisError::Estimation { seed, source };
-    let model = &plan.coupled_model;
-    let n = plan.ticks_per_sample;
-    let cache = TickCache::new(model, plan.tick_s, n as usize).map_err(est)?;
-    let half = discretise(model, 0.5 * plan.tick_s).map_err(est)?;
-    let a_inv = half.a.try_inverse().ok_or(SixAxisError::Setup(
-        "coupled filter: half-tick transition is singular".into(),
-    ))?;
-    let rows: Vec<Row<12>> = (0..6)
-        .map(|j| {
-            let mut r = Row::<12>::zeros();
-            r[(0, j)] = 1.0;
-            r
-        })
-        .collect();
-    let half_rows: Vec<Row<12>> = rows.iter().map(|r| r * a_inv).collect();
+    let unit = |j: usize| {
+        let mut r = Row::<12>::zeros();
+        r[(0, j)] = 1.0;
+        r
+    };
     let mut p0 = SMatrix::<f64, 12, 12>::zeros();
     for ap in &plan.axes {
         p0[(ap.axis, ap.axis)] = ap.initial_cov[(0, 0)];
         p0[(6 + ap.axis, 6 + ap.axis)] = ap.initial_cov[(1, 1)];
     }
-    let mut g = Gaussian {
+    let cfg = MultiRowConfig {
+        model: plan.coupled_model,
+        tick_s: plan.tick_s,
+        ticks_per_sample: plan.ticks_per_sample as u32,
+        analog: plan
+            .axes
+            .iter()
+            .map(|ap| AnalogRow {
+                c_analog: unit(ap.axis),
+                r_analog: ap.noise_std_rad.powi(2),
+            })
+            .collect(),
+        c_threshold: (0..6).map(unit).collect(),
+        update,
+    };
+    let initial = Gaussian {
         x: SVector::<f64, 12>::zeros(),
         p: p0,
     };
-    let mut nodes: Vec<Node<12>> = Vec::with_capacity(rec.analog.len() * 2);
-    let mut tags: Vec<Vec<(usize, u32, i8)>> = Vec::with_capacity(rec.analog.len() * 2);
-    let mut merged: Vec<(usize, ThresholdEvent)> = Vec::new();
+    let mut kf = MultiRowKalman::new(cfg, initial, 0).map_err(est)?;
+    let n = plan.ticks_per_sample;
+    let mut run = MultiRun::with_capacity(rec.analog.len() * 2);
+    let mut merged = Vec::new();
+    let mut y_analog = Vec::with_capacity(plan.axes.len());
     for (m, y) in rec.analog.iter().enumerate() {
         let start = m as u64 * n;
         let end = start + n;
@@ -1298,86 +1312,29 @@ fn coupled_filter(
         }
         merged.clear();
         if update != ThresholdUpdate::None {
-            for j in 0..6 {
-                merged.extend(
-                    period_events(&rec.events[j], start, end)
-                        .iter()
-                        .map(|e| (j, *e)),
-                );
-            }
-            merged.sort_by(|a, b| a.1.tick.cmp(&b.1.tick).then(a.0.cmp(&b.0)));
+            merge_events(
+                rec.events.iter().map(|ev| period_events(ev, start, end)),
+                &mut merged,
+            );
         }
-        let mut cur = start;
-        let mut i = 0;
-        while i < merged.len() {
-            let tick = merged[i].1.tick;
-            let prior = predict(&g, cache.get(tick - cur).map_err(est)?, &u);
-            let mut post = prior;
-            let mut innovation = Innovation::default();
-            let mut tag = Vec::new();
-            while i < merged.len() && merged[i].1.tick == tick {
-                let (j, e) = merged[i];
-                let (p, inn) = match update {
-                    ThresholdUpdate::TimingAware => {
-                        let speed = post.x[6 + j];
-                        let r = speed * speed * plan.tick_s * plan.tick_s / 12.0;
-                        let yv = e.level + (half_rows[j] * half.b * u)[(0, 0)];
-                        kalman_update(&post, &half_rows[j], yv, r, "coupled timing-aware update")
-                    }
-                    _ => kalman_update(&post, &rows[j], e.level, 0.0, "coupled perfect update"),
-                }
-                .map_err(est)?;
-                post = p;
-                innovation = inn;
-                tag.push((j, e.sensor, e.direction));
-                i += 1;
-            }
-            let first = tag.first().copied().unwrap_or((0, 0, 1));
-            nodes.push(Node {
-                tick,
-                kind: NodeKind::Event {
-                    sensor: first.1,
-                    direction: first.2,
-                },
-                interval_ticks: tick - cur,
-                y: merged[i - 1].1.level,
-                prior,
-                posterior: post,
-                innovation,
-            });
-            tags.push(tag);
-            g = post;
-            cur = tick;
-        }
-        let prior = predict(&g, cache.get(end - cur).map_err(est)?, &u);
-        let mut post = prior;
-        let mut innovation = Innovation::default();
-        for ap in &plan.axes {
-            let (p, inn) = kalman_update(
-                &post,
-                &rows[ap.axis],
-                y[ap.axis],
-                ap.noise_std_rad.powi(2),
-                "coupled analog update",
-            )
-            .map_err(est)?;
-            post = p;
-            innovation = inn;
-        }
-        nodes.push(Node {
-            tick: end,
-            kind: NodeKind::Sample,
-            interval_ticks: end - cur,
-            y: y[0],
-            prior,
-            posterior: post,
-            innovation,
-        });
-        tags.push(Vec::new());
-        g = post;
+        y_analog.clear();
+        y_analog.extend(plan.axes.iter().map(|ap| y[ap.axis]));
+        kf.step(&u, &merged, &y_analog, &mut run).map_err(est)?;
     }
-    let smoothed = twin_estimation::smoother::rts_smooth(&nodes, &cache).map_err(est)?;
-    Ok((nodes, tags, smoothed))
+    let smoothed = twin_estimation::smoother::rts_smooth(run.nodes(), kf.cache()).map_err(est)?;
+    let tags = (0..run.nodes().len())
+        .map(|i| {
+            run.node_events(i)
+                .iter()
+                .map(|e| (e.row, e.event.sensor, e.event.direction))
+                .collect()
+        })
+        .collect();
+    Ok(CoupledRun {
+        nodes: run.into_nodes(),
+        tags,
+        smoothed,
+    })
 }
 
 /// One seed: the plant once, then every update model × filter kind on the
@@ -1501,7 +1458,11 @@ fn run_seed(
             cal_out.push(c.fit(name, Some(v), &regs)?);
         }
         if s.six_axis.coupled {
-            let (nodes, tags, smoothed) = coupled_filter(plan, rec, update, seed)?;
+            let CoupledRun {
+                nodes,
+                tags,
+                smoothed,
+            } = coupled_filter(plan, rec, update, seed)?;
             if let Some(c) = &cal {
                 let ticks: Vec<u64> = nodes.iter().map(|nd| nd.tick).collect();
                 let regs: Vec<Vec<f64>> = c
