@@ -87,8 +87,8 @@ use crate::sim::six_axis::Recording;
 use crate::sim::six_axis::kept;
 use crate::sim::six_axis::simulate;
 use crate::study::sixaxis::calibrate3::*;
-use crate::study::sixaxis::filters::coupled_filter;
 use crate::study::sixaxis::filters::per_axis_filter;
+use crate::study::sixaxis::filters::{CoupledRun, coupled_filter};
 use crate::study::sixaxis::metrics::AxisStats;
 use crate::study::sixaxis::metrics::ESTIMATORS;
 use crate::study::sixaxis::metrics::Item;
@@ -221,7 +221,11 @@ fn run_seed(
             cal_out.push(c.fit(name, Some(v), &regs)?);
         }
         if s.six_axis.coupled {
-            let (nodes, tags, smoothed) = coupled_filter(plan, rec, update, seed)?;
+            let CoupledRun {
+                nodes,
+                tags,
+                smoothed,
+            } = coupled_filter(plan, rec, update, seed)?;
             if let Some(c) = &cal {
                 let ticks: Vec<u64> = nodes.iter().map(|nd| nd.tick).collect();
                 let regs: Vec<Vec<f64>> = c
