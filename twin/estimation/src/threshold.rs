@@ -31,6 +31,35 @@ pub enum ThresholdUpdate {
     TimingAware,
 }
 
+impl ThresholdUpdate {
+    /// Every update, in the order of the paper's strategies.
+    pub const ALL: [Self; 3] = [Self::None, Self::Perfect, Self::TimingAware];
+
+    /// The serialised name, as written in scene files, `model.toml`, output
+    /// paths and summaries: `"none"`, `"perfect"`, `"timing_aware"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Perfect => "perfect",
+            Self::TimingAware => "timing_aware",
+        }
+    }
+
+    /// The update of a serialised name ([`Self::name`]); `None` for any other
+    /// text.
+    ///
+    /// ```
+    /// use twin_estimation::ThresholdUpdate;
+    /// for u in ThresholdUpdate::ALL {
+    ///     assert_eq!(ThresholdUpdate::from_name(u.name()), Some(u));
+    /// }
+    /// assert_eq!(ThresholdUpdate::from_name("ideal"), None);
+    /// ```
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|u| u.name() == name)
+    }
+}
+
 /// A threshold crossing as the filter sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ThresholdEvent {
