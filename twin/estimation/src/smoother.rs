@@ -32,19 +32,42 @@ pub fn rts_smooth<const NX: usize, const NU: usize>(
     for k in (0..nodes.len() - 1).rev() {
         let next = &nodes[k + 1];
         let a = cache.get(next.interval_ticks)?.a;
-        let z = nodes[k].posterior.p;
-        let j = smoother_gain(&z, &a, &next.prior.p)?;
-        let later = out[k + 1];
-        let x = nodes[k].posterior.x + j * (later.x - next.prior.x);
-        let p = z + j * (later.p - next.prior.p) * j.transpose();
-        let g = Gaussian {
-            x,
-            p: symmetrise(&p),
-        };
-        check(&g, "RTS smoother (eqs. 17-18)")?;
-        out[k] = g;
+        out[k] = rts_step(&nodes[k].posterior, &a, &next.prior, &out[k + 1])?;
     }
     Ok(out)
+}
+
+/// One backward step of the smoother (eqs. 17–18 corrected): the smoothed
+/// estimate at node `k` from its posterior `(x̂_c(k), Z(k))`, the transition
+/// `A` of the interval to node `k+1`, node `k+1`'s prior `(x̂_p(k+1), P(k+1))`
+/// and its smoothed estimate `(x̂_T(k+1), P_T(k+1))`:
+///
+/// `J = Z A' P(k+1)⁻¹` ([`smoother_gain`]),
+/// `x̂_T(k) = x̂_c(k) + J (x̂_T(k+1) − x̂_p(k+1))`,
+/// `P_T(k) = Z + J (P_T(k+1) − P(k+1)) J'`, re-symmetrised.
+///
+/// Pure: [`rts_smooth`] calls it over a run in memory, and a streamed
+/// smoother (`twin estimate`) chunk by chunk, with the same bits.
+///
+/// # Errors
+/// A smoother gain that cannot be computed, or a smoothed estimate that is
+/// not finite and positive semi-definite.
+pub fn rts_step<const NX: usize>(
+    posterior: &Gaussian<NX>,
+    a: &SMatrix<f64, NX, NX>,
+    next_prior: &Gaussian<NX>,
+    next_smoothed: &Gaussian<NX>,
+) -> Result<Gaussian<NX>> {
+    let z = posterior.p;
+    let j = smoother_gain(&z, a, &next_prior.p)?;
+    let x = posterior.x + j * (next_smoothed.x - next_prior.x);
+    let p = z + j * (next_smoothed.p - next_prior.p) * j.transpose();
+    let g = Gaussian {
+        x,
+        p: symmetrise(&p),
+    };
+    check(&g, "RTS smoother (eqs. 17-18)")?;
+    Ok(g)
 }
 
 /// `J = Z A' P⁻¹` by solving `P J' = A Z` (never inverting blindly).
