@@ -21,9 +21,8 @@ use super::formats::{LabInitial, LabModel, LabThresholds, model_toml};
 use crate::derived::Derived;
 use crate::experiment::SceneResult;
 use crate::output::write_atomic;
-use crate::record::update_name;
 use crate::scene::{Scene, UpdateModel};
-use crate::sim::{TraceRow, initial_estimate};
+use crate::sim::{TraceRow, initial_estimate, threshold_update};
 
 /// The lab model of a scene for one update model.
 pub fn lab_model(s: &Scene, d: &Derived, update: UpdateModel) -> LabModel {
@@ -37,7 +36,7 @@ pub fn lab_model(s: &Scene, d: &Derived, update: UpdateModel) -> LabModel {
         ticks_per_sample: s.timing.ticks_per_sample,
         analog_noise_std_rad: d.analog_noise_std_rad,
         input_noise_psd_v2_s: d.filter_input_psd_v2_s,
-        update: update_name(update).to_owned(),
+        update: threshold_update(update).name().to_owned(),
         time_tolerance_ticks: 0.01,
         thresholds: LabThresholds {
             levels_rad: s.thresholds.levels_rad.clone(),
@@ -80,7 +79,9 @@ pub fn export_recording(
 ) -> std::io::Result<()> {
     for (ci, update, run) in &r.traces {
         let Some(rows) = &run.trace else { continue };
-        let sub = dir.join(&s.cases[*ci].id).join(update_name(*update));
+        let sub = dir
+            .join(&s.cases[*ci].id)
+            .join(threshold_update(*update).name());
         let (analog, events) = streams(rows, initial_estimate(d).x[0]);
         write_atomic(&sub.join("analog.csv"), analog.as_bytes())?;
         write_atomic(&sub.join("events.csv"), events.as_bytes())?;
