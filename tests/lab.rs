@@ -479,7 +479,8 @@ fn identify_recovers_a_synthetic_sweep_from_a_file() {
 /// random bit patterns and realistic magnitudes.
 #[test]
 fn numfmt_equals_display() {
-    use twin::lab::numfmt::{parse_f64, parse_u64, push_f64};
+    use twin::lab::numfmt::{parse_f64, parse_u64};
+    use twin::trace_format::push_f64;
     let mut buf = Vec::new();
     let mut check = |v: f64| {
         buf.clear();
@@ -571,18 +572,21 @@ fn numfmt_equals_display() {
     }
 }
 
-/// `twin estimate`'s summary.json has the schema of `twin run`'s: the same
-/// top-level keys (plus `recording`, written only by estimate) and the same
-/// row fields; truth-dependent metrics are null, the update and estimators
-/// are those of the recording's model.
+/// `twin estimate`'s summary.json holds only what a recording gives, in the
+/// schema of `twin run`'s: every key it writes (but `recording`, its own)
+/// exists in the run's summary with the same JSON type, at the top level and
+/// in the rows; the values it shares with the run that made the recording
+/// (the seed count; each row's estimator, update and thresholds; the node
+/// count of the trace) are equal; nothing it writes is null.
 #[test]
 fn estimate_summary_has_the_schema_of_run_summary() {
     use std::collections::BTreeSet;
+    use std::mem::discriminant;
     let tmp = tempfile::tempdir().unwrap();
     let run_dir = export_table1(tmp.path());
     let rec = tmp.path().join("export").join("1").join("perfect");
     let out = tmp.path().join("est");
-    estimate(
+    let report = estimate(
         &rec.join("analog.csv"),
         &rec.join("events.csv"),
         &rec.join("model.toml"),
@@ -596,45 +600,59 @@ fn estimate_summary_has_the_schema_of_run_summary() {
         read(&run_dir.join("summary.json")),
         read(&out.join("summary.json")),
     );
-    let keys = |v: &serde_json::Value| -> BTreeSet<String> {
-        v.as_object().unwrap().keys().cloned().collect()
+    let obj = |v: &serde_json::Value| v.as_object().unwrap().clone();
+    let keys = |v: &serde_json::Value| -> BTreeSet<String> { obj(v).keys().cloned().collect() };
+    // Every key of `a` (but `except`) is a key of `b` with the same JSON type.
+    let subschema = |a: &serde_json::Value, b: &serde_json::Value, except: &[&str], what: &str| {
+        for (k, v) in obj(a) {
+            if except.contains(&k.as_str()) {
+                continue;
+            }
+            let theirs = b
+                .get(&k)
+                .unwrap_or_else(|| panic!("{what}: `{k}` is not in twin run's"));
+            assert_eq!(
+                discriminant(&v),
+                discriminant(theirs),
+                "{what}: `{k}` has another JSON type ({v} vs {theirs})"
+            );
+            assert!(
+                !v.is_null(),
+                "{what}: `{k}` is null: write it or leave it out"
+            );
+        }
     };
-    let mut want = keys(&run);
-    want.insert("recording".to_owned());
+    let want: BTreeSet<String> = ["scene", "seeds", "rows", "recording"]
+        .map(str::to_owned)
+        .into();
     assert_eq!(keys(&est), want, "top-level keys");
+    subschema(&est, &run, &["recording"], "top level");
+    assert_eq!(est["seeds"], run["seeds"], "one recording of a 1-seed run");
+    assert_eq!(est["scene"], rec.join("analog.csv").display().to_string());
     let run_rows = run["rows"].as_array().unwrap();
     let est_rows = est["rows"].as_array().unwrap();
-    assert!(!run_rows.is_empty());
-    let row_keys = keys(&run_rows[0]);
-    for r in run_rows {
-        assert_eq!(keys(r), row_keys, "twin run rows share one schema");
-    }
     assert_eq!(est_rows.len(), 2, "filter and smoother");
     for (r, estimator) in est_rows.iter().zip(["filter", "smoother"]) {
-        assert_eq!(keys(r), row_keys, "row fields");
-        assert_eq!(r["estimator"], estimator);
-        assert_eq!(r["update"], "perfect");
-        assert_eq!(r["thresholds"], true);
-        for k in [
-            "best_ppm",
-            "heldout_best_ppm",
-            "implied_scale_ppm",
-            "tracking_rms_rad",
-        ] {
-            assert!(r[k].is_null(), "{k}: no truth in a recording, must be null");
+        let twin = run_rows
+            .iter()
+            .find(|t| t["case"] == "1" && t["update"] == "perfect" && t["estimator"] == estimator)
+            .unwrap_or_else(|| panic!("twin run has a case 1, perfect, {estimator} row"));
+        subschema(r, twin, &[], estimator);
+        for k in ["estimator", "update", "thresholds"] {
+            assert_eq!(r[k], twin[k], "{estimator}: `{k}` as in the run");
         }
+        assert_eq!(r["case"], "recording");
+        assert_eq!(r["label"], est["scene"], "the label is the analog file");
     }
-    // The same value types where both are known.
-    for k in ["scene", "seeds", "ilc_search", "calibration"] {
-        assert_eq!(
-            std::mem::discriminant(&run[k]),
-            std::mem::discriminant(&est[k]),
-            "{k}: same JSON type"
-        );
-    }
+    // The recording's own statistics: as many nodes as the run's trace.
+    let trace = std::fs::read_to_string(run_dir.join("1").join("trace_perfect.csv")).unwrap();
+    let nodes = trace.lines().count() as u64 - 1;
+    assert_eq!(est["recording"]["nodes"].as_u64(), Some(nodes));
+    assert_eq!(report.nodes, nodes);
+    assert_eq!(est["recording"]["update"], "perfect");
     assert_eq!(
-        est["recording"]["analog_rows"].as_u64().map(|n| n > 1),
-        Some(true)
+        est["recording"]["analog_rows"].as_u64(),
+        Some(report.analog_rows)
     );
 }
 

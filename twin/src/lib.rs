@@ -18,4 +18,5 @@ pub mod scene;
 pub mod sim;
 pub mod sixaxis;
 pub mod stage;
+pub mod trace_format;
 pub mod validate;

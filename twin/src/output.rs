@@ -7,7 +7,6 @@ use std::io::Write as _;
 use std::path::Path;
 
 use serde_json::json;
-use twin_estimation::NodeKind;
 use twin_estimation::discretise::discretise;
 
 use crate::derived::Derived;
@@ -15,6 +14,7 @@ use crate::experiment::{SceneResult, phase_name};
 use crate::record::update_name;
 use crate::scene::{Scene, UpdateModel};
 use crate::sim::{TraceRow, filter_config, initial_estimate};
+use crate::trace_format::{TRACE_HEADER, TraceLine, push_trace_row};
 
 /// Write `contents` to `path` atomically: a temporary file in the same folder,
 /// flushed and renamed over the target, so a reader never sees half a file.
@@ -41,42 +41,19 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
 /// The trace CSV: one row per filter node. Floats are printed in Rust's
 /// shortest round-trip form, so they parse back to the same bits.
 pub fn trace_csv(rows: &[TraceRow], tick_s: f64) -> String {
-    let mut s = String::with_capacity(rows.len() * 200);
-    s.push_str("tick,time_s,kind,sensor,direction,y,x_true,v_true,x_prior,v_prior,x_est,v_est,x_smooth,v_smooth,p11,p12,p22,s11,s12,s22,innovation,innovation_var,u\n");
+    let mut out = Vec::with_capacity(TRACE_HEADER.len() + rows.len() * 400);
+    out.extend_from_slice(TRACE_HEADER.as_bytes());
     for r in rows {
-        let n = &r.node;
-        let (kind, sensor, dir) = match n.kind {
-            NodeKind::Sample => ("sample", String::new(), String::new()),
-            NodeKind::Event { sensor, direction } => {
-                ("event", sensor.to_string(), direction.to_string())
-            }
+        let line = TraceLine {
+            node: &r.node,
+            truth: Some(r.truth),
+            smoothed: &r.smoothed,
+            input_v: r.input_v,
         };
-        let _ = writeln!(
-            s,
-            "{},{},{kind},{sensor},{dir},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            n.tick,
-            n.tick as f64 * tick_s,
-            n.y,
-            r.truth[0],
-            r.truth[1],
-            n.prior.x[0],
-            n.prior.x[1],
-            n.posterior.x[0],
-            n.posterior.x[1],
-            r.smoothed.x[0],
-            r.smoothed.x[1],
-            n.posterior.p[(0, 0)],
-            n.posterior.p[(0, 1)],
-            n.posterior.p[(1, 1)],
-            r.smoothed.p[(0, 0)],
-            r.smoothed.p[(0, 1)],
-            r.smoothed.p[(1, 1)],
-            n.innovation.residual,
-            n.innovation.variance,
-            r.input_v,
-        );
+        push_trace_row(&mut out, &line, tick_s);
     }
-    s
+    // The formatter writes ASCII only.
+    String::from_utf8(out).unwrap_or_else(|e| String::from_utf8_lossy(e.as_bytes()).into_owned())
 }
 
 fn mat(m: &nalgebra::SMatrix<f64, 2, 2>) -> serde_json::Value {

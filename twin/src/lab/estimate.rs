@@ -11,14 +11,16 @@
 //!    (fixed-size records, exact bits; the prior is recomputed from the previous
 //!    posterior when read), not to memory.
 //! 2. *backward*: the RTS smoother (eqs. 17–18 corrected) runs over the node
-//!    log chunk by chunk from the end, with the same arithmetic as
-//!    [`twin_estimation::smoother::rts_smooth`] (so the result is bit-identical
-//!    to smoothing the whole run in memory), writing the smoothed estimates
-//!    to a second log at their node's position.
+//!    log chunk by chunk from the end, one
+//!    [`rts_step`](twin_estimation::smoother::rts_step) per node, the step
+//!    [`twin_estimation::smoother::rts_smooth`] takes (so the result is
+//!    bit-identical to smoothing the whole run in memory), writing the
+//!    smoothed estimates to a second log at their node's position.
 //! 3. *output*: both logs are read forward and formatted, chunk by chunk on
 //!    several threads (joined in order, so the bytes do not depend on the
-//!    thread count), into `trace.csv` (the columns of `twin run`'s, truth
-//!    columns empty; skipped with [`EstimateOptions::trace`] false) and
+//!    thread count), into `trace.csv` (`twin run`'s format, one formatter:
+//!    [`crate::trace_format`], truth columns empty; skipped with
+//!    [`EstimateOptions::trace`] false) and
 //!    `rates.csv` (the rate at every analog sample). Formatting runs on
 //!    several threads while one writer thread writes the previous chunk.
 //!
@@ -27,7 +29,8 @@
 //! two sets of formatted chunks (≈ 2 × 33 MiB) and the two 8 MiB staging
 //! blocks of the output files ([`super::sink`]): about 105 MB of RSS whatever
 //! the recording's length (measured: 105 MB at 10 M rows). Disk: the node
-//! logs take 152 bytes per node in a temporary folder inside `out/`.
+//! logs ([`super::nodelog`]) take 152 bytes per node in a temporary folder
+//! inside `out/`.
 //!
 //! Nothing half-written: outputs are streamed to temporary names and renamed
 //! only when every pass has succeeded (`summary.json`, small, through
@@ -37,21 +40,23 @@
 
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, Sender};
 use std::time::Instant;
 
-use nalgebra::{SMatrix, SVector, Vector2};
-use serde_json::json;
-use twin_estimation::discretise::{Discrete, discretise};
-use twin_estimation::kalman::{Gaussian, Innovation, check, predict, symmetrise};
-use twin_estimation::smoother::smoother_gain;
+use nalgebra::SVector;
+use twin_estimation::kalman::Gaussian;
+use twin_estimation::smoother::rts_step;
 use twin_estimation::{EstimationError, Node, NodeKind, ThresholdEvent, ThresholdKalman};
 
-use super::formats::{AnalogReader, AnalogRow, EventReader, LabError, load_model};
-use super::numfmt::{push_f64, push_i64, push_u64};
+use super::formats::load_model;
+use super::formats::{AnalogReader, AnalogRow, EventReader, EventRow, LabError, LoadedModel};
+use super::nodelog::{REC_BYTES, Rec, SM_BYTES, decode, encode, get_gauss, put_gauss, with_prior};
+use super::prefetch::Prefetch;
 use super::sink::Sink;
-use crate::experiment::{Row, Summary};
-use crate::record::update_name;
-use crate::scene::UpdateModel;
+use super::summary::{IntervalTicks, LabSummary, MaxRate, MeanNis, NOTES, Recording};
+use crate::trace_format::{
+    TRACE_HEADER, TraceLine, TraceSpans, push_f64, push_trace_row, push_u64,
+};
 
 /// Nodes per chunk of the backward and output passes.
 pub const CHUNK: usize = 1 << 16;
@@ -101,217 +106,60 @@ impl Drop for Cleanup {
     }
 }
 
-/// One node of the log: the filter node, its input and its analog line.
-/// The log does not store the node's prior and interval: they are
-/// recomputed from the previous node ([`with_prior`]) with the filter's own
-/// arithmetic (`predict` over the exact discretisation), giving the same
-/// bits, so a record is 13 words instead of 20.
+/// `LabError::Io` on `file`, for `map_err` (the path is copied only on error).
+fn io_at(file: &Path) -> impl FnOnce(std::io::Error) -> LabError + '_ {
+    move |source| LabError::Io {
+        file: file.to_owned(),
+        source,
+    }
+}
+
+/// `LabError::Estimation` at `line` of `file`, for `map_err`.
+fn est_at(file: &Path, line: u64) -> impl FnOnce(EstimationError) -> LabError + '_ {
+    move |source| LabError::Estimation {
+        file: file.to_owned(),
+        line,
+        source,
+    }
+}
+
+/// The three input files of a run.
 #[derive(Debug, Clone, Copy)]
-struct Rec {
-    node: Node<2>,
-    u_v: f64,
-    line: u64,
+struct Inputs<'a> {
+    analog: &'a Path,
+    events: &'a Path,
+    model: &'a Path,
 }
 
-const REC_WORDS: usize = 13;
-const REC_BYTES: usize = 8 * REC_WORDS;
-const SM_WORDS: usize = 6;
-const SM_BYTES: usize = 8 * SM_WORDS;
-
-fn kind_code(k: NodeKind) -> u64 {
-    match k {
-        NodeKind::Sample => 0,
-        NodeKind::Event { sensor, direction } => {
-            1 | (u64::from(direction > 0) << 1) | (u64::from(sensor) << 2)
-        }
-    }
+/// The output folder of a run, its temporary files (removed when dropped,
+/// on success and on failure) and the final names.
+struct Workspace {
+    out: PathBuf,
+    /// The forward pass's node log.
+    nodes: PathBuf,
+    /// The backward pass's smoothed estimates.
+    smooth: PathBuf,
+    trace_tmp: PathBuf,
+    rates_tmp: PathBuf,
+    _cleanup: Cleanup,
 }
 
-fn kind_of(code: u64) -> NodeKind {
-    if code & 1 == 0 {
-        NodeKind::Sample
-    } else {
-        NodeKind::Event {
-            sensor: (code >> 2) as u32,
-            direction: if code & 2 != 0 { 1 } else { -1 },
-        }
-    }
-}
-
-fn put_gauss(out: &mut Vec<u8>, g: &Gaussian<2>) {
-    for v in [
-        g.x[0],
-        g.x[1],
-        g.p[(0, 0)],
-        g.p[(0, 1)],
-        g.p[(1, 0)],
-        g.p[(1, 1)],
-    ] {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
-}
-
-fn word(b: &[u8], i: usize) -> u64 {
-    let mut w = [0u8; 8];
-    w.copy_from_slice(&b[8 * i..8 * i + 8]);
-    u64::from_le_bytes(w)
-}
-
-fn fword(b: &[u8], i: usize) -> f64 {
-    f64::from_bits(word(b, i))
-}
-
-fn get_gauss(b: &[u8], i: usize) -> Gaussian<2> {
-    Gaussian {
-        x: Vector2::new(fword(b, i), fword(b, i + 1)),
-        p: SMatrix::<f64, 2, 2>::new(
-            fword(b, i + 2),
-            fword(b, i + 3),
-            fword(b, i + 4),
-            fword(b, i + 5),
-        ),
-    }
-}
-
-fn encode(out: &mut Vec<u8>, r: &Rec) {
-    let n = &r.node;
-    for w in [n.tick, kind_code(n.kind), r.line] {
-        out.extend_from_slice(&w.to_le_bytes());
-    }
-    for v in [n.y, r.u_v, n.innovation.residual, n.innovation.variance] {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
-    put_gauss(out, &n.posterior);
-}
-
-/// A record without its prior and interval (zero until [`with_prior`]).
-fn decode(b: &[u8]) -> Rec {
-    let zero = Gaussian {
-        x: Vector2::zeros(),
-        p: SMatrix::<f64, 2, 2>::zeros(),
-    };
-    Rec {
-        node: Node {
-            tick: word(b, 0),
-            kind: kind_of(word(b, 1)),
-            interval_ticks: 0,
-            y: fword(b, 3),
-            innovation: Innovation {
-                residual: fword(b, 5),
-                variance: fword(b, 6),
-            },
-            prior: zero,
-            posterior: get_gauss(b, 7),
-        },
-        line: word(b, 2),
-        u_v: fword(b, 4),
-    }
-}
-
-/// `A, B, Q` over `ticks` ticks as the filter computed them: its cache
-/// (grown to every interval the forward pass met), else the same exact
-/// discretisation [`ThresholdKalman::discrete_over`] uses beyond the cache.
-fn discrete(f: &ThresholdKalman<2, 1>, ticks: u64) -> Result<Discrete<2, 1>, EstimationError> {
-    match f.cache().get(ticks) {
-        Ok(d) => Ok(*d),
-        Err(_) => discretise(&f.config().model, ticks as f64 * f.config().tick_s),
-    }
-}
-
-/// Fill in `r`'s interval and prior from the previous node's posterior and
-/// tick (the filter's start for the first node): `predict` over the
-/// interval, exactly as `step_interval` made it. Returns the discretisation.
-fn with_prior(
-    r: &mut Rec,
-    previous: &Gaussian<2>,
-    previous_tick: u64,
-    f: &ThresholdKalman<2, 1>,
-) -> Result<Discrete<2, 1>, EstimationError> {
-    let interval = r.node.tick - previous_tick;
-    let d = discrete(f, interval)?;
-    r.node.interval_ticks = interval;
-    r.node.prior = predict(previous, &d, &SVector::<f64, 1>::new(r.u_v));
-    Ok(d)
-}
-
-/// Rows of the analog file parsed on their own thread, in batches, handed
-/// over in file order; an error arrives after the rows before it, so the
-/// forward pass sees exactly the sequence a direct reader gives.
-#[derive(Debug)]
-struct Prefetch {
-    rx: std::sync::mpsc::Receiver<(Vec<AnalogRow>, Option<LabError>)>,
-    batch: std::vec::IntoIter<AnalogRow>,
-    error: Option<LabError>,
-    handle: Option<std::thread::JoinHandle<()>>,
-    file: PathBuf,
-}
-
-/// Analog rows per batch of [`Prefetch`].
-const PREFETCH_ROWS: usize = 4096;
-
-impl Prefetch {
-    fn spawn(mut reader: AnalogReader) -> Self {
-        let file = reader.file().to_owned();
-        let (tx, rx) = std::sync::mpsc::sync_channel(4);
-        let handle = std::thread::spawn(move || {
-            loop {
-                let mut batch = Vec::with_capacity(PREFETCH_ROWS);
-                let mut end = None;
-                while batch.len() < PREFETCH_ROWS {
-                    match reader.next_row() {
-                        Ok(Some(r)) => batch.push(r),
-                        Ok(None) => {
-                            end = Some(None);
-                            break;
-                        }
-                        Err(e) => {
-                            end = Some(Some(e));
-                            break;
-                        }
-                    }
-                }
-                let last = end.is_some();
-                // A closed channel: the forward pass stopped (its own error).
-                if tx.send((batch, end.flatten())).is_err() || last {
-                    return;
-                }
-            }
-        });
-        Self {
-            rx,
-            batch: Vec::new().into_iter(),
-            error: None,
-            handle: Some(handle),
-            file,
-        }
-    }
-
-    fn next_row(&mut self) -> Result<Option<AnalogRow>, LabError> {
-        loop {
-            if let Some(r) = self.batch.next() {
-                return Ok(Some(r));
-            }
-            if let Some(e) = self.error.take() {
-                return Err(e);
-            }
-            match self.rx.recv() {
-                Ok((b, e)) => {
-                    self.batch = b.into_iter();
-                    self.error = e;
-                }
-                Err(_) => {
-                    if let Some(h) = self.handle.take()
-                        && h.join().is_err()
-                    {
-                        return Err(LabError::Io {
-                            file: self.file.clone(),
-                            source: std::io::Error::other("the reading thread panicked"),
-                        });
-                    }
-                    return Ok(None);
-                }
-            }
-        }
+impl Workspace {
+    fn create(out: &Path) -> Result<Self, LabError> {
+        std::fs::create_dir_all(out).map_err(io_at(out))?;
+        let pid = std::process::id();
+        let tmp_dir = out.join(format!(".estimate-tmp-{pid}"));
+        std::fs::create_dir_all(&tmp_dir).map_err(io_at(&tmp_dir))?;
+        let trace_tmp = out.join(format!(".trace.csv.tmp-{pid}"));
+        let rates_tmp = out.join(format!(".rates.csv.tmp-{pid}"));
+        Ok(Self {
+            out: out.to_owned(),
+            nodes: tmp_dir.join("nodes.bin"),
+            smooth: tmp_dir.join("smooth.bin"),
+            _cleanup: Cleanup(vec![tmp_dir, trace_tmp.clone(), rates_tmp.clone()]),
+            trace_tmp,
+            rates_tmp,
+        })
     }
 }
 
@@ -356,68 +204,164 @@ pub fn estimate_with(
     out: &Path,
     options: &EstimateOptions,
 ) -> Result<EstimateReport, LabError> {
+    let inputs = Inputs {
+        analog: analog_path,
+        events: events_path,
+        model: model_path,
+    };
     let t0 = Instant::now();
     let model = load_model(model_path)?;
-    let io_out = |file: &Path| {
-        let file = file.to_owned();
-        move |source| LabError::Io { file, source }
-    };
-    std::fs::create_dir_all(out).map_err(io_out(out))?;
-    let pid = std::process::id();
-    let tmp_dir = out.join(format!(".estimate-tmp-{pid}"));
-    std::fs::create_dir_all(&tmp_dir).map_err(io_out(&tmp_dir))?;
-    let mut cleanup = Cleanup(vec![tmp_dir.clone()]);
-    let nodes_path = tmp_dir.join("nodes.bin");
-    let smooth_path = tmp_dir.join("smooth.bin");
+    let ws = Workspace::create(out)?;
+    let forward = forward_pass(inputs, &model, &ws.nodes)?;
+    let forward_s = t0.elapsed().as_secs_f64();
 
-    // Pass 1: forward.
-    let analog = AnalogReader::open(analog_path, model.time)?;
+    let t1 = Instant::now();
+    backward_pass(&forward, &model.initial, &ws, analog_path)?;
+    let backward_s = t1.elapsed().as_secs_f64();
+
+    let t2 = Instant::now();
+    let written = output_pass(&forward, &model, &ws, options.trace, analog_path)?;
+    let stats = &forward.stats;
+    let summary = LabSummary::new(recording(inputs, &model, stats, written.max_rate, options));
+    let summary_path = out.join("summary.json");
+    let text = summary.to_json().map_err(|source| LabError::Json {
+        file: summary_path.clone(),
+        source,
+    })?;
+    publish(&ws, text.as_bytes(), options.trace)?;
+    let output_s = t2.elapsed().as_secs_f64();
+    Ok(EstimateReport {
+        analog_rows: stats.analog_rows,
+        event_rows: stats.event_rows,
+        nodes: stats.nodes,
+        forward_s,
+        backward_s,
+        output_s,
+        sync_s: written.sync_s,
+        out: out.to_owned(),
+    })
+}
+
+/// Counts and statistics of the forward pass.
+#[derive(Debug, Clone, Copy)]
+struct ForwardStats {
+    first_tick: u64,
+    last_tick: u64,
+    analog_rows: u64,
+    event_rows: u64,
+    nodes: u64,
+    intervals: IntervalTicks,
+    nis: NisSums,
+}
+
+/// Sums of the normalised innovations squared, by node kind.
+#[derive(Debug, Clone, Copy, Default)]
+struct NisSums {
+    sample: f64,
+    event: f64,
+    /// Event nodes with a noisy update (`S > 0`; the perfect update has none).
+    event_nodes: u64,
+}
+
+impl NisSums {
+    fn add(&mut self, n: &Node<2>) {
+        match n.kind {
+            NodeKind::Sample => self.sample += n.innovation.nis(),
+            NodeKind::Event { .. } => {
+                if n.innovation.variance > 0.0 {
+                    self.event += n.innovation.nis();
+                    self.event_nodes += 1;
+                }
+            }
+        }
+    }
+}
+
+/// What the forward pass leaves: the filter (its cache holds the
+/// discretisation of every interval met, for the priors recomputed later)
+/// and the statistics; the nodes are in the log.
+struct Forward {
+    filter: ThresholdKalman<2, 1>,
+    stats: ForwardStats,
+}
+
+/// The inputs opened, the first analog row read and the filter started at it.
+struct Opened {
+    analog: Prefetch,
+    events: EventReader,
+    first: AnalogRow,
+    pending: Option<EventRow>,
+    filter: ThresholdKalman<2, 1>,
+}
+
+fn open_inputs(inputs: Inputs<'_>, model: &LoadedModel) -> Result<Opened, LabError> {
+    let analog = AnalogReader::open(inputs.analog, model.time)?;
     let mut events = EventReader::open(
-        events_path,
+        inputs.events,
         model.time,
         model.model.thresholds.levels_rad.clone(),
     )?;
     let mut analog = Prefetch::spawn(analog);
     let first = analog.next_row()?.ok_or_else(|| LabError::Empty {
-        file: analog_path.to_owned(),
+        file: inputs.analog.to_owned(),
         message: "no analog rows: need at least two (the first sets the start)".to_owned(),
     })?;
-    let est = |line: u64| {
-        move |source| LabError::Estimation {
-            file: analog_path.to_owned(),
-            line,
-            source,
-        }
-    };
-    let mut filter = ThresholdKalman::new(model.config.clone(), model.initial, first.tick)
-        .map_err(est(first.line))?;
-    let mut pending = events.next_row()?;
-    let mut event_rows = u64::from(pending.is_some());
+    let filter = ThresholdKalman::new(model.config.clone(), model.initial, first.tick)
+        .map_err(est_at(inputs.analog, first.line))?;
+    let pending = events.next_row()?;
     if let Some(e) = pending
         && e.tick <= first.tick
     {
         return Err(LabError::EventOutside {
-            file: events_path.to_owned(),
+            file: inputs.events.to_owned(),
             line: e.line,
             tick: e.tick,
             first: first.tick,
             last: first.tick,
         });
     }
+    Ok(Opened {
+        analog,
+        events,
+        first,
+        pending,
+        filter,
+    })
+}
+
+/// Pass 1: read and merge the inputs, run the filter over each sample's
+/// true interval, and append every node to the log at `log_path`.
+fn forward_pass(
+    inputs: Inputs<'_>,
+    model: &LoadedModel,
+    log_path: &Path,
+) -> Result<Forward, LabError> {
+    let Opened {
+        mut analog,
+        mut events,
+        first,
+        mut pending,
+        mut filter,
+    } = open_inputs(inputs, model)?;
     let mut log = std::io::BufWriter::with_capacity(
         1 << 20,
-        std::fs::File::create(&nodes_path).map_err(io_out(&nodes_path))?,
+        std::fs::File::create(log_path).map_err(io_at(log_path))?,
     );
+    let mut stats = ForwardStats {
+        first_tick: first.tick,
+        last_tick: first.tick,
+        analog_rows: 1,
+        event_rows: u64::from(pending.is_some()),
+        nodes: 0,
+        intervals: IntervalTicks::new(u64::from(model.config.ticks_per_sample)),
+        nis: NisSums::default(),
+    };
     let mut bytes = Vec::with_capacity(REC_BYTES * 8);
     let mut batch: Vec<ThresholdEvent> = Vec::new();
     let mut nodes: Vec<Node<2>> = Vec::new();
-    let (mut u_prev, mut last_tick, mut analog_rows, mut node_count) =
-        (first.u_v, first.tick, 1u64, 0u64);
-    let n_nominal = u64::from(model.config.ticks_per_sample);
-    let (mut min_iv, mut max_iv, mut off_nominal) = (u64::MAX, 0u64, 0u64);
-    let (mut nis_sample, mut nis_event, mut n_event_nodes) = (0.0, 0.0, 0u64);
+    let mut u_prev = first.u_v;
     while let Some(row) = analog.next_row()? {
-        analog_rows += 1;
+        stats.analog_rows += 1;
         batch.clear();
         while let Some(e) = pending
             && e.tick <= row.tick
@@ -429,104 +373,86 @@ pub fn estimate_with(
                 direction: e.direction,
             });
             pending = events.next_row()?;
-            event_rows += u64::from(pending.is_some());
+            stats.event_rows += u64::from(pending.is_some());
         }
         nodes.clear();
+        let u = SVector::<f64, 1>::new(u_prev);
         filter
-            .step_interval(
-                &SVector::<f64, 1>::new(u_prev),
-                &batch,
-                row.y_rad,
-                row.tick,
-                &mut nodes,
-            )
-            .map_err(est(row.line))?;
-        let iv = row.tick - last_tick;
-        min_iv = min_iv.min(iv);
-        max_iv = max_iv.max(iv);
-        off_nominal += u64::from(iv != n_nominal);
+            .step_interval(&u, &batch, row.y_rad, row.tick, &mut nodes)
+            .map_err(est_at(inputs.analog, row.line))?;
+        stats.intervals.add(row.tick - stats.last_tick);
         bytes.clear();
         for n in &nodes {
-            match n.kind {
-                NodeKind::Sample => nis_sample += n.innovation.nis(),
-                NodeKind::Event { .. } => {
-                    if n.innovation.variance > 0.0 {
-                        nis_event += n.innovation.nis();
-                        n_event_nodes += 1;
-                    }
-                }
-            }
-            encode(
-                &mut bytes,
-                &Rec {
-                    node: *n,
-                    u_v: u_prev,
-                    line: row.line,
-                },
-            );
+            stats.nis.add(n);
+            let rec = Rec {
+                node: *n,
+                u_v: u_prev,
+                line: row.line,
+            };
+            encode(&mut bytes, &rec);
         }
-        log.write_all(&bytes).map_err(io_out(&nodes_path))?;
-        node_count += nodes.len() as u64;
+        log.write_all(&bytes).map_err(io_at(log_path))?;
+        stats.nodes += nodes.len() as u64;
         u_prev = row.u_v;
-        last_tick = row.tick;
+        stats.last_tick = row.tick;
     }
     if let Some(e) = pending {
         return Err(LabError::EventOutside {
-            file: events_path.to_owned(),
+            file: inputs.events.to_owned(),
             line: e.line,
             tick: e.tick,
-            first: first.tick,
-            last: last_tick,
+            first: stats.first_tick,
+            last: stats.last_tick,
         });
     }
-    if analog_rows < 2 {
+    if stats.analog_rows < 2 {
         return Err(LabError::Empty {
-            file: analog_path.to_owned(),
+            file: inputs.analog.to_owned(),
             message: "only one analog row: need at least two (the first sets the start)".to_owned(),
         });
     }
-    log.flush().map_err(io_out(&nodes_path))?;
-    drop(log);
-    let forward_s = t0.elapsed().as_secs_f64();
+    log.flush().map_err(io_at(log_path))?;
+    Ok(Forward { filter, stats })
+}
 
-    // Pass 2: backward (RTS), chunk by chunk from the end.
-    let t1 = Instant::now();
-    let mut node_file = std::fs::File::open(&nodes_path).map_err(io_out(&nodes_path))?;
-    let mut sm_file = std::fs::File::create(&smooth_path).map_err(io_out(&smooth_path))?;
+/// Pass 2: the RTS smoother over the node log, chunk by chunk from the end,
+/// one [`rts_step`] per node; the smoothed estimates go to `ws.smooth` at
+/// their node's position. `initial` only fills the chunk buffer.
+fn backward_pass(
+    forward: &Forward,
+    initial: &Gaussian<2>,
+    ws: &Workspace,
+    analog: &Path,
+) -> Result<(), LabError> {
+    let mut node_file = std::fs::File::open(&ws.nodes).map_err(io_at(&ws.nodes))?;
+    let mut sm_file = std::fs::File::create(&ws.smooth).map_err(io_at(&ws.smooth))?;
     sm_file
-        .set_len(node_count * SM_BYTES as u64)
-        .map_err(io_out(&smooth_path))?;
+        .set_len(forward.stats.nodes * SM_BYTES as u64)
+        .map_err(io_at(&ws.smooth))?;
+    // The node after the current one, with its prior filled in, and its
+    // smoothed estimate.
     let mut next: Option<(Rec, Gaussian<2>)> = None;
-    let mut end = node_count;
+    let mut end = forward.stats.nodes;
     let mut buf = vec![0u8; CHUNK * REC_BYTES];
     let mut sm_bytes: Vec<u8> = Vec::with_capacity(CHUNK * SM_BYTES);
-    let mut sm = vec![model.initial; CHUNK];
+    let mut sm = vec![*initial; CHUNK];
     while end > 0 {
         let start = end.saturating_sub(CHUNK as u64);
         let len = (end - start) as usize;
         node_file
             .seek(SeekFrom::Start(start * REC_BYTES as u64))
             .and_then(|_| node_file.read_exact(&mut buf[..len * REC_BYTES]))
-            .map_err(io_out(&nodes_path))?;
+            .map_err(io_at(&ws.nodes))?;
         for i in (0..len).rev() {
             let rec = decode(&buf[i * REC_BYTES..(i + 1) * REC_BYTES]);
             let g = match &mut next {
                 None => rec.node.posterior,
                 Some((nx, later)) => {
-                    // Exactly the arithmetic of `rts_smooth` (eqs. 17–18 corrected).
-                    let a = with_prior(nx, &rec.node.posterior, rec.node.tick, &filter)
-                        .map_err(est(nx.line))?
+                    let a = with_prior(nx, &rec.node.posterior, rec.node.tick, &forward.filter)
+                        .map_err(est_at(analog, nx.line))?
                         .a;
-                    let z = rec.node.posterior.p;
-                    let j = smoother_gain(&z, &a, &nx.node.prior.p).map_err(est(rec.line))?;
-                    let x = rec.node.posterior.x + j * (later.x - nx.node.prior.x);
-                    let p = z + j * (later.p - nx.node.prior.p) * j.transpose();
-                    let g = Gaussian {
-                        x,
-                        p: symmetrise(&p),
-                    };
-                    check(&g, "RTS smoother (eqs. 17-18)").map_err(est(rec.line))?;
-                    g
+                    rts_step(&rec.node.posterior, &a, &nx.node.prior, later)
+                        .map_err(est_at(analog, rec.line))?
                 }
             };
             sm[i] = g;
@@ -539,387 +465,420 @@ pub fn estimate_with(
         sm_file
             .seek(SeekFrom::Start(start * SM_BYTES as u64))
             .and_then(|_| sm_file.write_all(&sm_bytes))
-            .map_err(io_out(&smooth_path))?;
+            .map_err(io_at(&ws.smooth))?;
         end = start;
     }
-    drop(sm_file);
-    let backward_s = t1.elapsed().as_secs_f64();
-
-    // Pass 3: output.
-    let t2 = Instant::now();
-    let trace_path = out.join("trace.csv");
-    let rates_path = out.join("rates.csv");
-    let trace_tmp = out.join(format!(".trace.csv.tmp-{pid}"));
-    let rates_tmp = out.join(format!(".rates.csv.tmp-{pid}"));
-    cleanup.0.push(trace_tmp.clone());
-    cleanup.0.push(rates_tmp.clone());
-    let mut trace = if options.trace {
-        Some(Sink::create(&trace_tmp).map_err(io_out(&trace_tmp))?)
-    } else {
-        None
-    };
-    let mut rates = Sink::create(&rates_tmp).map_err(io_out(&rates_tmp))?;
-    if let Some(t) = trace.as_mut() {
-        t.write_all(TRACE_HEADER.as_bytes())
-            .map_err(io_out(&trace_tmp))?;
-    }
-    rates
-        .write_all(RATES_HEADER.as_bytes())
-        .map_err(io_out(&rates_tmp))?;
-    let mut nodes_in = std::io::BufReader::with_capacity(
-        1 << 20,
-        std::fs::File::open(&nodes_path).map_err(io_out(&nodes_path))?,
-    );
-    let mut sm_in = std::io::BufReader::with_capacity(
-        1 << 20,
-        std::fs::File::open(&smooth_path).map_err(io_out(&smooth_path))?,
-    );
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(8));
-    let tick_s = model.config.tick_s;
-    let mut sbuf = vec![0u8; CHUNK * SM_BYTES];
-    let (mut max_rate_f, mut max_rate_s) = (0.0_f64, 0.0_f64);
-    // Formatting (on `threads` threads) overlaps writing (one writer thread):
-    // two sets of chunk buffers circulate, so memory stays bounded.
-    type Bufs = Vec<(Vec<u8>, Vec<u8>)>;
-    let (full_tx, full_rx) = std::sync::mpsc::sync_channel::<Bufs>(1);
-    let (empty_tx, empty_rx) = std::sync::mpsc::channel::<Bufs>();
-    for _ in 0..2 {
-        let _ = empty_tx.send(vec![(Vec::new(), Vec::new()); threads]);
-    }
-    let (produced, written) = std::thread::scope(|scope| {
-        let (trace_tmp, rates_tmp) = (&trace_tmp, &rates_tmp);
-        let writer = scope.spawn(move || -> Result<_, LabError> {
-            for bufs in full_rx {
-                for (tr, ra) in &bufs {
-                    if let Some(t) = trace.as_mut() {
-                        t.write_all(tr).map_err(io_out(trace_tmp))?;
-                    }
-                    rates.write_all(ra).map_err(io_out(rates_tmp))?;
-                }
-                let _ = empty_tx.send(bufs);
-            }
-            Ok((trace, rates))
-        });
-        let produced = (|| -> Result<(), LabError> {
-            let mut done = 0u64;
-            // The node before the chunk: the filter's start for the first.
-            let mut previous = (model.initial, first.tick);
-            while done < node_count {
-                let len = (node_count - done).min(CHUNK as u64) as usize;
-                nodes_in
-                    .read_exact(&mut buf[..len * REC_BYTES])
-                    .map_err(io_out(&nodes_path))?;
-                sm_in
-                    .read_exact(&mut sbuf[..len * SM_BYTES])
-                    .map_err(io_out(&smooth_path))?;
-                // The writer has stopped (an error it reports) if no buffers come back.
-                let Ok(mut bufs) = empty_rx.recv() else {
-                    return Ok(());
-                };
-                let per = len.div_ceil(threads);
-                let filter = &filter;
-                let at = |i: usize| {
-                    let r = decode(&buf[i * REC_BYTES..(i + 1) * REC_BYTES]);
-                    (r.node.posterior, r.node.tick)
-                };
-                let maxima: Option<Vec<_>> = std::thread::scope(|inner| {
-                    let handles: Vec<_> = bufs
-                        .iter_mut()
-                        .enumerate()
-                        .map(|(t, (tr, ra))| {
-                            let (a, b) = ((t * per).min(len), ((t + 1) * per).min(len));
-                            let nb = &buf[a * REC_BYTES..b * REC_BYTES];
-                            let sb = &sbuf[a * SM_BYTES..b * SM_BYTES];
-                            let prev = if a == 0 { previous } else { at(a - 1) };
-                            let with_trace = options.trace;
-                            inner.spawn(move || {
-                                format_rows(nb, sb, tick_s, with_trace, prev, filter, tr, ra)
-                            })
-                        })
-                        .collect();
-                    handles.into_iter().map(|h| h.join().ok()).collect()
-                });
-                let maxima = maxima.ok_or_else(|| LabError::Io {
-                    file: trace_tmp.clone(),
-                    source: std::io::Error::other("a formatting thread panicked"),
-                })?;
-                let maxima = maxima
-                    .into_iter()
-                    .collect::<Result<Vec<_>, _>>()
-                    .map_err(|(line, e)| est(line)(e))?;
-                previous = at(len - 1);
-                for (mf, ms) in &maxima {
-                    max_rate_f = max_rate_f.max(*mf);
-                    max_rate_s = max_rate_s.max(*ms);
-                }
-                if full_tx.send(bufs).is_err() {
-                    return Ok(());
-                }
-                done += len as u64;
-            }
-            Ok(())
-        })();
-        drop(full_tx);
-        let written = writer.join().unwrap_or_else(|_| {
-            Err(LabError::Io {
-                file: trace_tmp.clone(),
-                source: std::io::Error::other("the writer thread panicked"),
-            })
-        });
-        (produced, written)
-    });
-    produced?;
-    let (trace, rates) = written?;
-    let t_sync = Instant::now();
-    for (w, p) in trace
-        .map(|t| (t, &trace_tmp))
-        .into_iter()
-        .chain([(rates, &rates_tmp)])
-    {
-        let f = w.finish().map_err(io_out(p))?;
-        f.sync_all().map_err(io_out(p))?;
-    }
-    let sync_s = t_sync.elapsed().as_secs_f64();
-    let samples = analog_rows - 1;
-    let update = match model.config.update {
-        twin_estimation::ThresholdUpdate::None => UpdateModel::None,
-        twin_estimation::ThresholdUpdate::Perfect => UpdateModel::Perfect,
-        twin_estimation::ThresholdUpdate::TimingAware => UpdateModel::TimingAware,
-    };
-    let recording = json!({
-        "analog": analog_path.display().to_string(),
-        "events": events_path.display().to_string(),
-        "model": model_path.display().to_string(),
-        "update": update_name(update),
-        "analog_rows": analog_rows,
-        "event_rows": event_rows,
-        "event_nodes": node_count - samples,
-        "nodes": node_count,
-        "first_tick": first.tick,
-        "last_tick": last_tick,
-        "tick_s": tick_s,
-        "duration_s": (last_tick - first.tick) as f64 * tick_s,
-        "interval_ticks": {"nominal": n_nominal, "min": min_iv, "max": max_iv, "off_nominal": off_nominal},
-        "mean_nis": {
-            "analog": nis_sample / samples as f64,
-            "threshold": if n_event_nodes > 0 { json!(nis_event / n_event_nodes as f64) } else { json!(null) },
-        },
-        "max_abs_rate_rad_s": {"filter": max_rate_f, "smoother": max_rate_s},
-        "trace_csv": options.trace,
-        "notes": "No truth in a recording: the rows' error metrics, phase selection and tracking error are null \
-                  (they need the true rate); trace.csv has the columns of `twin run` with x_true, v_true empty; \
-                  rates.csv has the filtered and smoothed rate (and std) at every analog sample. NIS (nu^2/S) near 1 \
-                  means the model's noise levels are consistent with the data.",
-    });
-    let summary = lab_summary(analog_path, update, recording).map_err(|e| LabError::Io {
-        file: out.join("summary.json"),
-        source: std::io::Error::other(e),
-    })?;
-    let text = serde_json::to_string_pretty(&summary).map_err(|e| LabError::Io {
-        file: out.join("summary.json"),
-        source: std::io::Error::other(e),
-    })?;
-    if options.trace {
-        std::fs::rename(&trace_tmp, &trace_path).map_err(io_out(&trace_path))?;
-    } else if trace_path.exists() {
-        std::fs::remove_file(&trace_path).map_err(io_out(&trace_path))?;
-    }
-    std::fs::rename(&rates_tmp, &rates_path).map_err(io_out(&rates_path))?;
-    crate::output::write_atomic(&out.join("summary.json"), text.as_bytes())
-        .map_err(io_out(&out.join("summary.json")))?;
-    let output_s = t2.elapsed().as_secs_f64();
-    drop(cleanup);
-    Ok(EstimateReport {
-        analog_rows,
-        event_rows,
-        nodes: node_count,
-        forward_s,
-        backward_s,
-        output_s,
-        sync_s,
-        out: out.to_owned(),
-    })
+    Ok(())
 }
-
-/// `summary.json` of a recording in the schema of `twin run`'s
-/// ([`crate::experiment::Summary`], built from the same types): one row per
-/// estimator (filter, smoother) of the model's update; every quantity that
-/// needs the truth (errors in ppm, phase selection, tracking error) or a
-/// scene (selection rules, drive frequency, peak reference rate, capacitive
-/// counts) is NaN, written as `null`; `seeds` is 1 (one recording), with
-/// `seeds_without_selection` 1 (no phases are selected without truth).
-/// The recording's own statistics go under the key `recording`, written
-/// only by `twin estimate` (as `identified` and `coupling` are written only
-/// by some scenes).
-pub fn lab_summary(
-    analog_path: &Path,
-    update: UpdateModel,
-    recording: serde_json::Value,
-) -> serde_json::Result<serde_json::Value> {
-    let row = |estimator: &'static str| Row {
-        case: "recording".to_owned(),
-        label: analog_path.display().to_string(),
-        thresholds: update != UpdateModel::None,
-        estimator,
-        update,
-        best_ppm: f64::NAN,
-        second_ppm: f64::NAN,
-        implied_scale_ppm: f64::NAN,
-        quadrature_ppm: f64::NAN,
-        heldout_best_ppm: f64::NAN,
-        heldout_second_ppm: f64::NAN,
-        heldout_implied_scale_ppm: f64::NAN,
-        best_std_ppm: f64::NAN,
-        seeds_without_selection: 1,
-        selected_phases: Vec::new(),
-        cross_axis_amplitude_rad: None,
-        threshold_phase_ppm: Vec::new(),
-        tracking_rms_rad: f64::NAN,
-        capacitive_events_per_run: f64::NAN,
-        capacitive_rejected_per_run: f64::NAN,
-        analog_gain: None,
-    };
-    let summary = Summary {
-        scene: analog_path.display().to_string(),
-        seeds: 1,
-        rows: vec![row("filter"), row("smoother")],
-        ilc_search: Vec::new(),
-        calibration: Vec::new(),
-        min_speed_fraction: f64::NAN,
-        min_separation_fraction: f64::NAN,
-        drive_freq_hz: f64::NAN,
-        peak_rate_rad_s: f64::NAN,
-        identified: None,
-        coupling: Vec::new(),
-        six_axis: None,
-    };
-    let mut v = serde_json::to_value(&summary)?;
-    if let Some(map) = v.as_object_mut() {
-        map.insert("recording".to_owned(), recording);
-    }
-    Ok(v)
-}
-
-/// The header of `trace.csv`, as `twin run` writes it.
-pub const TRACE_HEADER: &str = "tick,time_s,kind,sensor,direction,y,x_true,v_true,x_prior,v_prior,x_est,v_est,x_smooth,v_smooth,p11,p12,p22,s11,s12,s22,innovation,innovation_var,u\n";
 
 /// The header of `rates.csv`.
 pub const RATES_HEADER: &str =
     "tick,time_s,rate_filter_rad_s,rate_filter_std_rad_s,rate_smooth_rad_s,rate_smooth_std_rad_s\n";
 
-/// Format the trace and rate rows of a run of records into `tr` and `ra`
-/// (cleared first; bytes equal to [`crate::output::trace_csv`]'s `{}`
-/// formatting, see [`super::numfmt`]); returns the largest |rate| of the
-/// filter and the smoother.
-#[allow(clippy::too_many_arguments)]
-fn format_rows(
-    nb: &[u8],
-    sb: &[u8],
-    tick_s: f64,
-    with_trace: bool,
-    mut previous: (Gaussian<2>, u64),
-    f: &ThresholdKalman<2, 1>,
-    tr: &mut Vec<u8>,
-    ra: &mut Vec<u8>,
-) -> Result<(f64, f64), (u64, EstimationError)> {
-    let n = nb.len() / REC_BYTES;
-    tr.clear();
-    ra.clear();
-    if with_trace {
-        tr.reserve(n * 420);
+/// The formatted rows of one slice of a chunk.
+#[derive(Debug, Clone, Default)]
+struct ChunkText {
+    trace: Vec<u8>,
+    rates: Vec<u8>,
+}
+
+/// The two output files being written (`trace` absent with `--no-trace`).
+struct Sinks {
+    trace: Option<Sink>,
+    rates: Sink,
+}
+
+impl Sinks {
+    /// Create the temporary outputs and write their headers.
+    fn create(ws: &Workspace, with_trace: bool) -> Result<Self, LabError> {
+        let mut trace = if with_trace {
+            Some(Sink::create(&ws.trace_tmp).map_err(io_at(&ws.trace_tmp))?)
+        } else {
+            None
+        };
+        let mut rates = Sink::create(&ws.rates_tmp).map_err(io_at(&ws.rates_tmp))?;
+        if let Some(t) = trace.as_mut() {
+            t.write_all(TRACE_HEADER.as_bytes())
+                .map_err(io_at(&ws.trace_tmp))?;
+        }
+        rates
+            .write_all(RATES_HEADER.as_bytes())
+            .map_err(io_at(&ws.rates_tmp))?;
+        Ok(Self { trace, rates })
     }
-    ra.reserve(n * 100);
-    let (mut mf, mut ms) = (0.0_f64, 0.0_f64);
-    for i in 0..n {
-        let mut r = decode(&nb[i * REC_BYTES..(i + 1) * REC_BYTES]);
-        with_prior(&mut r, &previous.0, previous.1, f).map_err(|e| (r.line, e))?;
-        previous = (r.node.posterior, r.node.tick);
-        let s = get_gauss(&sb[i * SM_BYTES..(i + 1) * SM_BYTES], 0);
-        let n = &r.node;
-        let t = n.tick as f64 * tick_s;
-        // Byte ranges in `tr` of tick, time, v_est, v_smooth: rates.csv
-        // copies them instead of formatting the same numbers again.
-        let mut spans = [(0usize, 0usize); 4];
-        if with_trace {
-            let a = tr.len();
-            push_u64(tr, n.tick);
-            spans[0] = (a, tr.len());
-            tr.push(b',');
-            let a = tr.len();
-            push_f64(tr, t);
-            spans[1] = (a, tr.len());
-            match n.kind {
-                NodeKind::Sample => tr.extend_from_slice(b",sample,,,"),
-                NodeKind::Event { sensor, direction } => {
-                    tr.extend_from_slice(b",event,");
-                    push_u64(tr, u64::from(sensor));
-                    tr.push(b',');
-                    push_i64(tr, i64::from(direction));
-                    tr.push(b',');
+
+    /// Write every set of chunk texts that arrives, in order, and send the
+    /// buffers back for reuse.
+    fn write_chunks(
+        mut self,
+        full: Receiver<Vec<ChunkText>>,
+        empty: Sender<Vec<ChunkText>>,
+        ws: &Workspace,
+    ) -> Result<Self, LabError> {
+        for bufs in full {
+            for text in &bufs {
+                if let Some(t) = self.trace.as_mut() {
+                    t.write_all(&text.trace).map_err(io_at(&ws.trace_tmp))?;
                 }
+                self.rates
+                    .write_all(&text.rates)
+                    .map_err(io_at(&ws.rates_tmp))?;
             }
-            push_f64(tr, n.y);
-            tr.extend_from_slice(b",,");
-            for (k, v) in [
-                n.prior.x[0],
-                n.prior.x[1],
-                n.posterior.x[0],
-                n.posterior.x[1],
-                s.x[0],
-                s.x[1],
-                n.posterior.p[(0, 0)],
-                n.posterior.p[(0, 1)],
-                n.posterior.p[(1, 1)],
-                s.p[(0, 0)],
-                s.p[(0, 1)],
-                s.p[(1, 1)],
-                n.innovation.residual,
-                n.innovation.variance,
-                r.u_v,
-            ]
+            let _ = empty.send(bufs);
+        }
+        Ok(self)
+    }
+
+    /// Write what is staged and wait until both files are on disk.
+    fn finish(self, ws: &Workspace) -> Result<(), LabError> {
+        for (w, p) in self
+            .trace
+            .map(|t| (t, &ws.trace_tmp))
             .into_iter()
-            .enumerate()
-            {
-                tr.push(b',');
-                let a = tr.len();
-                push_f64(tr, v);
-                match k {
-                    3 => spans[2] = (a, tr.len()),
-                    5 => spans[3] = (a, tr.len()),
-                    _ => {}
-                }
-            }
-            tr.push(b'\n');
+            .chain([(self.rates, &ws.rates_tmp)])
+        {
+            let f = w.finish().map_err(io_at(p))?;
+            f.sync_all().map_err(io_at(p))?;
         }
-        if n.kind == NodeKind::Sample {
-            let p_std = n.posterior.p[(1, 1)].max(0.0).sqrt();
-            let s_std = s.p[(1, 1)].max(0.0).sqrt();
-            if with_trace {
-                let copy = |ra: &mut Vec<u8>, k: usize| {
-                    ra.extend_from_slice(&tr[spans[k].0..spans[k].1]);
+        Ok(())
+    }
+}
+
+/// Reads the node log and the smoothed log forward, chunk by chunk.
+struct ChunkReader {
+    nodes: std::io::BufReader<std::fs::File>,
+    smooth: std::io::BufReader<std::fs::File>,
+    node_bytes: Vec<u8>,
+    smooth_bytes: Vec<u8>,
+}
+
+impl ChunkReader {
+    fn open(ws: &Workspace) -> Result<Self, LabError> {
+        let open = |p: &Path| -> Result<_, LabError> {
+            let f = std::fs::File::open(p).map_err(io_at(p))?;
+            Ok(std::io::BufReader::with_capacity(1 << 20, f))
+        };
+        Ok(Self {
+            nodes: open(&ws.nodes)?,
+            smooth: open(&ws.smooth)?,
+            node_bytes: vec![0u8; CHUNK * REC_BYTES],
+            smooth_bytes: vec![0u8; CHUNK * SM_BYTES],
+        })
+    }
+
+    /// The next `len` node records and their smoothed records.
+    fn read(&mut self, len: usize, ws: &Workspace) -> Result<(&[u8], &[u8]), LabError> {
+        let (nb, sb) = (
+            &mut self.node_bytes[..len * REC_BYTES],
+            &mut self.smooth_bytes[..len * SM_BYTES],
+        );
+        self.nodes.read_exact(nb).map_err(io_at(&ws.nodes))?;
+        self.smooth.read_exact(sb).map_err(io_at(&ws.smooth))?;
+        Ok((nb, sb))
+    }
+}
+
+/// What the output pass found.
+struct Written {
+    max_rate: MaxRate,
+    /// Seconds waiting for the outputs to reach the disk.
+    sync_s: f64,
+}
+
+/// Pass 3: read both logs forward and format them, chunk by chunk on
+/// several threads, while one writer thread writes the previous chunk (two
+/// sets of chunk buffers circulate, so memory stays bounded); then sync.
+fn output_pass(
+    forward: &Forward,
+    model: &LoadedModel,
+    ws: &Workspace,
+    with_trace: bool,
+    analog: &Path,
+) -> Result<Written, LabError> {
+    let sinks = Sinks::create(ws, with_trace)?;
+    let mut chunks = ChunkReader::open(ws)?;
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(8));
+    let fmt = RowFormat {
+        filter: &forward.filter,
+        tick_s: model.config.tick_s,
+        with_trace,
+    };
+    let total = forward.stats.nodes;
+    let (full_tx, full_rx) = std::sync::mpsc::sync_channel::<Vec<ChunkText>>(1);
+    let (empty_tx, empty_rx) = std::sync::mpsc::channel::<Vec<ChunkText>>();
+    for _ in 0..2 {
+        let _ = empty_tx.send(vec![ChunkText::default(); threads]);
+    }
+    let (produced, written) = std::thread::scope(|scope| {
+        let writer = scope.spawn(move || sinks.write_chunks(full_rx, empty_tx, ws));
+        let produced = (|| -> Result<MaxRate, LabError> {
+            let mut max_rate = MaxRate::default();
+            let mut done = 0u64;
+            // The node before the chunk: the filter's start for the first.
+            let mut previous = Previous {
+                posterior: model.initial,
+                tick: forward.stats.first_tick,
+            };
+            while done < total {
+                let len = (total - done).min(CHUNK as u64) as usize;
+                let (nodes, smoothed) = chunks.read(len, ws)?;
+                // The writer has stopped (an error it reports) if no buffers come back.
+                let Ok(mut bufs) = empty_rx.recv() else {
+                    return Ok(max_rate);
                 };
-                copy(ra, 0);
-                ra.push(b',');
-                copy(ra, 1);
-                ra.push(b',');
-                copy(ra, 2);
-                ra.push(b',');
-                push_f64(ra, p_std);
-                ra.push(b',');
-                copy(ra, 3);
-                ra.push(b',');
-                push_f64(ra, s_std);
-            } else {
-                push_u64(ra, n.tick);
-                for v in [t, n.posterior.x[1], p_std, s.x[1], s_std] {
-                    ra.push(b',');
-                    push_f64(ra, v);
+                let chunk = Records {
+                    nodes,
+                    smoothed,
+                    previous,
+                };
+                let m = format_chunk(chunk, fmt, &mut bufs).map_err(|e| match e {
+                    ChunkError::Panicked => LabError::Io {
+                        file: ws.trace_tmp.clone(),
+                        source: std::io::Error::other("a formatting thread panicked"),
+                    },
+                    ChunkError::Estimation(line, e) => est_at(analog, line)(e),
+                })?;
+                max_rate = max_rate.max(m);
+                previous = Previous::of(&nodes[(len - 1) * REC_BYTES..]);
+                if full_tx.send(bufs).is_err() {
+                    return Ok(max_rate);
                 }
+                done += len as u64;
             }
-            ra.push(b'\n');
-            mf = mf.max(n.posterior.x[1].abs());
-            ms = ms.max(s.x[1].abs());
+            Ok(max_rate)
+        })();
+        drop(full_tx);
+        let written = writer.join().unwrap_or_else(|_| {
+            Err(LabError::Io {
+                file: ws.trace_tmp.clone(),
+                source: std::io::Error::other("the writer thread panicked"),
+            })
+        });
+        (produced, written)
+    });
+    let max_rate = produced?;
+    let sinks = written?;
+    let t_sync = Instant::now();
+    sinks.finish(ws)?;
+    Ok(Written {
+        max_rate,
+        sync_s: t_sync.elapsed().as_secs_f64(),
+    })
+}
+
+/// What formatting needs besides the records.
+#[derive(Clone, Copy)]
+struct RowFormat<'a> {
+    /// For the priors, recomputed from the previous posterior.
+    filter: &'a ThresholdKalman<2, 1>,
+    /// `T_t` [s].
+    tick_s: f64,
+    /// Write `trace.csv` rows (else `rates.csv` rows only).
+    with_trace: bool,
+}
+
+/// The node before a run of records: the prior of the run's first node is
+/// predicted from it.
+#[derive(Clone, Copy)]
+struct Previous {
+    posterior: Gaussian<2>,
+    tick: u64,
+}
+
+impl Previous {
+    /// The node of the record at the start of `b`.
+    fn of(b: &[u8]) -> Self {
+        let r = decode(b);
+        Self {
+            posterior: r.node.posterior,
+            tick: r.node.tick,
         }
     }
-    Ok((mf, ms))
+}
+
+/// A run of consecutive records: node records, the smoothed records of the
+/// same nodes, and the node before the first.
+#[derive(Clone, Copy)]
+struct Records<'a> {
+    nodes: &'a [u8],
+    smoothed: &'a [u8],
+    previous: Previous,
+}
+
+/// Why a chunk could not be formatted.
+enum ChunkError {
+    Panicked,
+    /// The prior of the node of this analog line could not be recomputed.
+    Estimation(u64, EstimationError),
+}
+
+/// Format one chunk on `bufs.len()` threads, the `t`-th slice into
+/// `bufs[t]` (written in order, so the bytes do not depend on the thread
+/// count); returns the largest |rate| of the filter and the smoother.
+fn format_chunk(
+    chunk: Records<'_>,
+    fmt: RowFormat<'_>,
+    bufs: &mut [ChunkText],
+) -> Result<MaxRate, ChunkError> {
+    let len = chunk.nodes.len() / REC_BYTES;
+    let per = len.div_ceil(bufs.len());
+    let results: Option<Vec<_>> = std::thread::scope(|inner| {
+        let handles: Vec<_> = bufs
+            .iter_mut()
+            .enumerate()
+            .map(|(t, text)| {
+                let (a, b) = ((t * per).min(len), ((t + 1) * per).min(len));
+                let part = Records {
+                    nodes: &chunk.nodes[a * REC_BYTES..b * REC_BYTES],
+                    smoothed: &chunk.smoothed[a * SM_BYTES..b * SM_BYTES],
+                    previous: if a == 0 {
+                        chunk.previous
+                    } else {
+                        Previous::of(&chunk.nodes[(a - 1) * REC_BYTES..])
+                    },
+                };
+                inner.spawn(move || format_rows(part, fmt, text))
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().ok()).collect()
+    });
+    let mut max_rate = MaxRate::default();
+    for r in results.ok_or(ChunkError::Panicked)? {
+        max_rate = max_rate.max(r.map_err(|(line, e)| ChunkError::Estimation(line, e))?);
+    }
+    Ok(max_rate)
+}
+
+/// Format the trace and rate rows of a run of records into `text` (cleared
+/// first; the trace rows by [`push_trace_row`], `twin run`'s formatter);
+/// returns the largest |rate| of the filter and the smoother.
+fn format_rows(
+    run: Records<'_>,
+    fmt: RowFormat<'_>,
+    text: &mut ChunkText,
+) -> Result<MaxRate, (u64, EstimationError)> {
+    let n = run.nodes.len() / REC_BYTES;
+    text.trace.clear();
+    text.rates.clear();
+    if fmt.with_trace {
+        text.trace.reserve(n * 420);
+    }
+    text.rates.reserve(n * 100);
+    let mut max_rate = MaxRate::default();
+    let mut previous = run.previous;
+    for i in 0..n {
+        let mut r = decode(&run.nodes[i * REC_BYTES..(i + 1) * REC_BYTES]);
+        with_prior(&mut r, &previous.posterior, previous.tick, fmt.filter)
+            .map_err(|e| (r.line, e))?;
+        previous = Previous {
+            posterior: r.node.posterior,
+            tick: r.node.tick,
+        };
+        let s = get_gauss(&run.smoothed[i * SM_BYTES..(i + 1) * SM_BYTES], 0);
+        let node = &r.node;
+        let spans = fmt.with_trace.then(|| {
+            let line = TraceLine {
+                node,
+                truth: None,
+                smoothed: &s,
+                input_v: r.u_v,
+            };
+            push_trace_row(&mut text.trace, &line, fmt.tick_s)
+        });
+        if node.kind == NodeKind::Sample {
+            let trace = spans.as_ref().map(|sp| (&text.trace[..], sp));
+            push_rate_row(&mut text.rates, node, &s, fmt.tick_s, trace);
+            max_rate.filter = max_rate.filter.max(node.posterior.x[1].abs());
+            max_rate.smoother = max_rate.smoother.max(s.x[1].abs());
+        }
+    }
+    Ok(max_rate)
+}
+
+/// Append the `rates.csv` row of a sample node. With the node's trace row
+/// (`trace`: the buffer and where its fields are), tick, time and both
+/// rates are copied from it instead of being formatted again.
+fn push_rate_row(
+    out: &mut Vec<u8>,
+    node: &Node<2>,
+    smoothed: &Gaussian<2>,
+    tick_s: f64,
+    trace: Option<(&[u8], &TraceSpans)>,
+) {
+    let p_std = node.posterior.p[(1, 1)].max(0.0).sqrt();
+    let s_std = smoothed.p[(1, 1)].max(0.0).sqrt();
+    if let Some((tr, spans)) = trace {
+        let copy = |out: &mut Vec<u8>, field: &std::ops::Range<usize>| {
+            out.extend_from_slice(&tr[field.clone()]);
+        };
+        copy(out, &spans.tick);
+        out.push(b',');
+        copy(out, &spans.time_s);
+        out.push(b',');
+        copy(out, &spans.v_est);
+        out.push(b',');
+        push_f64(out, p_std);
+        out.push(b',');
+        copy(out, &spans.v_smooth);
+        out.push(b',');
+        push_f64(out, s_std);
+    } else {
+        push_u64(out, node.tick);
+        let t = node.tick as f64 * tick_s;
+        for v in [t, node.posterior.x[1], p_std, smoothed.x[1], s_std] {
+            out.push(b',');
+            push_f64(out, v);
+        }
+    }
+    out.push(b'\n');
+}
+
+/// The recording's statistics for `summary.json`.
+fn recording(
+    inputs: Inputs<'_>,
+    model: &LoadedModel,
+    stats: &ForwardStats,
+    max_rate: MaxRate,
+    options: &EstimateOptions,
+) -> Recording {
+    let samples = stats.analog_rows - 1;
+    let tick_s = model.config.tick_s;
+    let nis = &stats.nis;
+    Recording {
+        analog: inputs.analog.display().to_string(),
+        events: inputs.events.display().to_string(),
+        model: inputs.model.display().to_string(),
+        update: model.config.update,
+        analog_rows: stats.analog_rows,
+        event_rows: stats.event_rows,
+        event_nodes: stats.nodes - samples,
+        nodes: stats.nodes,
+        first_tick: stats.first_tick,
+        last_tick: stats.last_tick,
+        tick_s,
+        duration_s: (stats.last_tick - stats.first_tick) as f64 * tick_s,
+        interval_ticks: stats.intervals,
+        mean_nis: MeanNis {
+            analog: nis.sample / samples as f64,
+            threshold: (nis.event_nodes > 0).then(|| nis.event / nis.event_nodes as f64),
+        },
+        max_abs_rate_rad_s: max_rate,
+        trace_csv: options.trace,
+        notes: NOTES,
+    }
+}
+
+/// Move the outputs to their names (removing a stale `trace.csv` when none
+/// was written) and write `summary.json`, atomically.
+fn publish(ws: &Workspace, summary_json: &[u8], with_trace: bool) -> Result<(), LabError> {
+    let trace_path = ws.out.join("trace.csv");
+    let rates_path = ws.out.join("rates.csv");
+    let summary_path = ws.out.join("summary.json");
+    if with_trace {
+        std::fs::rename(&ws.trace_tmp, &trace_path).map_err(io_at(&trace_path))?;
+    } else if trace_path.exists() {
+        std::fs::remove_file(&trace_path).map_err(io_at(&trace_path))?;
+    }
+    std::fs::rename(&ws.rates_tmp, &rates_path).map_err(io_at(&rates_path))?;
+    crate::output::write_atomic(&summary_path, summary_json).map_err(io_at(&summary_path))
 }

@@ -141,12 +141,12 @@ pub enum LabError {
         known: usize,
     },
     /// The model file is malformed (the TOML parser names the key, line, column).
-    #[error("{}: {message}", file.display())]
+    #[error("{}: {}", file.display(), source.to_string().trim_end())]
     ModelParse {
         /// The model file.
         file: PathBuf,
-        /// The parser's message.
-        message: String,
+        /// The parser's error.
+        source: toml::de::Error,
     },
     /// A model value is out of range.
     #[error("{}{}: key `{key}`: {message}", file.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
@@ -160,6 +160,20 @@ pub enum LabError {
         /// What is allowed.
         message: String,
     },
+    /// The estimation library refuses a model value.
+    #[error("{}{}: key `{key}`: {rule}{source}", file.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+    ModelRejected {
+        /// The model file.
+        file: PathBuf,
+        /// Dotted key.
+        key: String,
+        /// 1-based line of the key.
+        line: Option<usize>,
+        /// What is allowed, before the library's reason (may be empty).
+        rule: &'static str,
+        /// The library's reason.
+        source: EstimationError,
+    },
     /// The data are too short to estimate anything.
     #[error("{}: {message}", file.display())]
     Empty {
@@ -167,6 +181,14 @@ pub enum LabError {
         file: PathBuf,
         /// What is missing.
         message: String,
+    },
+    /// An output cannot be serialised.
+    #[error("{}: {source}", file.display())]
+    Json {
+        /// The output file.
+        file: PathBuf,
+        /// The serialiser's error.
+        source: serde_json::Error,
     },
     /// The filter or smoother failed numerically at a row.
     #[error("{}:{line}: estimation failed: {source}", file.display())]
@@ -655,25 +677,15 @@ pub struct LoadedModel {
     pub time: TimeBase,
 }
 
-/// The update model named in a model file.
-pub fn parse_update(name: &str) -> Option<ThresholdUpdate> {
-    match name {
-        "perfect" => Some(ThresholdUpdate::Perfect),
-        "timing_aware" => Some(ThresholdUpdate::TimingAware),
-        "none" => Some(ThresholdUpdate::None),
-        _ => None,
-    }
-}
-
 /// Read and validate `model.toml`.
 pub fn load_model(path: &Path) -> Result<LoadedModel, LabError> {
     let src = std::fs::read_to_string(path).map_err(|source| LabError::Io {
         file: path.to_owned(),
         source,
     })?;
-    let model: LabModel = toml::from_str(&src).map_err(|e| LabError::ModelParse {
+    let model: LabModel = toml::from_str(&src).map_err(|source| LabError::ModelParse {
         file: path.to_owned(),
-        message: e.to_string().trim_end().to_owned(),
+        source,
     })?;
     let bad = |key: &str, message: String| LabError::ModelInvalid {
         file: path.to_owned(),
@@ -724,7 +736,7 @@ pub fn load_model(path: &Path) -> Result<LoadedModel, LabError> {
             format!("must be in [0, 0.5] (got {})", model.time_tolerance_ticks),
         ));
     }
-    let update = parse_update(&model.update).ok_or_else(|| {
+    let update = ThresholdUpdate::from_name(&model.update).ok_or_else(|| {
         bad(
             "update",
             format!(
@@ -757,19 +769,27 @@ pub fn load_model(path: &Path) -> Result<LoadedModel, LabError> {
         x: Vector2::new(x, v),
         p,
     };
-    twin_estimation::kalman::check(&initial, "initial estimate").map_err(|e| {
-        bad(
-            "initial.covariance",
-            format!("must be finite, symmetric PSD: {e}"),
-        )
-    })?;
+    let rejected = |key: &'static str, rule: &'static str| {
+        let (file, line) = (path.to_owned(), crate::validate::locate(&src, key));
+        move |source| LabError::ModelRejected {
+            file,
+            key: key.to_owned(),
+            line,
+            rule,
+            source,
+        }
+    };
+    twin_estimation::kalman::check(&initial, "initial estimate").map_err(rejected(
+        "initial.covariance",
+        "must be finite, symmetric PSD: ",
+    ))?;
     let cont = ContinuousModel::second_order(
         model.natural_freq_hz,
         model.damping_ratio,
         model.gain_rad_per_v,
         model.input_noise_psd_v2_s,
     )
-    .map_err(|e| bad("natural_freq_hz", e.to_string()))?;
+    .map_err(rejected("natural_freq_hz", ""))?;
     // Same expression as `Timing::tick_s`, so a scene's export is bit-exact.
     let tick_s = model.sample_period_s / f64::from(model.ticks_per_sample);
     let config = AxisFilterConfig {

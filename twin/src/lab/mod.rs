@@ -19,8 +19,11 @@ pub mod estimate;
 pub mod export;
 pub mod formats;
 pub mod identify;
+mod nodelog;
 pub mod numfmt;
+mod prefetch;
 pub mod sink;
+pub mod summary;
 pub mod synth;
 
 pub use formats::LabError;

@@ -1,0 +1,196 @@
+//! `summary.json` of `twin estimate`: what the command computes on a
+//! recording, and nothing else.
+//!
+//! The keys it shares with `twin run`'s summary ([`crate::experiment::Summary`])
+//! have the same names, JSON types and meanings: `scene` (here the recording's
+//! analog file), `seeds` (1: one recording), and per row `case` (`"recording"`),
+//! `label` (the analog file), `thresholds`, `estimator`, `update`. Everything
+//! of the run's summary that needs the truth (errors in ppm, phase selection,
+//! tracking error) or a scene (selection rules, drive frequency, peak
+//! reference rate, capacitive counts, ILC searches, calibrations) is absent,
+//! not `null`. The recording's own statistics go under `recording`, a key
+//! only `twin estimate` writes (as `identified` and `coupling` are written
+//! only by some scenes).
+
+use serde::{Serialize, Serializer};
+use twin_estimation::ThresholdUpdate;
+
+/// `summary.json` of a recording.
+#[derive(Debug, Clone, Serialize)]
+pub struct LabSummary {
+    /// The recording's analog file (the place of the run's scene name).
+    pub scene: String,
+    /// Runs summarised: 1 (one recording).
+    pub seeds: u32,
+    /// One row per estimator (filter, smoother) of the model's update.
+    pub rows: Vec<LabRow>,
+    /// What the recording contained and how the model fitted it.
+    pub recording: Recording,
+}
+
+/// One estimator's row (the identity fields of [`crate::experiment::Row`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct LabRow {
+    /// `"recording"` (the run's case id).
+    pub case: &'static str,
+    /// The recording's analog file (the run's case label).
+    pub label: String,
+    /// Threshold sensing used (the update is not `none`).
+    pub thresholds: bool,
+    /// Which estimate.
+    pub estimator: Estimator,
+    /// The threshold update of the model.
+    #[serde(serialize_with = "update_name")]
+    pub update: ThresholdUpdate,
+}
+
+/// The two estimates `twin estimate` writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Estimator {
+    /// The threshold Kalman filter's a posteriori estimate.
+    Filter,
+    /// The RTS smoother's estimate (eqs. 17–18 corrected).
+    Smoother,
+}
+
+/// The recording's statistics (`summary.json` key `recording`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Recording {
+    /// The analog file.
+    pub analog: String,
+    /// The events file.
+    pub events: String,
+    /// The model file.
+    pub model: String,
+    /// The model's threshold update.
+    #[serde(serialize_with = "update_name")]
+    pub update: ThresholdUpdate,
+    /// Analog rows read (the first sets the start).
+    pub analog_rows: u64,
+    /// Event rows read.
+    pub event_rows: u64,
+    /// Filter nodes that are events.
+    pub event_nodes: u64,
+    /// Filter nodes (samples after the first, and events used).
+    pub nodes: u64,
+    /// Tick of the first analog row.
+    pub first_tick: u64,
+    /// Tick of the last analog row.
+    pub last_tick: u64,
+    /// `T_t` [s].
+    pub tick_s: f64,
+    /// `(last_tick − first_tick) · T_t` [s].
+    pub duration_s: f64,
+    /// Sample intervals.
+    pub interval_ticks: IntervalTicks,
+    /// Mean normalised innovation squared `ν²/S`.
+    pub mean_nis: MeanNis,
+    /// Largest |rate| at an analog sample.
+    pub max_abs_rate_rad_s: MaxRate,
+    /// Whether `trace.csv` was written.
+    pub trace_csv: bool,
+    /// How to read the files.
+    pub notes: &'static str,
+}
+
+/// The sample intervals of a recording [ticks].
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct IntervalTicks {
+    /// The model's `ticks_per_sample`.
+    pub nominal: u64,
+    /// Shortest interval.
+    pub min: u64,
+    /// Longest interval.
+    pub max: u64,
+    /// Intervals different from `nominal`.
+    pub off_nominal: u64,
+}
+
+/// Mean NIS by node kind: near 1 when the model's noise levels fit the data.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct MeanNis {
+    /// Over the analog samples.
+    pub analog: f64,
+    /// Over the threshold events with a noisy update (`null` if none: the
+    /// perfect update has `S = 0`).
+    pub threshold: Option<f64>,
+}
+
+/// Largest |rate| at an analog sample [rad/s].
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct MaxRate {
+    /// Of the filter's estimate.
+    pub filter: f64,
+    /// Of the smoother's estimate.
+    pub smoother: f64,
+}
+
+impl IntervalTicks {
+    /// No interval seen yet.
+    pub fn new(nominal: u64) -> Self {
+        Self {
+            nominal,
+            min: u64::MAX,
+            max: 0,
+            off_nominal: 0,
+        }
+    }
+
+    /// Count one interval of `ticks`.
+    pub fn add(&mut self, ticks: u64) {
+        self.min = self.min.min(ticks);
+        self.max = self.max.max(ticks);
+        self.off_nominal += u64::from(ticks != self.nominal);
+    }
+}
+
+impl MaxRate {
+    /// The larger of each.
+    pub fn max(self, other: Self) -> Self {
+        Self {
+            filter: self.filter.max(other.filter),
+            smoother: self.smoother.max(other.smoother),
+        }
+    }
+}
+
+/// What `notes` says.
+pub const NOTES: &str = "No truth in a recording: the rows carry no error metrics, phase selection or tracking error \
+                         (they need the true rate); trace.csv has the columns of `twin run` with x_true, v_true empty; \
+                         rates.csv has the filtered and smoothed rate (and std) at every analog sample. NIS (nu^2/S) near 1 \
+                         means the model's noise levels are consistent with the data.";
+
+impl LabSummary {
+    /// The summary of a recording: a filter and a smoother row for the
+    /// model's update.
+    pub fn new(recording: Recording) -> Self {
+        let row = |estimator| LabRow {
+            case: "recording",
+            label: recording.analog.clone(),
+            thresholds: recording.update != ThresholdUpdate::None,
+            estimator,
+            update: recording.update,
+        };
+        Self {
+            scene: recording.analog.clone(),
+            seeds: 1,
+            rows: vec![row(Estimator::Filter), row(Estimator::Smoother)],
+            recording,
+        }
+    }
+
+    /// The JSON text, pretty-printed, keys sorted at every level (through a
+    /// `serde_json::Value`, whose maps are ordered by key: the order
+    /// `twin estimate` has always written).
+    ///
+    /// # Errors
+    /// Serialisation failure (not expected for these types).
+    pub fn to_json(&self) -> serde_json::Result<String> {
+        serde_json::to_string_pretty(&serde_json::to_value(self)?)
+    }
+}
+
+fn update_name<S: Serializer>(u: &ThresholdUpdate, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(u.name())
+}
