@@ -4,3 +4,4 @@
 pub mod output;
 pub mod record;
 pub mod sixaxis_tables;
+pub mod trace;

@@ -3,10 +3,10 @@
 //! translation of detected crossings into the estimator's events.
 
 use nalgebra::{SVector, Vector2};
+use twin_estimation::ThresholdEvent;
 use twin_estimation::augmented::{AugmentedConfig, NA};
 use twin_estimation::kalman::{Gaussian, Row};
 use twin_estimation::threshold::AxisFilterConfig;
-use twin_estimation::{ThresholdEvent, ThresholdUpdate};
 use twin_sensors::Crossing;
 
 use crate::model::derived::Derived;
@@ -22,15 +22,6 @@ pub fn threshold_event(c: &Crossing) -> ThresholdEvent {
     }
 }
 
-/// The estimation crate's update model for a scene's.
-pub fn threshold_update(u: UpdateModel) -> ThresholdUpdate {
-    match u {
-        UpdateModel::None => ThresholdUpdate::None,
-        UpdateModel::Perfect => ThresholdUpdate::Perfect,
-        UpdateModel::TimingAware => ThresholdUpdate::TimingAware,
-    }
-}
-
 /// The filter configuration of a scene.
 pub fn filter_config(s: &Scene, d: &Derived, update: UpdateModel) -> AxisFilterConfig<2, 1> {
     AxisFilterConfig {
@@ -40,7 +31,7 @@ pub fn filter_config(s: &Scene, d: &Derived, update: UpdateModel) -> AxisFilterC
         c_analog: Row::<2>::new(1.0, 0.0),
         r_analog: d.analog_noise_std_rad.powi(2),
         c_threshold: Row::<2>::new(1.0, 0.0),
-        update: threshold_update(update),
+        update: update.threshold_update(),
     }
 }
 
@@ -61,7 +52,7 @@ pub fn augmented_config(s: &Scene, d: &Derived, update: UpdateModel) -> Augmente
         tick_s: d.tick_s,
         ticks_per_sample: s.timing.ticks_per_sample,
         r_analog: d.analog_noise_std_rad.powi(2),
-        update: threshold_update(update),
+        update: update.threshold_update(),
     }
 }
 

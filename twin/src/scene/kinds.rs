@@ -1,6 +1,7 @@
 //! The named choices of a scene file (serialised in snake_case).
 
 use serde::{Deserialize, Serialize};
+use twin_estimation::ThresholdUpdate;
 
 /// Threshold update model, as named in scenes and outputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -15,13 +16,20 @@ pub enum UpdateModel {
 }
 
 impl UpdateModel {
-    /// The name used in scene files, output paths and outputs.
-    pub fn name(self) -> &'static str {
+    /// The estimation crate's update model of this scene choice.
+    pub fn threshold_update(self) -> ThresholdUpdate {
         match self {
-            Self::None => "none",
-            Self::Perfect => "perfect",
-            Self::TimingAware => "timing_aware",
+            Self::None => ThresholdUpdate::None,
+            Self::Perfect => ThresholdUpdate::Perfect,
+            Self::TimingAware => ThresholdUpdate::TimingAware,
         }
+    }
+
+    /// The name used in scene files, output paths and outputs: the
+    /// estimation crate's ([`ThresholdUpdate::name`]), so there is one
+    /// spelling of each.
+    pub fn name(self) -> &'static str {
+        self.threshold_update().name()
     }
 }
 

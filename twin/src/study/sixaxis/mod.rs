@@ -150,7 +150,7 @@ fn run_seed(
         cal_out.push(row);
     }
     for &v in variants {
-        let update = crate::model::filter::threshold_update(v);
+        let update = v.threshold_update();
         let rec_v;
         let rec: &Recording = match &rec0 {
             Some(r) => r,
