@@ -9,7 +9,8 @@
 //!   capacitance peaks at a chosen angle, insensitive to gap and tilt.
 //! * [`peak`] — a peak detector on noisy fast-clock capacitance samples that
 //!   turns passes through an array's peak into (late) threshold events and
-//!   rejects turnarounds; [`timing_study`] measures its timing error.
+//!   rejects turnarounds (its timing error vs SNR is the `peak_timing`
+//!   example).
 //! * [`gyro`] — the virtual three-axis MEMS gyro payload on its own clock.
 //!
 //! Conventions: `f64` everywhere, SI units (radians); time is an integer
@@ -21,7 +22,6 @@ pub mod gyro;
 pub mod peak;
 pub(crate) mod special;
 pub mod threshold;
-pub mod timing_study;
 
 #[cfg(test)]
 pub(crate) mod test_rng;
@@ -34,7 +34,6 @@ pub use electrode::{
 pub use gyro::{Gyro3, GyroSample, GyroSampler};
 pub use peak::{PeakDetector, PeakDetectorConfig, PeakEvent, PeakOutcome, RejectReason};
 pub use threshold::{Crossing, Direction, ThresholdDetector};
-pub use timing_study::{SweepScenario, TimingRow, timing_error_vs_snr};
 
 /// Errors returned by the constructors and validators of this crate.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

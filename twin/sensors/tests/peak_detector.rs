@@ -5,11 +5,16 @@
 use std::f64::consts::{PI, TAU};
 
 use rand::SeedableRng;
-use twin_sensors::timing_study::sweep_crossings;
 use twin_sensors::{
     Direction, ElectrodeArray, PeakDetector, PeakDetectorConfig, PeakOutcome, RejectReason,
-    SweepScenario, timing_error_vs_snr,
 };
+
+/// The `peak_timing` example's study (the sinusoidal sweep, its closed-form
+/// crossings and the timing table), shared rather than copied.
+#[path = "../examples/peak_timing/study.rs"]
+#[allow(dead_code, reason = "the tests read only some of the table's columns")]
+mod study;
+use study::{SweepScenario, sweep_crossings, timing_error_vs_snr};
 
 /// Runs a detector over `θ(n)` for `n in 0..ticks` with aux = `aux(n)`.
 fn run(

@@ -1,5 +1,10 @@
 //! Timing error of peak events against the true crossing times, as a
-//! function of the readout SNR.
+//! function of the readout SNR: the study behind the `peak_timing` example.
+//!
+//! Not part of the library's API: it is example code, shared with the
+//! detector tests (`tests/peak_detector.rs` includes this file with
+//! `#[path]`, which also keeps the study's own test running under
+//! `cargo test -p twin-sensors`).
 //!
 //! The stage follows `θ(t) = θ_c + A sin(2π f t + φ₀)` (the paper's motion
 //! between 0 and 1° by default). The true crossings of an array's peak
@@ -7,7 +12,7 @@
 //! `π − asin(s)` (falling) mod 2π, `s = (θp − θ_c)/A`. The readout is
 //! `c(n) = C(θ(n T_t)) + σ ξ_n` at the nominal pose, with
 //! `σ = modulation / SNR` (`modulation = C(θp) − C(θp + w)`, see
-//! [`PeakSensitivity::modulation_f`](crate::electrode::PeakSensitivity)).
+//! [`PeakSensitivity::modulation_f`](twin_sensors::PeakSensitivity)).
 //! The auxiliary signal is the true angle (an ideal direction signal), so
 //! the table isolates the capacitance readout. The hysteresis grows with the
 //! noise, `h = max(h_config, hysteresis_noise_multiple · σ/√M)`.
@@ -19,30 +24,29 @@ use rand::RngCore;
 use rand_distr::{Distribution, StandardNormal};
 use std::f64::consts::{PI, TAU};
 
-use crate::electrode::ElectrodeArray;
-use crate::peak::{PeakDetector, PeakDetectorConfig, PeakOutcome};
-use crate::threshold::Direction;
-use crate::{Result, SensorError};
+use twin_sensors::{
+    Direction, ElectrodeArray, PeakDetector, PeakDetectorConfig, PeakOutcome, Result, SensorError,
+};
 
 /// A sinusoidal sweep through an array's peak angle.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SweepScenario {
+pub(crate) struct SweepScenario {
     /// Centre `θ_c` \[rad\]. Default 0.5° (motion between 0 and 1°).
-    pub centre_rad: f64,
+    pub(crate) centre_rad: f64,
     /// Amplitude `A` \[rad\] (`> 0`). Default 0.5°.
-    pub amplitude_rad: f64,
+    pub(crate) amplitude_rad: f64,
     /// Frequency `f` \[Hz\] (`> 0`). Default 1000 (the table-1 scene's
     /// drive: 44 rad/s through 0.2°).
-    pub frequency_hz: f64,
+    pub(crate) frequency_hz: f64,
     /// Initial phase `φ₀` \[rad\]. Default `−π/2` (start at `θ_c − A`).
-    pub start_phase_rad: f64,
+    pub(crate) start_phase_rad: f64,
     /// Fast-clock period `T_t` \[s\] (`> 0`). Default 1 µs (1 MHz).
-    pub tick_s: f64,
+    pub(crate) tick_s: f64,
     /// Number of drive cycles per trial (`≥ 1`). Default 20.
-    pub cycles: usize,
+    pub(crate) cycles: usize,
     /// `h ≥ hysteresis_noise_multiple · σ/√M` \[1\]. Default 8 (a false
     /// peak from smoothed Gaussian noise needs an 8σ excursion).
-    pub hysteresis_noise_multiple: f64,
+    pub(crate) hysteresis_noise_multiple: f64,
 }
 
 impl Default for SweepScenario {
@@ -61,37 +65,37 @@ impl Default for SweepScenario {
 
 /// Statistics at one SNR, pooled over all trials.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TimingRow {
+pub(crate) struct TimingRow {
     /// `modulation / σ` \[1\] (`∞` = noiseless).
-    pub snr: f64,
+    pub(crate) snr: f64,
     /// Readout noise σ per sample \[F\].
-    pub noise_std_f: f64,
+    pub(crate) noise_std_f: f64,
     /// Hysteresis used \[F\].
-    pub hysteresis_f: f64,
+    pub(crate) hysteresis_f: f64,
     /// True crossings.
-    pub true_crossings: usize,
+    pub(crate) true_crossings: usize,
     /// Accepted events.
-    pub events: usize,
+    pub(crate) events: usize,
     /// Events matched to a true crossing.
-    pub matched: usize,
+    pub(crate) matched: usize,
     /// Matched events with the wrong direction.
-    pub wrong_direction: usize,
+    pub(crate) wrong_direction: usize,
     /// Rejected maxima.
-    pub rejected: usize,
+    pub(crate) rejected: usize,
     /// Mean of `peak_time_ticks − t_true/T_t` over matched events \[ticks\].
-    pub mean_error_ticks: f64,
+    pub(crate) mean_error_ticks: f64,
     /// RMS of that error \[ticks\].
-    pub rms_error_ticks: f64,
+    pub(crate) rms_error_ticks: f64,
     /// RMS of `peak_tick − t_true/T_t` (the integer tick) \[ticks\].
-    pub rms_tick_error_ticks: f64,
+    pub(crate) rms_tick_error_ticks: f64,
     /// Largest `|error|` \[ticks\].
-    pub max_abs_error_ticks: f64,
+    pub(crate) max_abs_error_ticks: f64,
     /// Mean `detected_tick − t_true/T_t` \[ticks\]: how late events arrive.
-    pub mean_latency_ticks: f64,
+    pub(crate) mean_latency_ticks: f64,
 }
 
 /// True crossing times \[s\] and directions of `level_rad` in `[0, t_end_s]`.
-pub fn sweep_crossings(
+pub(crate) fn sweep_crossings(
     scenario: &SweepScenario,
     level_rad: f64,
     t_end_s: f64,
@@ -128,7 +132,7 @@ pub fn sweep_crossings(
 /// # Errors
 /// Invalid scenario ([`SensorError::InvalidParameter`] /
 /// [`SensorError::InvalidCount`]), array or detector configuration.
-pub fn timing_error_vs_snr(
+pub(crate) fn timing_error_vs_snr(
     array: &ElectrodeArray,
     config: &PeakDetectorConfig,
     scenario: &SweepScenario,

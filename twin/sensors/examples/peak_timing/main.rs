@@ -2,10 +2,14 @@
 //! arrays, default sweep: 0–1° at 1 kHz, 1 MHz fast clock).
 //!
 //! `cargo run -p twin-sensors --release --example peak_timing [trials] [fit_half_width_ticks]`
+//! The study itself is in `study.rs` (module docs there).
 #![allow(clippy::print_stdout)]
 
+mod study;
+
 use rand::SeedableRng;
-use twin_sensors::{ElectrodeArray, PeakDetectorConfig, SweepScenario, timing_error_vs_snr};
+use study::{SweepScenario, timing_error_vs_snr};
+use twin_sensors::{ElectrodeArray, PeakDetectorConfig};
 
 fn main() -> Result<(), twin_sensors::SensorError> {
     let trials: usize = std::env::args()
@@ -42,11 +46,12 @@ fn main() -> Result<(), twin_sensors::SensorError> {
         let rows = timing_error_vs_snr(&array, &config, &scenario, &snrs, trials, &mut rng)?;
         println!("\narray θp = {:.2}°", array.peak_angle_rad.to_degrees());
         println!(
-            "{:>8} {:>9} {:>8} {:>6} {:>6} {:>5} {:>4} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "{:>8} {:>9} {:>8} {:>6} {:>6} {:>6} {:>5} {:>4} {:>9} {:>9} {:>9} {:>9} {:>9}",
             "SNR",
             "σ [aF]",
             "h [aF]",
             "true",
+            "events",
             "match",
             "rej",
             "dir",
@@ -58,11 +63,12 @@ fn main() -> Result<(), twin_sensors::SensorError> {
         );
         for r in rows {
             println!(
-                "{:>8.0} {:>9.1} {:>8.0} {:>6} {:>6} {:>5} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>9.2} {:>9.1}",
+                "{:>8.0} {:>9.1} {:>8.0} {:>6} {:>6} {:>6} {:>5} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>9.2} {:>9.1}",
                 r.snr,
                 r.noise_std_f * 1e18,
                 r.hysteresis_f * 1e18,
                 r.true_crossings,
+                r.events,
                 r.matched,
                 r.rejected,
                 r.wrong_direction,
