@@ -30,11 +30,11 @@ pub struct AugmentedConfig {
     pub gain_walk_psd_per_s: f64,
     /// Random-walk PSD of the offset `β` [rad²/s].
     pub offset_walk_psd_rad2_per_s: f64,
-    /// Fast-clock tick `T_t` [s].
+    /// Fast-clock tick `T_t` \[s\].
     pub tick_s: f64,
     /// Ticks per slow sample `N`.
     pub ticks_per_sample: u32,
-    /// Analog noise variance `R` [rad²].
+    /// Analog noise variance `R` \[rad²\].
     pub r_analog: f64,
     /// Threshold update model.
     pub update: ThresholdUpdate,

@@ -5,7 +5,7 @@
 pub struct LinearGyro {
     /// Gain `K` [V/(rad/s)].
     pub gain_v_per_rad_s: f64,
-    /// Bias `V_b` [V].
+    /// Bias `V_b` \[V\].
     pub bias_v: f64,
 }
 

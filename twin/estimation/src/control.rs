@@ -16,7 +16,7 @@ pub struct Pd {
 }
 
 impl Pd {
-    /// The input [V].
+    /// The input \[V\].
     #[inline]
     pub fn input_v(
         &self,
@@ -58,7 +58,7 @@ impl Ilc {
         })
     }
 
-    /// The input of this iteration at phase `k` [V].
+    /// The input of this iteration at phase `k` \[V\].
     #[inline]
     pub fn input_v(&self, k: usize) -> f64 {
         self.input_v[k % self.input_v.len()]
@@ -84,7 +84,7 @@ impl Ilc {
         self.iteration
     }
 
-    /// The current input over the period [V].
+    /// The current input over the period \[V\].
     pub fn inputs_v(&self) -> &[f64] {
         &self.input_v
     }

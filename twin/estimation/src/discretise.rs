@@ -154,7 +154,7 @@ impl<const NX: usize, const NU: usize> TickCache<NX, NU> {
             })
     }
 
-    /// The tick length `T_t` [s].
+    /// The tick length `T_t` \[s\].
     pub fn tick_s(&self) -> f64 {
         self.tick_s
     }

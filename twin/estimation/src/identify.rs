@@ -39,7 +39,7 @@ use crate::{EstimationError, Result};
 /// One point of a measured receptance `H(jω) = θ/u` [rad/V].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrfPoint {
-    /// Excitation frequency [Hz].
+    /// Excitation frequency \[Hz\].
     pub freq_hz: f64,
     /// Complex receptance [rad/V].
     pub h_rad_per_v: Complex<f64>,
@@ -59,7 +59,7 @@ pub struct Estimate {
 pub struct AxisIdentification {
     /// Which estimator.
     pub method: &'static str,
-    /// Natural frequency `f_n` [Hz].
+    /// Natural frequency `f_n` \[Hz\].
     pub natural_freq_hz: Estimate,
     /// Damping ratio `ζ`.
     pub damping_ratio: Estimate,

@@ -9,7 +9,7 @@
 //!
 //! Any filter that processes one slow period at a time and can be rolled back
 //! ([`PeriodFilter`]) can be wrapped: the 2-state [`ThresholdKalman`] and the
-//! gain-augmented [`AugmentedKalman`](crate::augmented::AugmentedKalman).
+//! gain-augmented [`AugmentedKalman`].
 
 use std::collections::VecDeque;
 

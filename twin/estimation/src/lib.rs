@@ -19,6 +19,8 @@
 //! The paper's printed equations have typos; the implemented forms are the
 //! corrected ones of `DESIGN.md` and are cited as "eq. N (corrected)".
 
+#![warn(missing_docs)]
+
 pub mod augmented;
 pub mod calibration;
 pub mod control;

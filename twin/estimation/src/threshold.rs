@@ -82,7 +82,7 @@ pub struct Node<const NX: usize> {
 pub struct AxisFilterConfig<const NX: usize, const NU: usize> {
     /// Continuous model the filter believes.
     pub model: ContinuousModel<NX, NU>,
-    /// Fast-clock tick `T_t` [s].
+    /// Fast-clock tick `T_t` \[s\].
     pub tick_s: f64,
     /// Ticks per slow sample `N` (eq. 4).
     pub ticks_per_sample: u32,

@@ -14,6 +14,8 @@
 //! the fast clock `T_t = T_s / N`; a time in seconds is always derived as
 //! `tick as f64 * tick_s`, never accumulated.
 
+#![warn(missing_docs)]
+
 pub mod disturbance;
 pub mod modal;
 pub mod plant;

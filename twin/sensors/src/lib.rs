@@ -16,6 +16,8 @@
 //! Conventions: `f64` everywhere, SI units (radians); time is an integer
 //! tick of the fast clock `T_t = T_s / N`.
 
+#![warn(missing_docs)]
+
 pub mod analog;
 pub mod electrode;
 pub mod gyro;

@@ -11,53 +11,53 @@ use twin_estimation::discretise::{ContinuousModel, Discrete, TickCache};
 use twin_estimation::kalman::Row;
 use twin_estimation::threshold::{AxisFilterConfig, ThresholdEvent, ThresholdUpdate};
 
-pub type V2 = SVector<f64, 2>;
-pub type M2 = SMatrix<f64, 2, 2>;
+pub(crate) type V2 = SVector<f64, 2>;
+pub(crate) type M2 = SMatrix<f64, 2, 2>;
 
 /// Section IV: f_n ≈ 1.2 kHz, ζ = 0.05; gain 1.379e-3 rad/V (79 mdeg/V).
-pub const FN_HZ: f64 = 1200.0;
-pub const ZETA: f64 = 0.05;
-pub const GAIN_RAD_PER_V: f64 = 1.379e-3;
+pub(crate) const FN_HZ: f64 = 1200.0;
+pub(crate) const ZETA: f64 = 0.05;
+pub(crate) const GAIN_RAD_PER_V: f64 = 1.379e-3;
 /// Slow sample period T_s [s].
-pub const TS: f64 = 50e-6;
+pub(crate) const TS: f64 = 50e-6;
 /// Analog noise: 17 % of an 8.7 mrad (0.5°) amplitude, as a variance [rad²].
-pub const R_ANALOG: f64 = (0.17 * 8.7e-3) * (0.17 * 8.7e-3);
+pub(crate) const R_ANALOG: f64 = (0.17 * 8.7e-3) * (0.17 * 8.7e-3);
 /// Threshold levels 0.2° and 0.65° [rad].
-pub const LEVELS: [f64; 2] = [
+pub(crate) const LEVELS: [f64; 2] = [
     0.2 * std::f64::consts::PI / 180.0,
     0.65 * std::f64::consts::PI / 180.0,
 ];
 
-pub fn omega_n() -> f64 {
+pub(crate) fn omega_n() -> f64 {
     2.0 * std::f64::consts::PI * FN_HZ
 }
 
-pub fn model(q_v2_s: f64) -> ContinuousModel<2, 1> {
+pub(crate) fn model(q_v2_s: f64) -> ContinuousModel<2, 1> {
     ContinuousModel::second_order(FN_HZ, ZETA, GAIN_RAD_PER_V, q_v2_s).unwrap()
 }
 
-pub fn row(a: f64, b: f64) -> Row<2> {
+pub(crate) fn row(a: f64, b: f64) -> Row<2> {
     Row::<2>::new(a, b)
 }
 
 /// `diag(1, 1/ω_n)`: maps `[θ, θ̇]` to `[θ, θ̇/ω_n]`, both in rad, so that
 /// matrix norms weigh both states alike.
-pub fn scaling() -> M2 {
+pub(crate) fn scaling() -> M2 {
     M2::new(1.0, 0.0, 0.0, 1.0 / omega_n())
 }
 
 /// `‖S X S‖_F` with `S` of [`scaling`].
-pub fn scaled_norm(x: &M2) -> f64 {
+pub(crate) fn scaled_norm(x: &M2) -> f64 {
     let s = scaling();
     (s * x * s).norm()
 }
 
-pub fn normal(rng: &mut ChaCha8Rng) -> f64 {
+pub(crate) fn normal(rng: &mut ChaCha8Rng) -> f64 {
     rng.sample(StandardNormal)
 }
 
 /// Lower Cholesky factor of a 2×2 symmetric PSD matrix (works at rank 1).
-pub fn chol2(c: &M2) -> M2 {
+pub(crate) fn chol2(c: &M2) -> M2 {
     let l11 = c[(0, 0)].max(0.0).sqrt();
     let l21 = if l11 > 0.0 { c[(1, 0)] / l11 } else { 0.0 };
     let l22 = (c[(1, 1)] - l21 * l21).max(0.0).sqrt();
@@ -65,12 +65,12 @@ pub fn chol2(c: &M2) -> M2 {
 }
 
 /// A draw from `N(mean, cov)`.
-pub fn gaussian(rng: &mut ChaCha8Rng, mean: &V2, cov: &M2) -> V2 {
+pub(crate) fn gaussian(rng: &mut ChaCha8Rng, mean: &V2, cov: &M2) -> V2 {
     let z = V2::new(normal(rng), normal(rng));
     mean + chol2(cov) * z
 }
 
-pub fn config(
+pub(crate) fn config(
     q_v2_s: f64,
     ticks_per_sample: u32,
     c_threshold: Row<2>,
@@ -89,14 +89,14 @@ pub fn config(
 
 /// A sinusoidal drive near resonance with an offset, so that the angle swings
 /// roughly between 0 and 1° and crosses both [`LEVELS`].
-pub fn drive_v(period: usize) -> f64 {
+pub(crate) fn drive_v(period: usize) -> f64 {
     let t = period as f64 * TS;
     6.3 + 1.1 * (2.0 * std::f64::consts::PI * 1100.0 * t).sin()
 }
 
 /// One simulated slow period.
 #[derive(Debug, Clone)]
-pub struct Period {
+pub(crate) struct Period {
     /// Input held over the period [V].
     pub u: f64,
     /// Threshold events detected on the tick grid, in time order.
@@ -114,7 +114,7 @@ pub struct Period {
 /// crossings of `levels` by `c_t x` per eq. 6 (rising `y(n−1) ≤ y₀ < y(n)`,
 /// falling `y(n−1) ≥ y₀ > y(n)`) and sample `c_p x + v` every `n` ticks.
 #[allow(clippy::too_many_arguments)]
-pub fn simulate(
+pub(crate) fn simulate(
     rng: &mut ChaCha8Rng,
     m: &ContinuousModel<2, 1>,
     n: u32,
