@@ -192,7 +192,7 @@ impl LegGeom {
 }
 
 /// Cross-product matrix `[v]ₓ` with `[v]ₓ u = v × u`.
-pub(crate) fn cross_matrix(v: &Vector3<f64>) -> Matrix3<f64> {
+fn cross_matrix(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 

@@ -88,7 +88,6 @@
 //! body (the internal bodies' contributions cancel): the knee body gets
 //! `M_p V (e₂_thigh − e₂_shin)`, the platform `M_p V e₂_shin`.
 
-use nalgebra::{Matrix3, Vector3};
 use rapier3d_f64::prelude::*;
 
 use super::beam::{LegGeom, SectionProps, damping_beta_s, gauss_legendre};
@@ -265,35 +264,23 @@ pub struct RapierStage {
     pub(crate) voltages_v: [f64; 4],
 }
 
-fn vec3(v: &Vector3<f64>) -> Vector {
-    Vector::new(v.x, v.y, v.z)
-}
-
-fn mat3(m: &Matrix3<f64>) -> Matrix {
-    Matrix::from_cols(
-        Vector::new(m[(0, 0)], m[(1, 0)], m[(2, 0)]),
-        Vector::new(m[(0, 1)], m[(1, 1)], m[(2, 1)]),
-        Vector::new(m[(0, 2)], m[(1, 2)], m[(2, 2)]),
-    )
-}
-
 /// Mass, centre of mass and world-axis inertia (about the centre of mass)
 /// of a set of straight beam pieces `(start, end, frame)`, SI.
 fn pieces_mass_props(
-    pieces: &[(Vector3<f64>, Vector3<f64>, Matrix3<f64>)],
+    pieces: &[(Vector, Vector, Matrix)],
     sec: &SectionProps,
     width_m: f64,
-) -> (f64, Vector3<f64>, Matrix3<f64>) {
+) -> (f64, Vector, Matrix) {
     let t = sec.thickness_m;
     let w = width_m;
     let mut m_tot = 0.0;
-    let mut first = Vector3::zeros();
-    let parts: Vec<(f64, Vector3<f64>, Matrix3<f64>)> = pieces
+    let mut first = Vector::ZERO;
+    let parts: Vec<(f64, Vector, Matrix)> = pieces
         .iter()
-        .map(|(a, b, r)| {
-            let len = (b - a).norm();
+        .map(|&(a, b, r)| {
+            let len = (b - a).length();
             let m = sec.mass_per_length_kg_m * len;
-            let local = Matrix3::from_diagonal(&Vector3::new(
+            let local = Matrix::from_diagonal(Vector::new(
                 m * (w * w + t * t) / 12.0,
                 m * (len * len + t * t) / 12.0,
                 m * (len * len + w * w) / 12.0,
@@ -303,15 +290,20 @@ fn pieces_mass_props(
         .collect();
     for (m, c, _) in &parts {
         m_tot += m;
-        first += c * *m;
+        first += *c * *m;
     }
     let com = first / m_tot;
-    let mut inertia = Matrix3::zeros();
+    let mut inertia = Matrix::ZERO;
     for (m, c, i) in &parts {
-        let d = c - com;
-        inertia += i + (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * *m;
+        let d = *c - com;
+        inertia += *i + (Matrix::IDENTITY * d.length_squared() - outer(d, d)) * *m;
     }
     (m_tot, com, inertia)
+}
+
+/// The outer product `a bᵀ` (column `j` is `a b_j`).
+fn outer(a: Vector, b: Vector) -> Matrix {
+    Matrix::from_cols(a * b.x, a * b.y, a * b.z)
 }
 
 impl std::fmt::Debug for RapierStage {
@@ -368,14 +360,14 @@ impl RapierStage {
         }
 
         let (m_p, i_p) = super::beam::platform_mass_props(params);
-        let com = Vector3::from(params.asymmetry.com_offset_m) * LEN;
+        let com = Vector::from(params.asymmetry.com_offset_m) * LEN;
         let platform = world.insert_body(
             RigidBodyBuilder::dynamic()
                 .can_sleep(false)
                 .additional_mass_properties(MassProperties::with_inertia_matrix(
-                    vec3(&com),
+                    com,
                     m_p * MASS,
-                    mat3(&(i_p * INERTIA)),
+                    Matrix::from(i_p) * INERTIA,
                 )),
         );
 
@@ -391,22 +383,21 @@ impl RapierStage {
             let frame = world.insert_body(RigidBodyBuilder::fixed());
             let leg = LegGeom::new(params, k);
             let scale = params.asymmetry.leg_stiffness_scale[k];
-            // Joint points (SI) with their beam frame and lumped length.
-            let mut jpts: Vec<(Vector3<f64>, Matrix3<f64>, f64)> = Vec::with_capacity(2 * n);
+            // Joint points (SI) with their beam frame and lumped length. The
+            // leg geometry (beam theory, nalgebra) enters rapier's glam
+            // vocabulary here, once.
+            let mut jpts: Vec<(Vector, Matrix, f64)> = Vec::with_capacity(2 * n);
             for beam in &leg.beams {
-                let r = beam.frame();
+                let r = Matrix::from(beam.frame());
                 let len = beam.length_m();
+                let (start, end) = (Vector::from(beam.start_m), Vector::from(beam.end_m));
                 for (xi, w) in &gauss {
                     let s = 0.5 * (1.0 + xi);
-                    jpts.push((
-                        beam.start_m + (beam.end_m - beam.start_m) * s,
-                        r,
-                        0.5 * w * len,
-                    ));
+                    jpts.push((start + (end - start) * s, r, 0.5 * w * len));
                 }
             }
-            let knee = leg.beams[0].end_m;
-            let mut bodies_k: Vec<(RigidBodyHandle, Vector3<f64>)> = Vec::with_capacity(2 * n - 1);
+            let knee = Vector::from(leg.beams[0].end_m);
+            let mut bodies_k: Vec<(RigidBodyHandle, Vector)> = Vec::with_capacity(2 * n - 1);
             for i in 0..(2 * n - 1) {
                 let (a, ra, _) = jpts[i];
                 let (b, rb, _) = jpts[i + 1];
@@ -418,12 +409,12 @@ impl RapierStage {
                 let (m, c, inertia) = pieces_mass_props(&pieces, &sec, params.section.width_m);
                 let h = world.insert_body(
                     RigidBodyBuilder::dynamic()
-                        .translation(vec3(&(c * LEN)))
+                        .translation(c * LEN)
                         .can_sleep(false)
                         .additional_mass_properties(MassProperties::with_inertia_matrix(
                             Vector::ZERO,
                             m * MASS,
-                            mat3(&(inertia * INERTIA)),
+                            inertia * INERTIA,
                         )),
                 );
                 bodies_k.push((h, c * LEN));
@@ -431,19 +422,19 @@ impl RapierStage {
             }
             for (i, (p, r, l)) in jpts.iter().enumerate() {
                 let (b1, c1) = if i == 0 {
-                    (frame, Vector3::zeros())
+                    (frame, Vector::ZERO)
                 } else {
                     bodies_k[i - 1]
                 };
                 let (b2, c2) = if i == 2 * n - 1 {
-                    (platform, Vector3::zeros())
+                    (platform, Vector::ZERO)
                 } else {
                     bodies_k[i]
                 };
-                let rot = Rotation::from_mat3(&mat3(r));
-                let p_int = p * LEN;
-                let frame1 = Pose::from_parts(vec3(&(p_int - c1)), rot);
-                let frame2 = Pose::from_parts(vec3(&(p_int - c2)), rot);
+                let rot = Rotation::from_mat3(r);
+                let p_int = *p * LEN;
+                let frame1 = Pose::from_parts(p_int - c1, rot);
+                let frame2 = Pose::from_parts(p_int - c2, rot);
                 let stiff_si = [
                     sec.gj_n_m2 / l * scale,
                     sec.ei_out_n_m2 / l * scale,
@@ -516,13 +507,13 @@ impl RapierStage {
                 ));
             }
             // Piezo loads (module docs).
-            let e2_thigh = leg.beams[0].frame().column(1).into_owned();
-            let e2_shin = leg.beams[1].frame().column(1).into_owned();
+            let e2_thigh = Matrix::from(leg.beams[0].frame()).y_axis;
+            let e2_shin = Matrix::from(leg.beams[1].frame()).y_axis;
             let knee_body = bodies_k[n - 1].0;
             let mut knee_t = [Vector::ZERO; 4];
-            knee_t[k] = vec3(&((e2_thigh - e2_shin) * m_p_v));
+            knee_t[k] = (e2_thigh - e2_shin) * m_p_v;
             piezo.push((knee_body, knee_t));
-            piezo[0].1[k] = vec3(&(e2_shin * m_p_v));
+            piezo[0].1[k] = e2_shin * m_p_v;
         }
         // Multibody springs and dampers, once every link exists (appending a
         // link resets the new DOFs' damping to rapier's default 0.1).

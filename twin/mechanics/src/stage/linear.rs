@@ -35,7 +35,7 @@
 //! entry, was measured at 1.9e-11 per tick in energy units (balanced:
 //! 5.6e-16, `tests/stage.rs` `modal_linear_plant_matches_dense_plant`).
 
-use nalgebra::{DMatrix, Matrix3, Matrix6, SMatrix, SVector, Vector3};
+use nalgebra::{DMatrix, Matrix6, SMatrix, SVector};
 use rapier3d_f64::prelude::*;
 
 use super::MultiAxisPlant;
@@ -104,6 +104,16 @@ fn joint_quantities(
     let d = f1.rotation.inverse() * (f2.translation - f1.translation) / LEN;
     let a = [q.x, q.y, q.z].map(|c| 2.0 * c.clamp(-1.0, 1.0).asin());
     [a[0], a[1], a[2], d.x, d.y, d.z]
+}
+
+/// Cross-product matrix `[v]ₓ` with `[v]ₓ u = v × u`, in rapier's types
+/// (the beam-theory twin is `beam::cross_matrix`).
+fn cross_matrix(v: Vector) -> Matrix {
+    Matrix::from_cols(
+        Vector::new(0.0, v.z, -v.y),
+        Vector::new(-v.z, 0.0, v.x),
+        Vector::new(v.y, -v.x, 0.0),
+    )
 }
 
 /// `pose` moved by `dof` (0..3: origin translation, 3..6: rotation about
@@ -242,18 +252,18 @@ impl Linearisation {
             let rot = Matrix::from_quat(*rb.rotation());
             let i_c = rot * i_local * rot.transpose() / INERTIA;
             let c = (rb.center_of_mass() - rb.position().translation) / LEN;
-            let cx = super::beam::cross_matrix(&Vector3::new(c.x, c.y, c.z));
-            let ic = Matrix3::from_fn(|r, cc| i_c.col(cc)[r]);
+            let cx = cross_matrix(c);
             let blocks = [
-                (0, 0, Matrix3::identity() * m),
+                (0, 0, Matrix::IDENTITY * m),
                 (0, 3, -cx * m),
                 (3, 0, cx * m),
-                (3, 3, ic - cx * cx * m),
+                (3, 3, i_c - cx * cx * m),
             ];
             for (r0, c0, blk) in blocks {
-                for r in 0..3 {
-                    for cc in 0..3 {
-                        m_full[(6 * b + r0 + r, 6 * b + c0 + cc)] = blk[(r, cc)];
+                for cc in 0..3 {
+                    let col = blk.col(cc);
+                    for r in 0..3 {
+                        m_full[(6 * b + r0 + r, 6 * b + c0 + cc)] = col[r];
                     }
                 }
             }
