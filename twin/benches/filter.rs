@@ -6,6 +6,10 @@
 //! measurements (from a simulated driven axis with analog noise), indexed
 //! cyclically, and passes everything through `black_box`, so nothing can be
 //! constant-folded.
+//!
+//! The side-by-side with adskalman's filter step is its own package,
+//! twin/benches/adskalman (kept out of this workspace: adskalman turns on
+//! glam's `libm`, which would change rapier's bits in `cargo test` builds).
 
 #![allow(
     clippy::unwrap_used,
@@ -17,11 +21,8 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::Duration;
 
-use adskalman::{
-    KalmanFilterNoControl, ObservationModel, StateAndCovariance, TransitionModelLinearNoControl,
-};
 use criterion::{Criterion, SamplingMode, Throughput, criterion_group, criterion_main};
-use nalgebra::{Matrix1, Matrix1x2, Matrix2, Matrix2x1, SMatrix, SVector, U1, U2, Vector1};
+use nalgebra::{SMatrix, SVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -181,46 +182,6 @@ fn stored_run(seq: &[Period]) -> (ThresholdKalman<2, 1>, Vec<Node<2>>) {
     (f, nodes)
 }
 
-// adskalman: the same 2-state problem (same A, Q, C, R). adskalman has no
-// control input, so its prediction is `x⁺ = A x` where ours is `A x + B u`:
-// ours does a 2×1 multiply-add more per step.
-
-struct Transition {
-    a: Matrix2<f64>,
-    at: Matrix2<f64>,
-    q: Matrix2<f64>,
-}
-
-impl TransitionModelLinearNoControl<f64, U2> for Transition {
-    fn F(&self) -> &Matrix2<f64> {
-        &self.a
-    }
-    fn FT(&self) -> &Matrix2<f64> {
-        &self.at
-    }
-    fn Q(&self) -> &Matrix2<f64> {
-        &self.q
-    }
-}
-
-struct Observation {
-    h: Matrix1x2<f64>,
-    ht: Matrix2x1<f64>,
-    r: Matrix1<f64>,
-}
-
-impl ObservationModel<f64, U2, U1> for Observation {
-    fn H(&self) -> &Matrix1x2<f64> {
-        &self.h
-    }
-    fn HT(&self) -> &Matrix2x1<f64> {
-        &self.ht
-    }
-    fn R(&self) -> &Matrix1<f64> {
-        &self.r
-    }
-}
-
 fn benches(c: &mut Criterion) {
     let seq = periods();
     let d: Discrete<2, 1> = discretise(&model(), TS).expect("slow-period model");
@@ -323,38 +284,7 @@ fn benches(c: &mut Criterion) {
     }
     g.finish();
 
-    // 4. adskalman on the same problem and measurement sequence.
-    let mut g = c.benchmark_group("adskalman");
-    g.throughput(Throughput::Elements(1));
-    {
-        let tm = Transition {
-            a: d.a,
-            at: d.a.transpose(),
-            q: d.q,
-        };
-        let om = Observation {
-            h: cr,
-            ht: cr.transpose(),
-            r: Matrix1::new(r),
-        };
-        let kf = KalmanFilterNoControl::new(&tm, &om);
-        let ys: Vec<Vector1<f64>> = seq.iter().map(|p| Vector1::new(p.y)).collect();
-        let mut state = StateAndCovariance::new(warm.x, warm.p);
-        let mut i = 0usize;
-        g.bench_function("step", |b| {
-            b.iter(|| {
-                let y = &ys[i];
-                i = (i + 1) % ys.len();
-                state = kf
-                    .step(black_box(&state), black_box(y))
-                    .expect("adskalman step");
-                black_box(state.state()[0])
-            });
-        });
-    }
-    g.finish();
-
-    // 5. The whole Table I scene.
+    // 4. The whole Table I scene.
     let scene = twin::scene::load(Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/scenes/paper/table1.toml"
