@@ -15,9 +15,36 @@ use std::sync::Arc;
 use rand::Rng;
 use rand_distr::StandardNormal;
 use twin_estimation::ThresholdEvent;
-use twin_sensors::{ElectrodeArray, PeakDetector, PeakDetectorConfig, PeakOutcome};
+use twin_sensors::{ElectrodeArray, PeakDetector, PeakDetectorConfig, PeakOutcome, SensorError};
 
 use crate::scene::Scene;
+
+/// Why the capacitive thresholds of a scene could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum CapacitiveError {
+    /// The electrode array of a level is invalid.
+    #[error("electrode array of the level {level_rad} rad: {source}")]
+    Array {
+        /// The threshold level [rad].
+        level_rad: f64,
+        /// Cause.
+        source: SensorError,
+    },
+    /// The capacitance could not be evaluated while tabulating.
+    #[error("tabulating the capacitance: {source}")]
+    Table {
+        /// Cause.
+        source: SensorError,
+    },
+    /// A peak detector could not be built.
+    #[error("peak detector of the level {level_rad} rad: {source}")]
+    Detector {
+        /// The threshold level [rad].
+        level_rad: f64,
+        /// Cause.
+        source: SensorError,
+    },
+}
 
 /// Grid step of the tabulated capacitance curve [rad].
 const TABLE_STEP_RAD: f64 = 1e-6;
@@ -32,17 +59,14 @@ pub struct CapacitanceTable {
 }
 
 impl CapacitanceTable {
-    fn new(array: &ElectrodeArray, lo_rad: f64, hi_rad: f64) -> Result<Self, String> {
+    fn new(array: &ElectrodeArray, lo_rad: f64, hi_rad: f64) -> Result<Self, CapacitiveError> {
+        let table = |source| CapacitiveError::Table { source };
         let n = ((hi_rad - lo_rad) / TABLE_STEP_RAD).ceil() as usize + 2;
         let values_f = (0..n)
             .map(|i| array.capacitance_f(&array.nominal_pose(lo_rad + i as f64 * TABLE_STEP_RAD)))
             .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| e.to_string())?;
-        let c = |a: f64| {
-            array
-                .capacitance_f(&array.nominal_pose(a))
-                .map_err(|e| e.to_string())
-        };
+            .map_err(table)?;
+        let c = |a: f64| array.capacitance_f(&array.nominal_pose(a)).map_err(table);
         let modulation_f =
             c(array.peak_angle_rad)? - c(array.peak_angle_rad + array.sector_width_rad)?;
         Ok(Self {
@@ -64,7 +88,10 @@ impl CapacitanceTable {
 
 /// The electrode arrays of a scene: one per threshold level, its peak at
 /// the level, geometry from `[thresholds.capacitive]`.
-pub fn arrays(s: &Scene) -> Result<Vec<ElectrodeArray>, String> {
+///
+/// # Errors
+/// [`CapacitiveError::Array`] for an invalid array.
+pub fn arrays(s: &Scene) -> Result<Vec<ElectrodeArray>, CapacitiveError> {
     let c = &s.thresholds.capacitive;
     s.thresholds
         .levels_rad
@@ -79,7 +106,10 @@ pub fn arrays(s: &Scene) -> Result<Vec<ElectrodeArray>, String> {
                 peak_angle_rad: level,
                 ..ElectrodeArray::default()
             };
-            array.validate().map_err(|e| e.to_string())?;
+            array.validate().map_err(|source| CapacitiveError::Array {
+                level_rad: level,
+                source,
+            })?;
             Ok(array)
         })
         .collect()
@@ -101,7 +131,10 @@ pub struct CapacitiveSetup {
 
 impl CapacitiveSetup {
     /// Tabulate the arrays of a scene (one per level, peak at the level).
-    pub fn new(s: &Scene) -> Result<Arc<Self>, String> {
+    ///
+    /// # Errors
+    /// [`CapacitiveError`] for an invalid array or a failed evaluation.
+    pub fn new(s: &Scene) -> Result<Arc<Self>, CapacitiveError> {
         let (lo, hi) = angle_range(s);
         let tables = arrays(s)?
             .iter()
@@ -150,7 +183,10 @@ impl CapacitiveThresholds {
     /// Detectors for the levels of `s`, noise from the readout SNR; the
     /// hysteresis grows with the noise (`h = max(h₀, 8σ/√M)`: a false peak of
     /// smoothed Gaussian noise needs an 8σ excursion).
-    pub fn new(s: &Scene, setup: Arc<CapacitiveSetup>) -> Result<Self, String> {
+    ///
+    /// # Errors
+    /// [`CapacitiveError::Detector`] for a detector that cannot be built.
+    pub fn new(s: &Scene, setup: Arc<CapacitiveSetup>) -> Result<Self, CapacitiveError> {
         let base = PeakDetectorConfig::default();
         let mut detectors = Vec::new();
         let mut noise_std_f = Vec::new();
@@ -168,7 +204,12 @@ impl CapacitiveThresholds {
                     .max(8.0 * sigma / (base.smoothing_ticks as f64).sqrt()),
                 ..base
             };
-            detectors.push(PeakDetector::new(i, level, cfg).map_err(|e| e.to_string())?);
+            detectors.push(PeakDetector::new(i, level, cfg).map_err(|source| {
+                CapacitiveError::Detector {
+                    level_rad: level,
+                    source,
+                }
+            })?);
             noise_std_f.push(sigma);
         }
         Ok(Self {

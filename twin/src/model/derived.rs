@@ -2,11 +2,11 @@
 //! feedforward, noise levels and the models the filter believes.
 
 use nalgebra::{Complex, SMatrix};
-use twin_estimation::discretise::discretise;
 use twin_estimation::{ContinuousModel, EstimationError};
 
 use std::sync::Arc;
 
+use crate::model::axis::SampledAxis;
 use crate::model::stage::{Identified, StageError, StageModel};
 use crate::scene::Scene;
 
@@ -105,22 +105,12 @@ impl Derived {
             p_zeta * (1.0 + f.model_damping_error_fraction),
             p_gain * (1.0 + f.model_gain_error_fraction),
         );
-        let nominal = ContinuousModel::second_order(fn_hz, zeta, gain, 0.0)?;
-        let d = discretise(&nominal, ts)?;
-        // Sampled frequency response H(z) = C (zI − A)⁻¹ B with C = [1, 0].
-        let h = |z: Complex<f64>| {
-            let m11 = z - d.a[(0, 0)];
-            let m12 = Complex::from(-d.a[(0, 1)]);
-            let m21 = Complex::from(-d.a[(1, 0)]);
-            let m22 = z - d.a[(1, 1)];
-            let det = m11 * m22 - m12 * m21;
-            (m22 * d.b[(0, 0)] - m12 * d.b[(1, 0)]) / det
-        };
-        let dc = h(Complex::from(1.0)).re;
-        let z1 = Complex::from_polar(1.0, theta);
-        let u1 = Complex::from(-amp) / h(z1);
-        let feedforward_v: Vec<f64> = (0..ns)
-            .map(|k| centre / dc + (u1 * Complex::from_polar(1.0, theta * k as f64)).re)
+        let sampled = SampledAxis::new(fn_hz, zeta, gain, ts)?;
+        let dc = sampled.response(Complex::from(1.0)).re;
+        let feedforward_v: Vec<f64> = sampled
+            .cosine_feedforward_v(amp, ns)
+            .into_iter()
+            .map(|u| centre / dc + u)
             .collect();
         let peak_input_v = feedforward_v.iter().fold(0.0_f64, |m, u| m.max(u.abs()));
         let true_psd = (s.disturbance.random_fraction * peak_input_v).powi(2) * ts;

@@ -5,10 +5,11 @@
 use nalgebra::{SVector, Vector2};
 use twin_estimation::ThresholdEvent;
 use twin_estimation::augmented::{AugmentedConfig, NA};
-use twin_estimation::kalman::{Gaussian, Row};
+use twin_estimation::kalman::Gaussian;
 use twin_estimation::threshold::AxisFilterConfig;
 use twin_sensors::Crossing;
 
+use crate::model::axis::axis_filter_config;
 use crate::model::derived::Derived;
 use crate::scene::{Scene, UpdateModel};
 
@@ -24,15 +25,13 @@ pub fn threshold_event(c: &Crossing) -> ThresholdEvent {
 
 /// The filter configuration of a scene.
 pub fn filter_config(s: &Scene, d: &Derived, update: UpdateModel) -> AxisFilterConfig<2, 1> {
-    AxisFilterConfig {
-        model: d.filter_model,
-        tick_s: d.tick_s,
-        ticks_per_sample: s.timing.ticks_per_sample,
-        c_analog: Row::<2>::new(1.0, 0.0),
-        r_analog: d.analog_noise_std_rad.powi(2),
-        c_threshold: Row::<2>::new(1.0, 0.0),
-        update: update.threshold_update(),
-    }
+    axis_filter_config(
+        d.filter_model,
+        d.tick_s,
+        s.timing.ticks_per_sample,
+        d.analog_noise_std_rad,
+        update.threshold_update(),
+    )
 }
 
 /// The filter's initial state: at the reference's start, at rest.

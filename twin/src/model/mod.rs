@@ -2,6 +2,7 @@
 //! model and its identification, the capacitive electrodes' tables, the
 //! gyro payload and the filter configurations shared by every run.
 
+pub mod axis;
 pub mod capacitive;
 pub mod derived;
 pub mod filter;

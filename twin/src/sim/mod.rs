@@ -5,3 +5,4 @@ pub mod phases;
 pub mod run;
 pub mod six_axis;
 pub mod streams;
+pub mod window;

@@ -47,7 +47,7 @@ pub struct ElectrodeReport {
 /// Analyse the arrays of `s` over its motion range (`points` angles); returns
 /// the report and the curves as CSV (`angle_rad,c0_f,c1_f,...`).
 pub fn electrodes(s: &Scene, points: usize) -> Result<(ElectrodeReport, String), String> {
-    let arrays = arrays(s)?;
+    let arrays = arrays(s).map_err(|e| e.to_string())?;
     if arrays.is_empty() {
         return Err("the scene has no threshold levels (thresholds.levels_rad)".into());
     }
