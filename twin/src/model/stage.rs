@@ -20,9 +20,19 @@ pub enum StageError {
     /// A stage parameter was rejected by the mechanics crate.
     #[error("stage: {0}")]
     Mechanics(#[from] MechanicsError),
-    /// The identification of the rx axis failed.
+    /// The free-decay fit of the rx axis failed.
     #[error("stage: identifying the rx axis: {0}")]
-    Identify(String),
+    Identify(#[source] twin_estimation::EstimationError),
+    /// The rx free decay gave no damped oscillation.
+    #[error(
+        "stage: identifying the rx axis: the free decay gave f_n = {natural_freq_hz} Hz, zeta = {damping_ratio}"
+    )]
+    BadFit {
+        /// Fitted natural frequency [Hz].
+        natural_freq_hz: f64,
+        /// Fitted damping ratio.
+        damping_ratio: f64,
+    },
 }
 
 /// The rapier configuration of `[stage.rapier]`, with `steps_per_tick`
@@ -275,43 +285,36 @@ pub fn identify(
     let samples = (decay_s / sample_period_s).ceil() as usize + 1;
     let mut rate0 = [0.0; 6];
     rate0[3] = amplitude_rad.abs().max(1e-6) * w_lin;
-    let mut y = Vec::with_capacity(samples);
-    match model.kind {
-        PlantKind::Rapier => {
-            let mut p = RapierPlant::new(&model.params, &model.config)?;
-            p.set_velocity_with_shapes(&model.lin, &rate0);
-            record(&mut p, &[0.0; 4], samples, ticks_per_sample, &mut y);
-        }
-        _ => {
-            let mut p = LinearPlant::new(&model.lin, model.tick_s)?;
-            p.set_state(&[0.0; 6], &rate0);
-            record(&mut p, &[0.0; 4], samples, ticks_per_sample, &mut y);
-        }
-    }
-    let fit = twin_estimation::identify::free_decay(&y, sample_period_s)
-        .map_err(|e| StageError::Identify(e.to_string()))?;
+    let y = record_axis(
+        model,
+        Some(&rate0),
+        &[0.0; 4],
+        3,
+        1.0,
+        samples,
+        ticks_per_sample,
+    )?;
+    let fit =
+        twin_estimation::identify::free_decay(&y, sample_period_s).map_err(StageError::Identify)?;
     let (fn_hz, zeta) = (fit.natural_freq_hz.value, fit.damping_ratio.value);
     if !(fn_hz.is_finite() && fn_hz > 0.0 && zeta.is_finite() && zeta > 0.0 && zeta < 1.0) {
-        return Err(StageError::Identify(format!(
-            "the free decay gave f_n = {fn_hz} Hz, zeta = {zeta}"
-        )));
+        return Err(StageError::BadFit {
+            natural_freq_hz: fn_hz,
+            damping_ratio: zeta,
+        });
     }
     let settle_s = 12.0 / (zeta * std::f64::consts::TAU * fn_hz);
     let step_samples = (settle_s / sample_period_s).ceil() as usize + 1;
-    let u = model.pattern;
-    let mut ys = Vec::with_capacity(step_samples);
-    match model.kind {
-        PlantKind::Rapier => {
-            let mut p = RapierPlant::new(&model.params, &model.config)?;
-            record(&mut p, &u, step_samples, ticks_per_sample, &mut ys);
-        }
-        _ => {
-            let mut p = LinearPlant::new(&model.lin, model.tick_s)?;
-            record(&mut p, &u, step_samples, ticks_per_sample, &mut ys);
-        }
-    }
-    let tail = &ys[ys.len() - (ys.len() / 5).max(1)..];
-    let gain = tail.iter().sum::<f64>() / tail.len() as f64;
+    let ys = record_axis(
+        model,
+        None,
+        &model.pattern,
+        3,
+        1.0,
+        step_samples,
+        ticks_per_sample,
+    )?;
+    let gain = tail_mean(&ys);
     Ok(Identified {
         plant: model.kind,
         natural_freq_hz: fn_hz,
@@ -327,15 +330,66 @@ pub fn identify(
     })
 }
 
-/// Records the rx angle of `p` every `n` ticks, `count` samples from now,
-/// with the leg voltages `v` held.
-fn record<P: MultiAxisPlant>(p: &mut P, v: &[f64; 4], count: usize, n: u64, out: &mut Vec<f64>) {
+/// Records axis `j` of a fresh plant of `model` (`scale` × its pose: axis
+/// units), `count` samples every `n` ticks from now, the leg voltages `v`
+/// held: from rest, or after a tap (`tap_rate`: the platform's velocity, the
+/// legs on their static shapes). The identification of the rx axis here and
+/// of every axis of the six-axis study both record this way.
+///
+/// # Errors
+/// [`MechanicsError`] if the plant cannot be built.
+pub fn record_axis(
+    model: &StageModel,
+    tap_rate: Option<&[f64; 6]>,
+    v: &[f64; 4],
+    j: usize,
+    scale: f64,
+    count: usize,
+    n: u64,
+) -> Result<Vec<f64>, MechanicsError> {
+    let mut out = Vec::with_capacity(count);
+    match model.kind {
+        PlantKind::Rapier => {
+            let mut p = RapierPlant::new(&model.params, &model.config)?;
+            if let Some(rate) = tap_rate {
+                p.set_velocity_with_shapes(&model.lin, rate);
+            }
+            record(&mut p, v, j, scale, count, n, &mut out);
+        }
+        _ => {
+            let mut p = LinearPlant::new(&model.lin, model.tick_s)?;
+            if let Some(rate) = tap_rate {
+                p.set_state(&[0.0; 6], rate);
+            }
+            record(&mut p, v, j, scale, count, n, &mut out);
+        }
+    }
+    Ok(out)
+}
+
+/// Records axis `j` of `p` (times `scale`) every `n` ticks, `count` samples
+/// from now, with the leg voltages `v` held.
+fn record<P: MultiAxisPlant>(
+    p: &mut P,
+    v: &[f64; 4],
+    j: usize,
+    scale: f64,
+    count: usize,
+    n: u64,
+    out: &mut Vec<f64>,
+) {
     for k in 0..count {
         if k > 0 {
             for _ in 0..n {
                 p.advance_tick(v);
             }
         }
-        out.push(p.pose()[3]);
+        out.push(p.pose()[j] * scale);
     }
+}
+
+/// A settled step's gain: the mean of the last 20 % of its samples.
+pub fn tail_mean(ys: &[f64]) -> f64 {
+    let tail = &ys[ys.len() - (ys.len() / 5).max(1)..];
+    tail.iter().sum::<f64>() / tail.len() as f64
 }

@@ -48,7 +48,7 @@ pub fn drivability(lin: &Linearisation, scale: &[f64; 6]) -> Result<Drivability,
     let rank = sv.iter().filter(|s| **s > eps).count();
     let pinv = svd
         .pseudo_inverse(eps)
-        .map_err(|e| SixAxisError::Setup(format!("drive patterns: {e}")))?;
+        .map_err(SixAxisError::DrivePatterns)?;
     let proj = &h * &pinv;
     let mut reach = [0.0; 6];
     let mut pattern = [[0.0; 4]; 6];

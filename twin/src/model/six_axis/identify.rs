@@ -3,12 +3,10 @@
 
 use serde::Serialize;
 use twin_mechanics::stage::modes::AXIS_NAMES;
-use twin_mechanics::stage::{LinearPlant, MultiAxisPlant, RapierPlant};
 
 use crate::model::six_axis::SixAxisError;
 use crate::model::six_axis::axis_scale;
-use crate::model::stage::StageModel;
-use crate::scene::PlantKind;
+use crate::model::stage::{StageModel, record_axis, tail_mean};
 
 /// One axis identified from the twin.
 #[derive(Debug, Clone, Serialize)]
@@ -28,26 +26,6 @@ pub struct AxisIdentified {
     pub decay_dt_s: f64,
     /// Decay samples fitted.
     pub decay_samples: usize,
-}
-
-/// Records axis `j` (axis units) every `n` ticks, `count` samples.
-pub fn record_axis<P: MultiAxisPlant>(
-    p: &mut P,
-    v: &[f64; 4],
-    j: usize,
-    scale: f64,
-    count: usize,
-    n: u64,
-    out: &mut Vec<f64>,
-) {
-    for k in 0..count {
-        if k > 0 {
-            for _ in 0..n {
-                p.advance_tick(v);
-            }
-        }
-        out.push(p.pose()[j] * scale);
-    }
 }
 
 /// Identifies axis `j` of `model` from the twin: a tap (platform velocity
@@ -79,27 +57,27 @@ pub fn identify_axis(
     let samples = ((decay_s / dt).ceil() as usize + 1).max(200);
     let mut rate0 = [0.0; 6];
     rate0[j] = amplitude_rad.abs().max(1e-6) * w_lin / scale;
-    let mut y = Vec::with_capacity(samples);
-    match model.kind {
-        PlantKind::Rapier => {
-            let mut p = RapierPlant::new(&model.params, &model.config)?;
-            p.set_velocity_with_shapes(&model.lin, &rate0);
-            record_axis(&mut p, &[0.0; 4], j, scale, samples, per_sample, &mut y);
-        }
-        _ => {
-            let mut p = LinearPlant::new(&model.lin, tick_s)?;
-            p.set_state(&[0.0; 6], &rate0);
-            record_axis(&mut p, &[0.0; 4], j, scale, samples, per_sample, &mut y);
-        }
-    }
-    let fit = twin_estimation::identify::free_decay(&y, dt)
-        .map_err(|e| SixAxisError::Setup(format!("identifying axis {}: {e}", AXIS_NAMES[j])))?;
+    let y = record_axis(
+        model,
+        Some(&rate0),
+        &[0.0; 4],
+        j,
+        scale,
+        samples,
+        per_sample,
+    )?;
+    let fit =
+        twin_estimation::identify::free_decay(&y, dt).map_err(|source| SixAxisError::Identify {
+            axis: AXIS_NAMES[j],
+            source,
+        })?;
     let (fn_hz, zeta) = (fit.natural_freq_hz.value, fit.damping_ratio.value);
     if !(fn_hz.is_finite() && fn_hz > 0.0 && zeta.is_finite() && zeta > 0.0 && zeta < 1.0) {
-        return Err(SixAxisError::Setup(format!(
-            "identifying axis {}: the free decay gave f_n = {fn_hz} Hz, zeta = {zeta}",
-            AXIS_NAMES[j]
-        )));
+        return Err(SixAxisError::BadFit {
+            axis: AXIS_NAMES[j],
+            natural_freq_hz: fn_hz,
+            damping_ratio: zeta,
+        });
     }
     let gain = match pattern {
         None => None,
@@ -107,19 +85,8 @@ pub fn identify_axis(
             let settle_s = 12.0 / (zeta * std::f64::consts::TAU * fn_hz);
             let ts = ticks_per_sample as f64 * tick_s;
             let count = (settle_s / ts).ceil() as usize + 1;
-            let mut ys = Vec::with_capacity(count);
-            match model.kind {
-                PlantKind::Rapier => {
-                    let mut p = RapierPlant::new(&model.params, &model.config)?;
-                    record_axis(&mut p, u, j, scale, count, ticks_per_sample, &mut ys);
-                }
-                _ => {
-                    let mut p = LinearPlant::new(&model.lin, tick_s)?;
-                    record_axis(&mut p, u, j, scale, count, ticks_per_sample, &mut ys);
-                }
-            }
-            let tail = &ys[ys.len() - (ys.len() / 5).max(1)..];
-            Some(tail.iter().sum::<f64>() / tail.len() as f64)
+            let ys = record_axis(model, None, u, j, scale, count, ticks_per_sample)?;
+            Some(tail_mean(&ys))
         }
     };
     Ok(AxisIdentified {

@@ -65,7 +65,76 @@ pub enum SixAxisError {
         /// Cause.
         source: EstimationError,
     },
-    /// Identification or setup failed.
+    /// The pseudo-inverse of the drive patterns failed.
+    #[error("six_axis: drive patterns: {0}")]
+    DrivePatterns(&'static str),
+    /// The free-decay fit of an axis failed.
+    #[error("six_axis: identifying axis {axis}: {source}")]
+    Identify {
+        /// Axis name.
+        axis: &'static str,
+        /// Cause.
+        source: EstimationError,
+    },
+    /// The free decay of an axis gave no damped oscillation.
+    #[error(
+        "six_axis: identifying axis {axis}: the free decay gave f_n = {natural_freq_hz} Hz, zeta = {damping_ratio}"
+    )]
+    BadFit {
+        /// Axis name.
+        axis: &'static str,
+        /// Fitted natural frequency [Hz].
+        natural_freq_hz: f64,
+        /// Fitted damping ratio.
+        damping_ratio: f64,
+    },
+    /// An axis's feedforward or filter model could not be built.
+    #[error("six_axis: {what} of {axis}: {source}")]
+    AxisModel {
+        /// `"feedforward"` or `"model"`.
+        what: &'static str,
+        /// Axis name.
+        axis: &'static str,
+        /// Cause.
+        source: EstimationError,
+    },
+    /// The linearisation's frequency response is singular at a drive
+    /// frequency.
+    #[error("six_axis: singular frequency response")]
+    SingularResponse,
+    /// A driven axis's PD gains are not finite.
+    #[error("six_axis: PD gains of {axis} are not finite (identified gain {gain_rad_per_v:?})")]
+    PdGains {
+        /// Axis name.
+        axis: &'static str,
+        /// The identified gain [axis units/V].
+        gain_rad_per_v: Option<f64>,
+    },
+    /// The periodic disturbance of a driven axis could not be built.
+    #[error("six_axis: periodic disturbance: {0}")]
+    Disturbance(#[source] twin_mechanics::MechanicsError),
+    /// A sensor could not be built or stepped.
+    #[error("six_axis: {sensor}: {source}")]
+    Sensor {
+        /// Which sensor (`"gyro"`, `"analog sensor"`, `"threshold detector"`).
+        sensor: &'static str,
+        /// Cause.
+        source: twin_sensors::SensorError,
+    },
+    /// The stage left the divergence limit (an unstable closed loop).
+    #[error(
+        "six_axis: seed {seed}: the stage diverged at tick {tick} (|θ| > {limit_rad} axis units)"
+    )]
+    Diverged {
+        /// Seed index.
+        seed: u64,
+        /// Where.
+        tick: u64,
+        /// Limit [axis units].
+        limit_rad: f64,
+    },
+    /// A setup condition of the gyro calibration (a message, no cause below
+    /// it).
     #[error("six_axis: {0}")]
     Setup(String),
 }
