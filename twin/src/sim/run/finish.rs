@@ -10,13 +10,14 @@ use twin_sensors::GyroSample;
 
 use crate::model::capacitive::CapacitiveThresholds;
 use crate::sim::phases::EventPhases;
+use crate::sim::run::filter::RunFilter;
 use crate::sim::run::filter::Smoothed;
 use crate::sim::run::output::{PhaseExtra, RunError, RunOutput, SensorLog, TraceRow};
 use crate::sim::run::plant::AxisPlant;
 use crate::sim::run::setup::OneAxisRun;
 use crate::sim::window::KeptCycles;
 
-impl<P: AxisPlant> OneAxisRun<'_, P> {
+impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
     /// Smooths the run and reduces it to its output.
     pub(super) fn finish(mut self) -> Result<RunOutput, RunError> {
         let (s, d, case) = (self.ask.s, self.ask.d, self.ask.case);

@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use twin_estimation::augmented::AugmentedKalman;
+use twin_estimation::augmented::{AugmentedKalman, NA};
 use twin_estimation::control::Ilc;
 use twin_estimation::late::LateEventFilter;
 use twin_estimation::metrics::PhaseClock;
@@ -55,7 +55,7 @@ impl Ask<'_> {
 
 /// A one-axis run in progress: everything [`setup`] built, and what the
 /// slow periods have logged so far.
-pub(super) struct OneAxisRun<'a, P> {
+pub(super) struct OneAxisRun<'a, P, F> {
     pub(super) ask: Ask<'a>,
     pub(super) rng: Streams,
     pub(super) plant: P,
@@ -67,7 +67,7 @@ pub(super) struct OneAxisRun<'a, P> {
     pub(super) detector: ThresholdDetector,
     pub(super) cap: Option<CapacitiveThresholds>,
     pub(super) gyro: Option<GyroSampler>,
-    pub(super) filter: RunFilter,
+    pub(super) filter: F,
     pub(super) kept: KeptCycles,
     pub(super) pd: PdLaw,
     pub(super) ilc: Option<Ilc>,
@@ -113,7 +113,7 @@ pub(super) fn run(ask: Ask<'_>) -> Result<crate::sim::run::output::RunOutput, Ru
                     source,
                 }
             })?;
-            OneAxisRun::new(ask, rng, plant)?.run()
+            with_filter(ask, rng, plant)
         }
         Some(m) => {
             let plant = m
@@ -127,8 +127,20 @@ pub(super) fn run(ask: Ask<'_>) -> Result<crate::sim::run::output::RunOutput, Ru
                     case: case(),
                     source,
                 })?;
-            OneAxisRun::new(ask, rng, plant)?.run()
+            with_filter(ask, rng, plant)
         }
+    }
+}
+
+/// The rest of the run on `plant`, with the filter `ask.kind`.
+fn with_filter<P: AxisPlant>(
+    ask: Ask<'_>,
+    rng: Streams,
+    plant: P,
+) -> Result<crate::sim::run::output::RunOutput, RunError> {
+    match ask.kind {
+        FilterKind::TwoState => OneAxisRun::new(ask, rng, plant, two_state)?.run(),
+        FilterKind::AugmentedGain => OneAxisRun::new(ask, rng, plant, augmented)?.run(),
     }
 }
 
@@ -154,10 +166,15 @@ fn modal_plant(
     })
 }
 
-impl<'a, P: AxisPlant> OneAxisRun<'a, P> {
-    /// The sensors, detectors, controller and filter on `plant`, and the
-    /// plant's state at tick 0 observed.
-    fn new(ask: Ask<'a>, mut rng: Streams, plant: P) -> Result<Self, RunError> {
+impl<'a, P: AxisPlant, F: RunFilter> OneAxisRun<'a, P, F> {
+    /// The sensors, detectors, controller and filter (`filter` builds it)
+    /// on `plant`, and the plant's state at tick 0 observed.
+    fn new(
+        ask: Ask<'a>,
+        mut rng: Streams,
+        plant: P,
+        filter: fn(Ask<'_>) -> Result<F, RunError>,
+    ) -> Result<Self, RunError> {
         let (s, d, spec) = (ask.s, ask.d, ask.spec);
         let edge_m = d
             .stage
@@ -183,7 +200,7 @@ impl<'a, P: AxisPlant> OneAxisRun<'a, P> {
         } else {
             None
         };
-        let filter = run_filter(ask)?;
+        let filter = filter(ask)?;
         let ns = d.samples_per_cycle;
         let clock = PhaseClock {
             ticks_per_sample: d.ticks_per_sample,
@@ -292,22 +309,22 @@ fn capacitive_thresholds(
     }
 }
 
-/// The run's filter, of the asked kind, at the initial estimate.
-fn run_filter(ask: Ask<'_>) -> Result<RunFilter, RunError> {
+/// The 2-state filter at the initial estimate.
+fn two_state(ask: Ask<'_>) -> Result<LateEventFilter<2, 1>, RunError> {
     let (s, d, update) = (ask.s, ask.d, ask.spec.update);
     let horizon = s.thresholds.capacitive.late_horizon_periods as usize;
     let est = |e| ask.estimation(e);
-    Ok(match ask.kind {
-        FilterKind::TwoState => {
-            let kf = ThresholdKalman::new(filter_config(s, d, update), initial_estimate(d), 0)
-                .map_err(est)?;
-            RunFilter::Two(LateEventFilter::new(kf, horizon).map_err(est)?)
-        }
-        FilterKind::AugmentedGain => {
-            let kf =
-                AugmentedKalman::new(augmented_config(s, d, update), initial_augmented(s, d), 0)
-                    .map_err(est)?;
-            RunFilter::Aug(Box::new(LateEventFilter::new(kf, horizon).map_err(est)?))
-        }
-    })
+    let kf =
+        ThresholdKalman::new(filter_config(s, d, update), initial_estimate(d), 0).map_err(est)?;
+    LateEventFilter::new(kf, horizon).map_err(est)
+}
+
+/// The gain-augmented filter at its initial estimate.
+fn augmented(ask: Ask<'_>) -> Result<LateEventFilter<NA, 1, AugmentedKalman>, RunError> {
+    let (s, d, update) = (ask.s, ask.d, ask.spec.update);
+    let horizon = s.thresholds.capacitive.late_horizon_periods as usize;
+    let est = |e| ask.estimation(e);
+    let kf = AugmentedKalman::new(augmented_config(s, d, update), initial_augmented(s, d), 0)
+        .map_err(est)?;
+    LateEventFilter::new(kf, horizon).map_err(est)
 }

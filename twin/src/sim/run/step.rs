@@ -7,11 +7,12 @@
 
 use crate::model::filter::threshold_event;
 use crate::scene::ControlKind;
+use crate::sim::run::filter::RunFilter;
 use crate::sim::run::output::RunError;
 use crate::sim::run::plant::AxisPlant;
 use crate::sim::run::setup::OneAxisRun;
 
-impl<P: AxisPlant> OneAxisRun<'_, P> {
+impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
     /// Slow period `m` (`0 ≤ m < total_samples`).
     pub(super) fn step_period(&mut self, m: u64) -> Result<(), RunError> {
         let (d, ns) = (self.ask.d, self.ask.d.samples_per_cycle);
