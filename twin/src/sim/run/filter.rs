@@ -1,0 +1,122 @@
+//! The filter in the one-axis loop ([`RunFilter`]): the paper's 2-state
+//! filter or the gain-augmented one, each with late-event support, and the
+//! RTS smoothing that ends a run.
+
+use nalgebra::SVector;
+use twin_estimation::augmented::{AugmentedKalman, NA};
+use twin_estimation::kalman::Gaussian;
+use twin_estimation::late::LateEventFilter;
+use twin_estimation::smoother::rts_smooth;
+use twin_estimation::{EstimationError, Node, ThresholdEvent};
+
+use crate::sim::run::output::AnalogGainEstimate;
+
+/// The angle–rate part of an augmented estimate.
+fn head(g: &Gaussian<NA>) -> Gaussian<2> {
+    Gaussian {
+        x: g.x.fixed_rows::<2>(0).into_owned(),
+        p: g.p.fixed_view::<2, 2>(0, 0).into_owned(),
+    }
+}
+
+/// A smoothed run: nodes (projected on `[θ, θ̇]`), their smoothed
+/// estimates, and the augmented filter's gain estimate.
+pub(super) struct Smoothed {
+    pub(super) nodes: Vec<Node<2>>,
+    pub(super) smoothed: Vec<Gaussian<2>>,
+    pub(super) analog_gain: Option<AnalogGainEstimate>,
+}
+
+/// What the run loop needs of its filter: the paper's 2-state filter and
+/// the gain-augmented one, each with late-event support. The run is generic
+/// over it, so the 2-state filter of every paper scene is called inline.
+pub(super) trait RunFilter {
+    /// `(θ̂, θ̂̇)` of the current posterior and its tick.
+    fn estimate(&self) -> (f64, f64, u64);
+    /// One slow period: its events in time order, then the analog sample.
+    fn step(&mut self, u: f64, events: &[ThresholdEvent], y: f64) -> Result<(), EstimationError>;
+    /// A late (capacitive) event.
+    fn late_event(&mut self, e: ThresholdEvent) -> Result<(), EstimationError>;
+    /// The a priori angle of the last node (the ILC's measurement).
+    fn last_prior_angle(&self) -> Option<f64>;
+    /// Smooth the run (RTS over all nodes, eqs. 17–18).
+    fn finish(self, true_gain: f64) -> Result<Smoothed, EstimationError>;
+}
+
+impl RunFilter for LateEventFilter<2, 1> {
+    #[inline]
+    fn estimate(&self) -> (f64, f64, u64) {
+        let (g, t) = self.filter().posterior();
+        (g.x[0], g.x[1], t)
+    }
+    #[inline]
+    fn step(&mut self, u: f64, events: &[ThresholdEvent], y: f64) -> Result<(), EstimationError> {
+        LateEventFilter::step(self, &SVector::<f64, 1>::new(u), events, y)
+    }
+    fn late_event(&mut self, e: ThresholdEvent) -> Result<(), EstimationError> {
+        LateEventFilter::late_event(self, e)
+    }
+    fn last_prior_angle(&self) -> Option<f64> {
+        self.nodes().last().map(|n| n.prior.x[0])
+    }
+    fn finish(self, _true_gain: f64) -> Result<Smoothed, EstimationError> {
+        let cache = self.filter().cache().clone();
+        let nodes = self.into_nodes();
+        let smoothed = rts_smooth(&nodes, &cache)?;
+        Ok(Smoothed {
+            nodes,
+            smoothed,
+            analog_gain: None,
+        })
+    }
+}
+
+impl RunFilter for LateEventFilter<NA, 1, AugmentedKalman> {
+    #[inline]
+    fn estimate(&self) -> (f64, f64, u64) {
+        let (g, t) = self.filter().posterior();
+        (g.x[0], g.x[1], t)
+    }
+    #[inline]
+    fn step(&mut self, u: f64, events: &[ThresholdEvent], y: f64) -> Result<(), EstimationError> {
+        LateEventFilter::step(self, &SVector::<f64, 1>::new(u), events, y)
+    }
+    fn late_event(&mut self, e: ThresholdEvent) -> Result<(), EstimationError> {
+        LateEventFilter::late_event(self, e)
+    }
+    fn last_prior_angle(&self) -> Option<f64> {
+        self.nodes().last().map(|n| n.prior.x[0])
+    }
+    /// Also the final estimate of the analog gain and offset (= the
+    /// smoothed value: the end of the run has seen all the data).
+    fn finish(self, true_gain: f64) -> Result<Smoothed, EstimationError> {
+        let cache = self.filter().cache().clone();
+        let end = *self.filter().posterior().0;
+        let nodes = self.into_nodes();
+        let smoothed = rts_smooth(&nodes, &cache)?;
+        let gain = AnalogGainEstimate {
+            true_gain,
+            gain: end.x[2],
+            gain_std: end.p[(2, 2)].max(0.0).sqrt(),
+            offset_rad: end.x[3],
+            offset_std_rad: end.p[(3, 3)].max(0.0).sqrt(),
+        };
+        let nodes = nodes
+            .iter()
+            .map(|n| Node {
+                tick: n.tick,
+                kind: n.kind,
+                interval_ticks: n.interval_ticks,
+                y: n.y,
+                prior: head(&n.prior),
+                posterior: head(&n.posterior),
+                innovation: n.innovation,
+            })
+            .collect();
+        Ok(Smoothed {
+            nodes,
+            smoothed: smoothed.iter().map(head).collect(),
+            analog_gain: Some(gain),
+        })
+    }
+}
