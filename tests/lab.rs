@@ -479,8 +479,8 @@ fn identify_recovers_a_synthetic_sweep_from_a_file() {
 /// random bit patterns and realistic magnitudes.
 #[test]
 fn numfmt_equals_display() {
-    use twin::lab::numfmt::{parse_f64, parse_u64};
     use twin::io::trace::push_f64;
+    use twin::lab::numfmt::{parse_f64, parse_u64};
     let mut buf = Vec::new();
     let mut check = |v: f64| {
         buf.clear();
