@@ -203,7 +203,7 @@ fn bad_six_axis_keys_name_file_key_and_line() {
         err.contains("six_axis.drive[1].axis") && err.contains("z, rx, ry"),
         "{err}"
     );
-    let (key, message) =
+    let twin::scene::Invalid { key, message } =
         twin::model::six_axis::drive::check_drivable(&s, d.stage.as_ref().unwrap()).unwrap_err();
     assert_eq!(key, "six_axis.drive[1].axis");
     assert!(message.contains("axis rz cannot be driven"), "{message}");

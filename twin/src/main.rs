@@ -267,15 +267,17 @@ fn run(
     let d = twin::model::derived::Derived::new(&s)
         .with_context(|| format!("{}: deriving the model", scene.display()))?;
     if let Some(m) = &d.stage {
-        twin::model::six_axis::drive::check_drivable(&s, m).map_err(|(key, message)| {
-            let src = std::fs::read_to_string(scene).unwrap_or_default();
-            twin::scene::SceneError::Invalid {
-                file: scene.to_owned(),
-                line: twin::scene::validate::locate(&src, &key),
-                key,
-                message,
-            }
-        })?;
+        twin::model::six_axis::drive::check_drivable(&s, m).map_err(
+            |twin::scene::Invalid { key, message }| {
+                let src = std::fs::read_to_string(scene).unwrap_or_default();
+                twin::scene::SceneError::Invalid {
+                    file: scene.to_owned(),
+                    line: twin::scene::validate::locate(&src, &key),
+                    key,
+                    message,
+                }
+            },
+        )?;
     }
     let start = std::time::Instant::now();
     let result = run_scene_with(

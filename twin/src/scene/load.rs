@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::scene::Scene;
+use crate::scene::{Invalid, Scene};
 
 /// A scene-file error: file, key, line (where known) and what is allowed.
 #[derive(Debug, thiserror::Error)]
@@ -112,11 +112,13 @@ pub fn parse(path: &Path, src: &str) -> Result<Scene, SceneError> {
         file: path.to_owned(),
         message: e.to_string().trim_end().to_owned(),
     })?;
-    crate::scene::validate::validate(&scene).map_err(|(key, message)| SceneError::Invalid {
-        file: path.to_owned(),
-        line: crate::scene::validate::locate(src, &key),
-        key,
-        message,
+    crate::scene::validate::validate(&scene).map_err(|Invalid { key, message }| {
+        SceneError::Invalid {
+            file: path.to_owned(),
+            line: crate::scene::validate::locate(src, &key),
+            key,
+            message,
+        }
     })?;
     Ok(scene)
 }

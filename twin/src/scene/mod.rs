@@ -7,10 +7,11 @@
 //! crates' parameter types only. `document` holds the whole [`Scene`],
 //! `sections` its tables, `kinds` the named choices, `six_axis` the six-axis
 //! study's section, `load` the parsing with `--set` overrides, `validate`
-//! the range checks and `stage` the `[stage]` table's translation to the
+//! the range checks (errors of type [`Invalid`]) and `stage` the `[stage]` table's translation to the
 //! mechanics crate.
 
 pub mod document;
+mod invalid;
 pub mod kinds;
 pub mod load;
 pub mod sections;
@@ -19,6 +20,7 @@ pub mod stage;
 pub mod validate;
 
 pub use document::{MAX_STAGE_FRAMES, Scene};
+pub use invalid::Invalid;
 pub use kinds::{ControlKind, CouplingKnob, PlantKind, StagePreset, ThresholdSensor, UpdateModel};
 pub use load::{SceneError, load, load_with_overrides, parse};
 pub use sections::*;

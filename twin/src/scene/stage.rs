@@ -4,6 +4,7 @@
 use twin_mechanics::MechanicsError;
 use twin_mechanics::stage::StageParams;
 
+use crate::scene::invalid::Invalid;
 use crate::scene::{CouplingKnob, StagePreset, StageSection};
 
 /// The stage parameters of a `[stage]` table.
@@ -44,9 +45,12 @@ pub fn with_knob(st: &StageSection, knob: CouplingKnob, value: f64) -> StageSect
     v
 }
 
-/// Checks a `[stage]` table: `(dotted key, message)` of the first bad value.
-pub fn check_section(st: &StageSection) -> Result<(), (String, String)> {
-    let bad = |key: &str, message: String| Err((format!("stage.{key}"), message));
+/// Checks a `[stage]` table.
+///
+/// # Errors
+/// The first bad value, on its `stage.…` key.
+pub fn check_section(st: &StageSection) -> Result<(), Invalid> {
+    let bad = |key: &str, message: String| Err(Invalid::new(format!("stage.{key}"), message));
     let p = stage_params(st);
     if let Err(MechanicsError::InvalidParameter {
         name,

@@ -10,7 +10,7 @@ use crate::model::six_axis::MIN_REACH;
 use crate::model::six_axis::SixAxisError;
 use crate::model::six_axis::axis_scale;
 use crate::model::stage::StageModel;
-use crate::scene::Scene;
+use crate::scene::{Invalid, Scene};
 
 /// The drivability of the stage's axes through its four leg voltages.
 #[derive(Debug, Clone, Serialize)]
@@ -71,22 +71,22 @@ pub fn drivability(lin: &Linearisation, scale: &[f64; 6]) -> Result<Drivability,
     })
 }
 
-/// `(dotted key, message)` of the first drive of `s` on an axis the stage
-/// `m` cannot drive (reach below [`MIN_REACH`]); for scene-file errors with
-/// a line (the check needs the linearisation, so it is not in `validate`).
+/// The first drive of `s` on an axis the stage `m` cannot drive (reach
+/// below [`MIN_REACH`]); for scene-file errors with a line (the check needs
+/// the linearisation, so it is not in `validate`).
 ///
 /// # Errors
 /// The key and message; a failed modal analysis is reported on `six_axis`.
-pub fn check_drivable(s: &Scene, m: &StageModel) -> Result<(), (String, String)> {
+pub fn check_drivable(s: &Scene, m: &StageModel) -> Result<(), Invalid> {
     if !s.six_axis.enabled {
         return Ok(());
     }
     let dr =
-        drivability(&m.lin, &axis_scale(m)).map_err(|e| ("six_axis".to_owned(), e.to_string()))?;
+        drivability(&m.lin, &axis_scale(m)).map_err(|e| Invalid::new("six_axis", e.to_string()))?;
     drivable_check(s, &dr)
 }
 
-pub fn drivable_check(s: &Scene, dr: &Drivability) -> Result<(), (String, String)> {
+pub fn drivable_check(s: &Scene, dr: &Drivability) -> Result<(), Invalid> {
     for (i, d) in s.six_axis.drive.iter().enumerate() {
         let j = d.axis.index();
         if dr.reach[j] < MIN_REACH {
@@ -94,7 +94,7 @@ pub fn drivable_check(s: &Scene, dr: &Drivability) -> Result<(), (String, String
                 .filter(|k| dr.reach[*k] >= MIN_REACH)
                 .map(|k| AXIS_NAMES[k])
                 .collect();
-            return Err((
+            return Err(Invalid::new(
                 format!("six_axis.drive[{i}].axis"),
                 format!(
                     "axis {} cannot be driven by the four legs (reach {:.3e} < {MIN_REACH}); drivable axes of this stage: {}",

@@ -117,7 +117,8 @@ pub fn plan(s: &Scene, m: &StageModel) -> Result<Plan, SixAxisError> {
     let modes = modal_analysis(&m.lin)?;
     let ts = s.timing.sample_period_s;
     let n = u64::from(s.timing.ticks_per_sample);
-    drivable_check(s, &dr).map_err(|(key, message)| SixAxisError::Scene { key, message })?;
+    drivable_check(s, &dr)
+        .map_err(|crate::scene::Invalid { key, message }| SixAxisError::Scene { key, message })?;
     let default_ns = s.reference.samples_per_cycle as usize;
     let ns_of = |d: &SixAxisDrive| d.samples_per_cycle.map_or(default_ns, |v| v as usize);
     let first_ns = x.drive.first().map_or(default_ns, ns_of);
