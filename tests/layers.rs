@@ -1,7 +1,8 @@
 //! The application crate's layering, checked from its source text.
 //!
 //! `twin/src` is a stack of layers (`scene` → `model` → `sim` → `study` →
-//! `io` → `lab`, see `twin/src/lib.rs`). This test reads every module file,
+//! `io` → `lab` → `cli`, see `twin/src/lib.rs`; `cli` is the binary's own
+//! module tree, declared by `main.rs`). This test reads every module file,
 //! resolves each `crate::…` and `super::…` path it uses to the file that
 //! *defines* the item (following `pub use` re-exports), and fails on
 //! * an import from a higher layer into a lower one, and
@@ -19,7 +20,7 @@ use std::path::{Path, PathBuf};
 
 /// The layers, lowest first: a module may import from its own layer or a
 /// lower one.
-const LAYERS: [&str; 6] = ["scene", "model", "sim", "study", "io", "lab"];
+const LAYERS: [&str; 7] = ["scene", "model", "sim", "study", "io", "lab", "cli"];
 
 /// The longest function allowed outside test code [lines, signature to
 /// closing brace].

@@ -15,7 +15,9 @@
 //!    text tables, the Rerun recorder;
 //! 6. [`lab`]: recorded lab data: `twin estimate`, identification, export.
 //!
-//! The binary (`main.rs`) is the clap skeleton over these.
+//! The binary (`main.rs`) is the clap skeleton over these; its command
+//! handlers are the top layer, `cli` (`twin/src/cli/`, a module of the
+//! binary, not of this library).
 
 pub mod scene;
 
