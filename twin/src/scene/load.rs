@@ -25,6 +25,14 @@ pub enum SceneError {
         /// The parser's message.
         message: String,
     },
+    /// The scene with its `--set` overrides cannot be written back as TOML.
+    #[error("{file}: {source}")]
+    Rebuild {
+        /// The scene file.
+        file: PathBuf,
+        /// The serialiser's error.
+        source: toml::ser::Error,
+    },
     /// A value out of its allowed range.
     #[error("{file}{}: key `{key}`: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
     Invalid {
@@ -88,9 +96,9 @@ pub fn load_with_overrides(path: &Path, overrides: &[String]) -> Result<Scene, S
         }
         t.insert((*last).to_owned(), value);
     }
-    let text = toml::to_string(&doc).map_err(|e| SceneError::Parse {
+    let text = toml::to_string(&doc).map_err(|source| SceneError::Rebuild {
         file: path.to_owned(),
-        message: e.to_string(),
+        source,
     })?;
     // Lines must point into the user's file, not into the rebuilt text.
     parse(path, &text).map_err(|e| match e {
