@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::scene::Scene;
+use crate::scene::{Invalid, Scene};
 
 /// A scene-file error: file, key, line (where known) and what is allowed.
 #[derive(Debug, thiserror::Error)]
@@ -24,6 +24,14 @@ pub enum SceneError {
         file: PathBuf,
         /// The parser's message.
         message: String,
+    },
+    /// The scene with its `--set` overrides cannot be written back as TOML.
+    #[error("{file}: {source}")]
+    Rebuild {
+        /// The scene file.
+        file: PathBuf,
+        /// The serialiser's error.
+        source: toml::ser::Error,
     },
     /// A value out of its allowed range.
     #[error("{file}{}: key `{key}`: {message}", line.map(|l| format!(":{l}")).unwrap_or_default())]
@@ -88,9 +96,9 @@ pub fn load_with_overrides(path: &Path, overrides: &[String]) -> Result<Scene, S
         }
         t.insert((*last).to_owned(), value);
     }
-    let text = toml::to_string(&doc).map_err(|e| SceneError::Parse {
+    let text = toml::to_string(&doc).map_err(|source| SceneError::Rebuild {
         file: path.to_owned(),
-        message: e.to_string(),
+        source,
     })?;
     // Lines must point into the user's file, not into the rebuilt text.
     parse(path, &text).map_err(|e| match e {
@@ -112,11 +120,13 @@ pub fn parse(path: &Path, src: &str) -> Result<Scene, SceneError> {
         file: path.to_owned(),
         message: e.to_string().trim_end().to_owned(),
     })?;
-    crate::scene::validate::validate(&scene).map_err(|(key, message)| SceneError::Invalid {
-        file: path.to_owned(),
-        line: crate::scene::validate::locate(src, &key),
-        key,
-        message,
+    crate::scene::validate::validate(&scene).map_err(|Invalid { key, message }| {
+        SceneError::Invalid {
+            file: path.to_owned(),
+            line: crate::scene::validate::locate(src, &key),
+            key,
+            message,
+        }
     })?;
     Ok(scene)
 }

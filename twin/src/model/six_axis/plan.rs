@@ -88,7 +88,8 @@ pub fn plan(s: &Scene, m: &StageModel) -> Result<Plan, SixAxisError> {
     let scale = axis_scale(m);
     let dr = drivability(&m.lin, &scale)?;
     let modes = modal_analysis(&m.lin)?;
-    drivable_check(s, &dr).map_err(|(key, message)| SixAxisError::Scene { key, message })?;
+    drivable_check(s, &dr)
+        .map_err(|crate::scene::Invalid { key, message }| SixAxisError::Scene { key, message })?;
     let drives = Drives::new(s);
     let n = u64::from(s.timing.ticks_per_sample);
     // Identify every axis and build the driven axes' feedforward.
