@@ -8,7 +8,10 @@
 use std::path::Path;
 
 use twin::scene::{Scene, UpdateModel, parse};
-use twin::study::experiment::{RunOptions, Summary, run_scene};
+use twin::study::estimator::Estimator;
+use twin::study::experiment::run_scene;
+use twin::study::runner::RunOptions;
+use twin::study::summary::Summary;
 
 const TABLE1: &str = include_str!("../scenes/paper/table1.toml");
 
@@ -57,7 +60,7 @@ fn gain_converges_to_the_true_gain_within_its_uncertainty() {
         let row = sum
             .rows
             .iter()
-            .find(|r| r.update == update && r.estimator == "augmented_filter")
+            .find(|r| r.update == update && r.estimator == Estimator::AugmentedFilter)
             .expect("augmented row");
         let g = row.analog_gain.as_ref().expect("gain estimate");
         assert_eq!(g.runs, 2 * seeds);
@@ -110,7 +113,9 @@ fn gain_uncertainty_shrinks_as_one_over_root_run_length() {
     let std_of = |s: &Summary| {
         s.rows
             .iter()
-            .find(|r| r.update == UpdateModel::TimingAware && r.estimator == "augmented_filter")
+            .find(|r| {
+                r.update == UpdateModel::TimingAware && r.estimator == Estimator::AugmentedFilter
+            })
             .and_then(|r| r.analog_gain.as_ref())
             .expect("gain")
             .clone()
@@ -136,14 +141,14 @@ fn option_off_changes_nothing_and_on_only_adds_rows() {
     assert!(
         off.rows
             .iter()
-            .all(|r| r.analog_gain.is_none() && !r.estimator.starts_with("augmented"))
+            .all(|r| r.analog_gain.is_none() && !r.estimator.is_augmented())
     );
     let text = serde_json::to_string(&off).unwrap();
     assert!(!text.contains("augmented") && !text.contains("analog_gain"));
     let two_state: Vec<String> = on
         .rows
         .iter()
-        .filter(|r| !r.estimator.starts_with("augmented"))
+        .filter(|r| !r.estimator.is_augmented())
         .map(|r| serde_json::to_string(r).unwrap())
         .collect();
     let plain: Vec<String> = off

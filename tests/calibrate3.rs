@@ -12,7 +12,9 @@ use std::path::Path;
 
 use twin::model::derived::Derived;
 use twin::scene::{load_with_overrides, parse};
+use twin::study::estimator::Estimator;
 use twin::study::sixaxis::calibrate3::{Calibration3, Calibration3Row};
+use twin::study::sixaxis::metrics::SixAxisFilter;
 use twin::study::sixaxis::run;
 use twin::study::sixaxis::summary::SixAxisSummary;
 
@@ -148,9 +150,9 @@ fn estimated_rate_errors_are_bounded_by_the_rate_error_and_the_standard_errors()
     let x = study(&o, 1, 2);
     let c = x.calibration3.as_ref().unwrap();
     for (name, filter, update) in [
-        ("analog", "per_axis", "None"),
-        ("per_axis", "per_axis", "TimingAware"),
-        ("coupled", "coupled", "TimingAware"),
+        ("analog", SixAxisFilter::PerAxis, "None"),
+        ("per_axis", SixAxisFilter::PerAxis, "TimingAware"),
+        ("coupled", SixAxisFilter::Coupled, "TimingAware"),
     ] {
         let r = row(c, name);
         for (i, axis) in [(0, "rx"), (1, "ry")] {
@@ -161,7 +163,7 @@ fn estimated_rate_errors_are_bounded_by_the_rate_error_and_the_standard_errors()
                 .find(|m| {
                     m.filter == filter
                         && format!("{:?}", m.update) == update
-                        && m.estimator == "smoother"
+                        && m.estimator == Estimator::Smoother
                 })
                 .unwrap();
             let bound = 1.1 * m.rms_error_rad_s / m.rms_rate_rad_s * 1e6;

@@ -11,7 +11,10 @@ use std::path::Path;
 
 use twin::model::derived::Derived;
 use twin::scene::load_with_overrides;
-use twin::study::experiment::{RunOptions, Summary, run_scene_with};
+use twin::study::estimator::Estimator;
+use twin::study::experiment::run_scene_with;
+use twin::study::runner::RunOptions;
+use twin::study::summary::Summary;
 
 const SCENE: &str = "scenes/twin/calibrate_stage.toml";
 const NO_CROSS: &str = "gyro.cross_axis=[[0.0,0.0,0.0],[0.0,0.0,0.0],[0.0,0.0,0.0]]";
@@ -42,10 +45,10 @@ fn run(extra: &[&str]) -> Summary {
 fn gains(s: &Summary) -> Vec<(String, f64)> {
     s.calibration
         .iter()
-        .filter(|c| c.estimator == "smoother")
+        .filter(|c| c.estimator == Estimator::Smoother)
         .map(|c| {
             (
-                format!("{} {:?} {}", c.case, c.update, c.method),
+                format!("{} {:?} {}", c.case, c.update, c.method.name()),
                 c.gain_est / c.gain_true,
             )
         })
@@ -59,7 +62,7 @@ fn cross_axis_sensitivity_biases_the_calibration_by_s_times_the_cross_rate() {
     let amp = with
         .rows
         .iter()
-        .find(|r| r.case == "1" && r.estimator == "smoother")
+        .find(|r| r.case == "1" && r.estimator == Estimator::Smoother)
         .and_then(|r| r.cross_axis_amplitude_rad)
         .expect("stage amplitudes");
     let ratio = amp[4] / amp[3];

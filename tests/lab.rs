@@ -7,7 +7,8 @@
 use std::path::{Path, PathBuf};
 
 use twin::lab::estimate::estimate;
-use twin::study::experiment::{RunOptions, run_scene};
+use twin::study::experiment::run_scene;
+use twin::study::runner::RunOptions;
 
 /// Table I with 1 seed and 30 cycles (the round trip needs a run, not statistics).
 fn export_table1(dir: &Path) -> PathBuf {
@@ -479,8 +480,8 @@ fn identify_recovers_a_synthetic_sweep_from_a_file() {
 /// random bit patterns and realistic magnitudes.
 #[test]
 fn numfmt_equals_display() {
-    use twin::lab::numfmt::{parse_f64, parse_u64};
     use twin::io::trace::push_f64;
+    use twin::lab::numfmt::{parse_f64, parse_u64};
     let mut buf = Vec::new();
     let mut check = |v: f64| {
         buf.clear();

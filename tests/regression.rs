@@ -4,7 +4,11 @@
 
 use std::path::Path;
 
-use twin::study::experiment::{RunOptions, Summary, run_scene};
+use twin::study::calibrate::CalibrationMethod;
+use twin::study::estimator::Estimator;
+use twin::study::experiment::run_scene;
+use twin::study::runner::RunOptions;
+use twin::study::summary::{Row, Summary};
 use twin_estimation::ContinuousModel;
 use twin_estimation::discretise::discretise;
 use twin_mechanics::ModalAxis;
@@ -25,12 +29,7 @@ fn reduced_table1(seeds: u32) -> Summary {
     .summary
 }
 
-fn row<'a>(
-    s: &'a Summary,
-    case: &str,
-    update: &str,
-    estimator: &str,
-) -> &'a twin::study::experiment::Row {
+fn row<'a>(s: &'a Summary, case: &str, update: &str, estimator: Estimator) -> &'a Row {
     s.rows
         .iter()
         .find(|r| {
@@ -38,7 +37,7 @@ fn row<'a>(
                 && serde_json::to_value(r.update).unwrap() == update
                 && r.estimator == estimator
         })
-        .unwrap_or_else(|| panic!("row {case}/{update}/{estimator} missing"))
+        .unwrap_or_else(|| panic!("row {case}/{update}/{estimator:?} missing"))
 }
 
 /// A reduced Table I (6 seeds instead of 15, full 100 cycles so ILC
@@ -50,9 +49,9 @@ fn row<'a>(
 fn thresholds_lower_velocity_error_in_every_case() {
     let s = reduced_table1(6);
     for case in ["1", "2", "3", "5"] {
-        let without = row(&s, case, "none", "smoother");
+        let without = row(&s, case, "none", Estimator::Smoother);
         for update in ["perfect", "timing_aware"] {
-            let with = row(&s, case, update, "smoother");
+            let with = row(&s, case, update, Estimator::Smoother);
             assert!(
                 with.heldout_best_ppm < without.heldout_best_ppm,
                 "case {case} {update}: held-out best {} ppm with thresholds is not below {} ppm without",
@@ -227,7 +226,7 @@ fn noiseless_calibration_recovers_gyro_to_1_ppm() {
     )
     .unwrap()
     .summary;
-    let get = |update: &str, estimator: &str, method: &str| {
+    let get = |update: &str, estimator: Estimator, method: CalibrationMethod| {
         s.calibration
             .iter()
             .find(|c| {
@@ -238,21 +237,23 @@ fn noiseless_calibration_recovers_gyro_to_1_ppm() {
             .unwrap()
     };
     for update in ["none", "timing_aware"] {
-        for method in ["two_point", "wls"] {
-            let c = get(update, "smoother", method);
+        for method in [CalibrationMethod::TwoPoint, CalibrationMethod::Wls] {
+            let c = get(update, Estimator::Smoother, method);
             assert!(
                 c.gain_error_ppm < 1.0,
-                "{update} {method}: gain error {} ppm on a noiseless stage",
+                "{update} {}: gain error {} ppm on a noiseless stage",
+                method.name(),
                 c.gain_error_ppm
             );
             assert!(
                 c.bias_error_v < 1.35e-6,
-                "{update} {method}: bias error {} V on a noiseless stage",
+                "{update} {}: bias error {} V on a noiseless stage",
+                method.name(),
                 c.bias_error_v
             );
         }
     }
-    let perfect = get("perfect", "smoother", "two_point");
+    let perfect = get("perfect", Estimator::Smoother, CalibrationMethod::TwoPoint);
     assert!(
         perfect.gain_error_ppm > 10.0,
         "the perfect update's tick bias should show on exact data (got {} ppm)",
@@ -281,10 +282,10 @@ fn capacitive_thresholds_run_end_to_end() {
     .unwrap()
     .summary;
     for case in ["2", "3"] {
-        let without = row(&s, case, "none", "smoother");
+        let without = row(&s, case, "none", Estimator::Smoother);
         assert_eq!(without.capacitive_events_per_run, 0.0);
         for update in ["perfect", "timing_aware"] {
-            let with = row(&s, case, update, "smoother");
+            let with = row(&s, case, update, Estimator::Smoother);
             let cycles = 100.0;
             assert!(
                 with.capacitive_events_per_run > 3.0 * cycles,

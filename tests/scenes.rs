@@ -10,7 +10,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use twin::scene::{ControlKind, Scene, SceneError, UpdateModel, load, parse};
-use twin::study::experiment::{RunOptions, run_scene};
+use twin::study::experiment::run_scene;
+use twin::study::runner::RunOptions;
 
 const TABLE1: &str = include_str!("../scenes/paper/table1.toml");
 

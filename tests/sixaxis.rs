@@ -12,6 +12,8 @@ use std::path::Path;
 use twin::model::derived::Derived;
 use twin::model::six_axis::drive::drivability;
 use twin::scene::{SceneError, UpdateModel, load_with_overrides, parse};
+use twin::study::estimator::Estimator;
+use twin::study::sixaxis::metrics::SixAxisFilter;
 use twin::study::sixaxis::run;
 use twin::study::sixaxis::summary::{AxisSummary, SixAxisSummary};
 use twin_mechanics::stage::{modal_analysis, rx_pattern};
@@ -29,10 +31,10 @@ fn study(extra: &[&str], seeds: u32, threads: usize) -> (SixAxisSummary, Derived
     (run(&s, &m, seeds, threads).unwrap(), d)
 }
 
-fn rms(a: &AxisSummary, filter: &str, update: UpdateModel) -> f64 {
+fn rms(a: &AxisSummary, filter: SixAxisFilter, update: UpdateModel) -> f64 {
     a.results
         .iter()
-        .find(|r| r.filter == filter && r.update == update && r.estimator == "smoother")
+        .find(|r| r.filter == filter && r.update == update && r.estimator == Estimator::Smoother)
         .unwrap()
         .rms_error_rad_s
 }
@@ -116,8 +118,8 @@ fn symmetric_stage_undriven_axes_still_thresholds_help_coupled_equals_per_axis()
             );
             continue;
         }
-        let none = rms(a, "per_axis", UpdateModel::None);
-        let ta = rms(a, "per_axis", UpdateModel::TimingAware);
+        let none = rms(a, SixAxisFilter::PerAxis, UpdateModel::None);
+        let ta = rms(a, SixAxisFilter::PerAxis, UpdateModel::TimingAware);
         // Measured (these 2 seeds): z 0.52, rx 0.22, ry 0.66.
         assert!(
             ta < 0.75 * none,
@@ -125,7 +127,7 @@ fn symmetric_stage_undriven_axes_still_thresholds_help_coupled_equals_per_axis()
             a.axis
         );
         // The decoupled stage: the 12-state filter is six 2-state ones.
-        let c = rms(a, "coupled", UpdateModel::TimingAware);
+        let c = rms(a, SixAxisFilter::Coupled, UpdateModel::TimingAware);
         assert!(
             (c / ta - 1.0).abs() < 1e-3,
             "{}: coupled {c} vs per-axis {ta}",
@@ -139,8 +141,8 @@ fn asymmetric_stage_coupled_filter_beats_per_axis_filters() {
     let (x, _) = study(&[ASYM], 2, 2);
     for a in x.axes.iter().filter(|a| a.driven) {
         for u in [UpdateModel::None, UpdateModel::TimingAware] {
-            let per = rms(a, "per_axis", u);
-            let c = rms(a, "coupled", u);
+            let per = rms(a, SixAxisFilter::PerAxis, u);
+            let c = rms(a, SixAxisFilter::Coupled, u);
             // Measured (these 2 seeds): analog only z 0.64, rx 0.34, ry 0.16;
             // timing-aware z 0.38, rx 0.59, ry 0.32.
             assert!(
@@ -251,7 +253,7 @@ fn stage_model_json_shows_the_identified_model_the_filter_used() {
     let r = twin::study::experiment::run_scene_with(
         &s,
         &d,
-        &twin::study::experiment::RunOptions {
+        &twin::study::runner::RunOptions {
             threads: 1,
             seeds: Some(1),
             record_seed: None,
@@ -284,8 +286,8 @@ fn undriven_axes_moved_by_coupling_need_the_coupled_filter() {
         assert!(!a.driven);
         assert!(a.motion_pp_rad > 1e-6, "{name} moves {}", a.motion_pp_rad);
         for u in [UpdateModel::None, UpdateModel::TimingAware] {
-            let per = rms(a, "per_axis", u);
-            let c = rms(a, "coupled", u);
+            let per = rms(a, SixAxisFilter::PerAxis, u);
+            let c = rms(a, SixAxisFilter::Coupled, u);
             // Measured (these 2 seeds): x 0.030 / 0.013, y 0.076 / 0.017.
             assert!(c < 0.2 * per, "{name} {u:?}: coupled {c} vs per-axis {per}");
         }

@@ -12,7 +12,8 @@ use std::process::Command;
 
 use twin::model::derived::Derived;
 use twin::scene::{SceneError, load_with_overrides, parse};
-use twin::study::experiment::{RunOptions, run_scene_with};
+use twin::study::experiment::run_scene_with;
+use twin::study::runner::RunOptions;
 use twin_mechanics::stage::modal_analysis;
 
 const STAGE: &str = "scenes/twin/stage.toml";

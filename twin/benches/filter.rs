@@ -27,7 +27,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use twin::study::experiment::{RunOptions, run_scene};
+use twin::study::experiment::run_scene;
+use twin::study::runner::RunOptions;
 use twin_estimation::augmented::{AugmentedConfig, AugmentedKalman, NA};
 use twin_estimation::discretise::{ContinuousModel, Discrete, discretise};
 use twin_estimation::kalman::{self, Gaussian, Row};

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
-use twin::study::experiment::{RunOptions, run_scene_with};
+use twin::study::experiment::run_scene_with;
+use twin::study::runner::RunOptions;
 
 /// Digital twin of a piezoelectric MEMS microstage for gyroscope calibration.
 #[derive(Debug, Parser)]
@@ -296,7 +297,7 @@ fn run(
         twin::lab::export::export_recording(export, &s, &d, &result)
             .with_context(|| format!("exporting the recording to {}", export.display()))?;
     }
-    let mut table = twin::io::output::table(&result);
+    let mut table = twin::io::tables::table(&result);
     if let Some(i) = &d.identified {
         table.push_str(&format!(
             "identified from the {:?} twin (free decay + 1 V step): f_n = {:.3} ± {:.3} Hz, zeta = {:.5} ± {:.5}, gain = {:.6e} rad/V (linearisation: {:.3} Hz, {:.5}, {:.6e} rad/V)\n",
@@ -311,9 +312,7 @@ fn run(
             i.linear_gain_rad_per_v
         ));
     }
-    table.push_str(&twin::study::experiment::coupling_table(
-        &result.summary.coupling,
-    ));
+    table.push_str(&twin::io::tables::coupling_table(&result.summary.coupling));
     if let Some(x) = &result.summary.six_axis {
         table.push_str(&twin::io::sixaxis_tables::table(x));
         if let Some(c) = &x.calibration3 {

@@ -4,4 +4,5 @@
 pub mod output;
 pub mod record;
 pub mod sixaxis_tables;
+pub mod tables;
 pub mod trace;

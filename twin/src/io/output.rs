@@ -1,6 +1,6 @@
 //! Files a run writes (`summary.json`, `<case>/trace*.csv`, `<case>/model.json`,
 //! `<case>/profile.csv`), each written atomically (temporary file, then
-//! rename), and the table printed on stdout.
+//! rename).
 
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -14,7 +14,8 @@ use crate::model::derived::Derived;
 use crate::model::filter::{filter_config, initial_estimate};
 use crate::scene::{Scene, UpdateModel};
 use crate::sim::run::TraceRow;
-use crate::study::experiment::{SceneResult, phase_name};
+use crate::study::reduce::phase_name;
+use crate::study::runner::SceneResult;
 
 /// Write `contents` to `path` atomically: a temporary file in the same folder,
 /// flushed and renamed over the target, so a reader never sees half a file.
@@ -162,7 +163,7 @@ pub fn write_all(dir: &Path, s: &Scene, d: &Derived, r: &SceneResult) -> std::io
                         csv,
                         "{},{},{},{angle},{rate},{err},{rel}",
                         p.update.name(),
-                        p.estimator,
+                        p.estimator.name(),
                         phase_name(k)
                     );
                 }
@@ -171,130 +172,4 @@ pub fn write_all(dir: &Path, s: &Scene, d: &Derived, r: &SceneResult) -> std::io
         }
     }
     write_atomic(&dir.join("summary.json"), json.as_bytes())
-}
-
-/// The table in the shape of Table I.
-pub fn table(r: &SceneResult) -> String {
-    let mut t = String::new();
-    // The estimator column widens only for the augmented rows' longer names.
-    let w = r
-        .summary
-        .rows
-        .iter()
-        .map(|row| row.estimator.len())
-        .fold(8, usize::max);
-    let _ = writeln!(
-        t,
-        "{:<4} {:<28} {:<13} {:<w$} | {:>9} {:>9} {:>9} | {:>9} {:>9}",
-        "case", "label", "thresholds", "estim.", "best", "2nd", "implied", "ho-best", "ho-impl"
-    );
-    let _ = writeln!(
-        t,
-        "{:<pad$} | {:>29} | {:>19}",
-        "",
-        "(ppm, mean over seeds)",
-        "(held-out seeds)",
-        pad = 57 + w
-    );
-    for row in &r.summary.rows {
-        let label: String = row.label.chars().take(28).collect();
-        let _ = writeln!(
-            t,
-            "{:<4} {:<28} {:<13} {:<w$} | {:>9.0} {:>9.0} {:>9.0} | {:>9.0} {:>9.0}",
-            row.case,
-            label,
-            row.update.name(),
-            row.estimator,
-            row.best_ppm,
-            row.second_ppm,
-            row.implied_scale_ppm,
-            row.heldout_best_ppm,
-            row.heldout_implied_scale_ppm
-        );
-    }
-    let gains: Vec<_> = r
-        .summary
-        .rows
-        .iter()
-        .filter(|row| row.estimator == "augmented_filter")
-        .filter_map(|row| row.analog_gain.as_ref().map(|g| (row, g)))
-        .collect();
-    if !gains.is_empty() {
-        let _ = writeln!(
-            t,
-            "\nanalog gain estimated online (augmented filter, final posterior, all {} runs per row)\n{:<4} {:<13} | {:>9} {:>10} {:>10} {:>10} {:>10} {:>6} {:>7} | {:>11} {:>11}",
-            gains[0].1.runs,
-            "case",
-            "thresholds",
-            "true γ",
-            "mean γ̂",
-            "bias ppm",
-            "rms ppm",
-            "σ_γ ppm",
-            "NEES",
-            "<3σ",
-            "rms β rad",
-            "σ_β rad"
-        );
-        for (row, g) in gains {
-            let _ = writeln!(
-                t,
-                "{:<4} {:<13} | {:>9.4} {:>10.6} {:>10.0} {:>10.0} {:>10.0} {:>6.2} {:>3}/{:<3} | {:>11.3e} {:>11.3e}",
-                row.case,
-                row.update.name(),
-                g.true_gain,
-                g.mean_gain,
-                g.mean_gain_error_ppm,
-                g.rms_gain_error_ppm,
-                g.mean_gain_std_ppm,
-                g.gain_nees,
-                g.gain_within_3sigma,
-                g.runs,
-                g.rms_offset_rad,
-                g.mean_offset_std_rad
-            );
-        }
-    }
-    if !r.summary.calibration.is_empty() {
-        let w = r
-            .summary
-            .calibration
-            .iter()
-            .map(|c| c.estimator.len())
-            .fold(8, usize::max);
-        let _ = writeln!(
-            t,
-            "\ngyro calibration (true errors, RMS over seeds)\n{:<4} {:<13} {:<w$} {:<18} | {:>12} {:>12} {:>12}",
-            "case", "thresholds", "estim.", "method", "gain [ppm]", "bias [mV]", "eq.23/σ [ppm]"
-        );
-        for c in &r.summary.calibration {
-            let _ = writeln!(
-                t,
-                "{:<4} {:<13} {:<w$} {:<18} | {:>12.0} {:>12.3} {:>12.0}",
-                c.case,
-                c.update.name(),
-                c.estimator,
-                c.method,
-                c.gain_error_ppm,
-                1e3 * c.bias_error_v,
-                c.implied_scale_ppm
-            );
-        }
-    }
-    for s in &r.summary.ilc_search {
-        let _ = writeln!(
-            t,
-            "ILC gain (case {}): {} V/rad, chosen by steady-state tracking error",
-            s.case, s.chosen_v_per_rad
-        );
-    }
-    let _ = writeln!(
-        t,
-        "phases eligible above {:.0} % of the peak speed {:.2} rad/s; the two chosen differ by >= {:.0} % of it; drive {:.1} Hz",
-        100.0 * r.summary.min_speed_fraction,
-        r.summary.peak_rate_rad_s,
-        100.0 * r.summary.min_separation_fraction,
-        r.summary.drive_freq_hz
-    );
-    t
 }

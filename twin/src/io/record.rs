@@ -52,7 +52,7 @@ use twin_mechanics::stage::{BodyMotion, BodyPose, DisplayBox, body_motion, displ
 use crate::model::stage::StageModel;
 use crate::scene::{ControlKind, Scene, UpdateModel};
 use crate::sim::run::{RunOutput, TraceRow};
-use crate::study::experiment::SceneResult;
+use crate::study::runner::SceneResult;
 
 /// Rows per `send_columns` call.
 const CHUNK_ROWS: usize = 16_384;

@@ -1,8 +1,9 @@
 //! Text tables of the six-axis study and its three-axis calibration.
 
 use crate::scene::UpdateModel;
-
+use crate::study::estimator::Estimator;
 use crate::study::sixaxis::calibrate3::*;
+use crate::study::sixaxis::metrics::SixAxisFilter;
 use crate::study::sixaxis::summary::SixAxisSummary;
 
 /// The study as a text table: per axis, the identified model and the
@@ -50,18 +51,18 @@ pub fn table(x: &SixAxisSummary) -> String {
             u
         };
         for u in updates {
-            let find = |kind: &str| {
-                a.results
-                    .iter()
-                    .find(|r| r.update == u && r.filter == kind && r.estimator == "smoother")
+            let find = |kind: SixAxisFilter| {
+                a.results.iter().find(|r| {
+                    r.update == u && r.filter == kind && r.estimator == Estimator::Smoother
+                })
             };
-            let get = |kind: &str, held: bool| {
+            let get = |kind: SixAxisFilter, held: bool| {
                 find(kind).map_or(
                     f64::NAN,
                     |r| if held { r.heldout_best_ppm } else { r.best_ppm },
                 )
             };
-            let rms = |kind: &str| find(kind).map_or(f64::NAN, |r| r.rms_error_rad_s);
+            let rms = |kind: SixAxisFilter| find(kind).map_or(f64::NAN, |r| r.rms_error_rad_s);
             let head = if first {
                 format!(
                     "{:<4} {:<6} {:>10.3} {:>9.3} {:>9.5} {:>10.3e} {:>10.3e}",
@@ -81,12 +82,12 @@ pub fn table(x: &SixAxisSummary) -> String {
                 t,
                 "{head} | {:<13} {:>10.0} {:>10.0} {:>10.0} {:>10.0} | {:>9.2e} {:>9.2e}",
                 u.name(),
-                get("per_axis", false),
-                get("per_axis", true),
-                get("coupled", false),
-                get("coupled", true),
-                rms("per_axis"),
-                rms("coupled")
+                get(SixAxisFilter::PerAxis, false),
+                get(SixAxisFilter::PerAxis, true),
+                get(SixAxisFilter::Coupled, false),
+                get(SixAxisFilter::Coupled, true),
+                rms(SixAxisFilter::PerAxis),
+                rms(SixAxisFilter::Coupled)
             );
         }
     }

@@ -23,7 +23,7 @@ use crate::model::derived::Derived;
 use crate::model::filter::initial_estimate;
 use crate::scene::{Scene, UpdateModel};
 use crate::sim::run::TraceRow;
-use crate::study::experiment::SceneResult;
+use crate::study::runner::SceneResult;
 
 /// The lab model of a scene for one update model.
 pub fn lab_model(s: &Scene, d: &Derived, update: UpdateModel) -> LabModel {

@@ -1,7 +1,7 @@
 //! `summary.json` of `twin estimate`: what the command computes on a
 //! recording, and nothing else.
 //!
-//! The keys it shares with `twin run`'s summary ([`crate::study::experiment::Summary`])
+//! The keys it shares with `twin run`'s summary ([`crate::study::summary::Summary`])
 //! have the same names, JSON types and meanings: `scene` (here the recording's
 //! analog file), `seeds` (1: one recording), and per row `case` (`"recording"`),
 //! `label` (the analog file), `thresholds`, `estimator`, `update`. Everything
@@ -14,6 +14,8 @@
 
 use serde::{Serialize, Serializer};
 use twin_estimation::ThresholdUpdate;
+
+use crate::study::estimator::Estimator;
 
 /// `summary.json` of a recording.
 #[derive(Debug, Clone, Serialize)]
@@ -28,7 +30,7 @@ pub struct LabSummary {
     pub recording: Recording,
 }
 
-/// One estimator's row (the identity fields of [`crate::study::experiment::Row`]).
+/// One estimator's row (the identity fields of [`crate::study::summary::Row`]).
 #[derive(Debug, Clone, Serialize)]
 pub struct LabRow {
     /// `"recording"` (the run's case id).
@@ -37,21 +39,12 @@ pub struct LabRow {
     pub label: String,
     /// Threshold sensing used (the update is not `none`).
     pub thresholds: bool,
-    /// Which estimate.
+    /// Which estimate: [`Estimator::Filter`] or [`Estimator::Smoother`]
+    /// (the run's names).
     pub estimator: Estimator,
     /// The threshold update of the model.
     #[serde(serialize_with = "update_name")]
     pub update: ThresholdUpdate,
-}
-
-/// The two estimates `twin estimate` writes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Estimator {
-    /// The threshold Kalman filter's a posteriori estimate.
-    Filter,
-    /// The RTS smoother's estimate (eqs. 17–18 corrected).
-    Smoother,
 }
 
 /// The recording's statistics (`summary.json` key `recording`).

@@ -14,6 +14,47 @@ use twin_estimation::metrics::{PhaseKey, PhaseStat, Selection, best_two, select_
 
 use crate::scene::{Scene, UpdateModel};
 use crate::sim::run::RunOutput;
+use crate::study::estimator::Estimator;
+
+/// How a calibration row was fitted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CalibrationMethod {
+    /// Eq. 22 at each seed's best two phases.
+    TwoPoint,
+    /// Eq. 22 at two phases chosen on the main seeds, calibrated on
+    /// independent seeds.
+    TwoPointHeldout,
+    /// All eligible phases, weights from the estimator's variance.
+    Wls,
+}
+
+impl CalibrationMethod {
+    /// The name in `summary.json` and tables.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::TwoPoint => "two_point",
+            Self::TwoPointHeldout => "two_point_heldout",
+            Self::Wls => "wls",
+        }
+    }
+}
+
+/// The runs the calibration rows of one (case, update, estimator) are
+/// computed from.
+#[derive(Debug, Clone, Copy)]
+pub struct CalibrationRuns<'a> {
+    /// Case id.
+    pub case: &'a str,
+    /// Threshold update model.
+    pub update: UpdateModel,
+    /// Which estimate the calibration uses.
+    pub estimator: Estimator,
+    /// The main seeds' runs.
+    pub main: &'a [RunOutput],
+    /// The held-out seeds' runs.
+    pub held: &'a [RunOutput],
+}
 
 /// One calibration result (mean and RMS over seeds).
 #[derive(Debug, Clone, Serialize)]
@@ -24,12 +65,10 @@ pub struct CalibrationRow {
     pub thresholds: bool,
     /// Threshold update model.
     pub update: UpdateModel,
-    /// "filter" or "smoother".
-    pub estimator: &'static str,
-    /// "two_point" (eq. 22 at each seed's best two phases), "two_point_heldout"
-    /// (phases chosen on the main seeds, calibrated on independent seeds), or
-    /// "wls" (all eligible phases, weights from the estimator's variance).
-    pub method: &'static str,
+    /// Which estimate.
+    pub estimator: Estimator,
+    /// How it was fitted.
+    pub method: CalibrationMethod,
     /// True gain [V/(rad/s)].
     pub gain_true: f64,
     /// Mean estimated gain over seeds.
@@ -49,13 +88,8 @@ pub struct CalibrationRow {
     pub seeds: usize,
 }
 
-/// `"filter"` and `"augmented_filter"` are forward filters; the rest smoothers.
-fn is_filter(estimator: &str) -> bool {
-    estimator.ends_with("filter")
-}
-
-fn stats<'a>(r: &'a RunOutput, estimator: &str) -> &'a [PhaseStat] {
-    if is_filter(estimator) {
+fn stats(r: &RunOutput, estimator: Estimator) -> &[PhaseStat] {
+    if estimator.is_filter() {
         &r.filter_phases
     } else {
         &r.smoother_phases
@@ -63,10 +97,10 @@ fn stats<'a>(r: &'a RunOutput, estimator: &str) -> &'a [PhaseStat] {
 }
 
 /// `(ω̂, V, var(ω̂ of one node))` at a phase.
-fn point(r: &RunOutput, estimator: &str, key: PhaseKey) -> Option<(f64, f64, f64)> {
+fn point(r: &RunOutput, estimator: Estimator, key: PhaseKey) -> Option<(f64, f64, f64)> {
     let p = stats(r, estimator).iter().find(|p| p.key == key)?;
     let x = r.phase_extra.iter().find(|(k, _)| *k == key)?.1;
-    let var = if is_filter(estimator) {
+    let var = if estimator.is_filter() {
         x.rate_var_filter_sum
     } else {
         x.rate_var_smoother_sum
@@ -74,23 +108,21 @@ fn point(r: &RunOutput, estimator: &str, key: PhaseKey) -> Option<(f64, f64, f64
     Some((p.mean_rate_rad_s + p.mean_error_rad_s, x.gyro_v_sum, var))
 }
 
-#[allow(clippy::too_many_arguments)]
+/// The row of one method from its per-seed fits `(K, V_b, implied)`, against
+/// the true gain `k` and bias `b`.
 fn summarise(
-    case: &str,
-    update: UpdateModel,
-    estimator: &'static str,
-    method: &'static str,
+    runs: &CalibrationRuns<'_>,
+    method: CalibrationMethod,
     fits: &[(f64, f64, f64)],
-    k: f64,
-    b: f64,
+    (k, b): (f64, f64),
 ) -> CalibrationRow {
     let n = fits.len().max(1) as f64;
     let mean = |f: &dyn Fn(&(f64, f64, f64)) -> f64| fits.iter().map(f).sum::<f64>() / n;
     CalibrationRow {
-        case: case.to_owned(),
-        thresholds: update != UpdateModel::None,
-        update,
-        estimator,
+        case: runs.case.to_owned(),
+        thresholds: runs.update != UpdateModel::None,
+        update: runs.update,
+        estimator: runs.estimator,
         method,
         gain_true: k,
         gain_est: mean(&|f| f.0),
@@ -104,15 +136,13 @@ fn summarise(
 }
 
 /// All calibration rows of one (case, update, estimator).
-pub fn calibrate(
-    s: &Scene,
-    case: &str,
-    update: UpdateModel,
-    estimator: &'static str,
-    main: &[RunOutput],
-    held: &[RunOutput],
-    sel: &Selection,
-) -> Vec<CalibrationRow> {
+pub fn calibrate(s: &Scene, runs: &CalibrationRuns<'_>, sel: &Selection) -> Vec<CalibrationRow> {
+    let CalibrationRuns {
+        estimator,
+        main,
+        held,
+        ..
+    } = *runs;
     let (k, b) = (s.gyro.scale_v_per_rad_s, s.gyro.bias_v);
     let averaged = f64::from(s.metrics.averaged_cycles);
     let two = |r: &RunOutput, k1: PhaseKey, k2: PhaseKey, implied: f64| {
@@ -163,8 +193,8 @@ pub fn calibrate(
         })
         .collect();
     vec![
-        summarise(case, update, estimator, "two_point", &per_seed, k, b),
-        summarise(case, update, estimator, "two_point_heldout", &heldout, k, b),
-        summarise(case, update, estimator, "wls", &wls, k, b),
+        summarise(runs, CalibrationMethod::TwoPoint, &per_seed, (k, b)),
+        summarise(runs, CalibrationMethod::TwoPointHeldout, &heldout, (k, b)),
+        summarise(runs, CalibrationMethod::Wls, &wls, (k, b)),
     ]
 }

@@ -11,13 +11,6 @@ use crate::model::six_axis::SixAxisError;
 use crate::model::six_axis::plan::Plan;
 use crate::scene::{Scene, UpdateModel};
 use crate::sim::six_axis::Recording;
-use crate::study::sixaxis::metrics::SeedStats;
-
-/// One seed's output: phase statistics, peak-to-peak motion per axis, and
-/// the gyro calibrations (empty without `[gyro] enabled`).
-/// One seed: statistics, motion p-p per axis, gyro calibration rows and
-/// tracking RMS per update model and axis.
-pub type SeedOut = (SeedStats, [f64; 6], Vec<Cal3Seed>, Vec<[f64; 6]>);
 
 /// What one seed's gyro calibration regresses on: the gyro's own samples in
 /// the window (times and the three outputs), the excited rotation axes (the

@@ -1,6 +1,9 @@
 //! Per-axis phase statistics of the six-axis study's estimators.
 
+use serde::Serialize;
 use twin_estimation::metrics::{PhaseAccumulator, PhaseClock, PhaseStat};
+
+use crate::study::estimator::Estimator;
 
 /// Per-phase statistics of items `(tick, event (sensor, direction) or
 /// sample, estimated rate, true rate)` over the kept cycles (as the run
@@ -53,11 +56,58 @@ pub struct AxisStats {
     pub rms_rate_rad_s: f64,
 }
 
-/// Filter kinds compared.
-pub const KINDS: [&str; 2] = ["per_axis", "coupled"];
+/// The two six-axis estimators compared on the same samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SixAxisFilter {
+    /// Six per-axis 2-state threshold filters.
+    PerAxis,
+    /// One coupled 12-state threshold filter on the linearisation.
+    Coupled,
+}
 
-/// Estimators compared.
-pub const ESTIMATORS: [&str; 2] = ["filter", "smoother"];
+impl SixAxisFilter {
+    /// Both, in the order results are written.
+    pub const ALL: [Self; 2] = [Self::PerAxis, Self::Coupled];
 
-/// One seed's phase statistics: `[variant][kind][estimator][axis]`.
-pub type SeedStats = Vec<[[[AxisStats; 6]; 2]; 2]>;
+    /// The name in `summary.json`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::PerAxis => "per_axis",
+            Self::Coupled => "coupled",
+        }
+    }
+}
+
+/// The estimates of each filter kind: its forward filter and its smoother.
+pub const ESTIMATORS: [Estimator; 2] = Estimator::PLAIN;
+
+/// One update model's statistics in one seed, per filter kind, estimator
+/// ([`ESTIMATORS`]) and axis.
+#[derive(Debug, Clone, Default)]
+pub struct VariantStats {
+    /// `[kind][estimator][axis]`.
+    stats: [[[AxisStats; 6]; 2]; 2],
+}
+
+impl VariantStats {
+    fn index(kind: SixAxisFilter, estimator: Estimator) -> (usize, usize) {
+        let k = match kind {
+            SixAxisFilter::PerAxis => 0,
+            SixAxisFilter::Coupled => 1,
+        };
+        (k, usize::from(!estimator.is_filter()))
+    }
+
+    /// The per-axis statistics of one filter kind and estimator.
+    pub fn get(&self, kind: SixAxisFilter, estimator: Estimator) -> &[AxisStats; 6] {
+        let (k, e) = Self::index(kind, estimator);
+        &self.stats[k][e]
+    }
+
+    /// The same, to fill in.
+    pub fn get_mut(&mut self, kind: SixAxisFilter, estimator: Estimator) -> &mut [AxisStats; 6] {
+        let (k, e) = Self::index(kind, estimator);
+        &mut self.stats[k][e]
+    }
+}

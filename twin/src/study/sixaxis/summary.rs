@@ -5,17 +5,19 @@ use serde::Serialize;
 use crate::scene::{ControlKind, PlantKind, UpdateModel};
 
 use crate::model::six_axis::identify::AxisIdentified;
+use crate::study::estimator::Estimator;
 use crate::study::sixaxis::calibrate3::*;
+use crate::study::sixaxis::metrics::SixAxisFilter;
 
 /// One result of one axis.
 #[derive(Debug, Clone, Serialize)]
 pub struct AxisResult {
-    /// `"per_axis"` or `"coupled"`.
-    pub filter: &'static str,
+    /// Which filter.
+    pub filter: SixAxisFilter,
     /// Threshold update model.
     pub update: UpdateModel,
-    /// `"filter"` or `"smoother"`.
-    pub estimator: &'static str,
+    /// Which estimate.
+    pub estimator: Estimator,
     /// Mean over the main seeds of the per-seed best relative velocity
     /// error [ppm] (NaN where no phase was eligible).
     pub best_ppm: f64,
