@@ -5,14 +5,24 @@ use std::fmt::Write as _;
 
 use crate::study::estimator::Estimator;
 use crate::study::runner::SceneResult;
-use crate::study::summary::CouplingRow;
+use crate::study::summary::{CouplingRow, Summary};
 
-/// The table in the shape of Table I.
+/// The table in the shape of Table I, then the online gain estimates, gyro
+/// calibrations and ILC searches when the scene has them.
 pub fn table(r: &SceneResult) -> String {
+    let summary = &r.summary;
     let mut t = String::new();
+    rows_table(&mut t, summary);
+    gains_table(&mut t, summary);
+    calibration_table(&mut t, summary);
+    footer(&mut t, summary);
+    t
+}
+
+/// The rows of Table I.
+fn rows_table(t: &mut String, summary: &Summary) {
     // The estimator column widens only for the augmented rows' longer names.
-    let w = r
-        .summary
+    let w = summary
         .rows
         .iter()
         .map(|row| row.estimator.name().len())
@@ -30,7 +40,7 @@ pub fn table(r: &SceneResult) -> String {
         "(held-out seeds)",
         pad = 57 + w
     );
-    for row in &r.summary.rows {
+    for row in &summary.rows {
         let label: String = row.label.chars().take(28).collect();
         let _ = writeln!(
             t,
@@ -46,8 +56,11 @@ pub fn table(r: &SceneResult) -> String {
             row.heldout_implied_scale_ppm
         );
     }
-    let gains: Vec<_> = r
-        .summary
+}
+
+/// The augmented filter's final gain and offset estimates.
+fn gains_table(t: &mut String, summary: &Summary) {
+    let gains: Vec<_> = summary
         .rows
         .iter()
         .filter(|row| row.estimator == Estimator::AugmentedFilter)
@@ -89,9 +102,12 @@ pub fn table(r: &SceneResult) -> String {
             );
         }
     }
-    if !r.summary.calibration.is_empty() {
-        let w = r
-            .summary
+}
+
+/// The gyro calibrations.
+fn calibration_table(t: &mut String, summary: &Summary) {
+    if !summary.calibration.is_empty() {
+        let w = summary
             .calibration
             .iter()
             .map(|c| c.estimator.name().len())
@@ -101,7 +117,7 @@ pub fn table(r: &SceneResult) -> String {
             "\ngyro calibration (true errors, RMS over seeds)\n{:<4} {:<13} {:<w$} {:<18} | {:>12} {:>12} {:>12}",
             "case", "thresholds", "estim.", "method", "gain [ppm]", "bias [mV]", "eq.23/σ [ppm]"
         );
-        for c in &r.summary.calibration {
+        for c in &summary.calibration {
             let _ = writeln!(
                 t,
                 "{:<4} {:<13} {:<w$} {:<18} | {:>12.0} {:>12.3} {:>12.0}",
@@ -115,7 +131,11 @@ pub fn table(r: &SceneResult) -> String {
             );
         }
     }
-    for s in &r.summary.ilc_search {
+}
+
+/// The ILC gains searched and the selection rules.
+fn footer(t: &mut String, summary: &Summary) {
+    for s in &summary.ilc_search {
         let _ = writeln!(
             t,
             "ILC gain (case {}): {} V/rad, chosen by steady-state tracking error",
@@ -125,12 +145,11 @@ pub fn table(r: &SceneResult) -> String {
     let _ = writeln!(
         t,
         "phases eligible above {:.0} % of the peak speed {:.2} rad/s; the two chosen differ by >= {:.0} % of it; drive {:.1} Hz",
-        100.0 * r.summary.min_speed_fraction,
-        r.summary.peak_rate_rad_s,
-        100.0 * r.summary.min_separation_fraction,
-        r.summary.drive_freq_hz
+        100.0 * summary.min_speed_fraction,
+        summary.peak_rate_rad_s,
+        100.0 * summary.min_separation_fraction,
+        summary.drive_freq_hz
     );
-    t
 }
 
 /// The coupling sweep as a text table.

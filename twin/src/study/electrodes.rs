@@ -5,10 +5,25 @@
 use std::fmt::Write as _;
 
 use serde::Serialize;
-use twin_sensors::{Perturbation, analyse_arrays};
+use twin_sensors::{Perturbation, SensorError, analyse_arrays};
 
 use crate::model::capacitive::{angle_range, arrays};
 use crate::scene::Scene;
+use crate::study::error::Cause;
+
+/// Why a scene's electrode arrays could not be analysed.
+#[derive(Debug, thiserror::Error)]
+pub enum ElectrodesError {
+    /// The arrays could not be built from the scene.
+    #[error(transparent)]
+    Arrays(Cause),
+    /// The scene has no threshold levels, hence no arrays.
+    #[error("the scene has no threshold levels (thresholds.levels_rad)")]
+    NoLevels,
+    /// A capacitance or sensitivity could not be computed.
+    #[error(transparent)]
+    Analysis(#[from] SensorError),
+}
 
 /// One array's figures.
 #[derive(Debug, Clone, Serialize)]
@@ -46,10 +61,10 @@ pub struct ElectrodeReport {
 
 /// Analyse the arrays of `s` over its motion range (`points` angles); returns
 /// the report and the curves as CSV (`angle_rad,c0_f,c1_f,...`).
-pub fn electrodes(s: &Scene, points: usize) -> Result<(ElectrodeReport, String), String> {
-    let arrays = arrays(s)?;
+pub fn electrodes(s: &Scene, points: usize) -> Result<(ElectrodeReport, String), ElectrodesError> {
+    let arrays = arrays(s).map_err(|e| ElectrodesError::Arrays(e.into()))?;
     if arrays.is_empty() {
-        return Err("the scene has no threshold levels (thresholds.levels_rad)".into());
+        return Err(ElectrodesError::NoLevels);
     }
     let (lo, hi) = angle_range(s);
     let n = points.max(2);
@@ -57,7 +72,7 @@ pub fn electrodes(s: &Scene, points: usize) -> Result<(ElectrodeReport, String),
         .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
         .collect();
     let pert = Perturbation::default();
-    let a = analyse_arrays(&arrays, &angles, &pert).map_err(|e| e.to_string())?;
+    let a = analyse_arrays(&arrays, &angles, &pert)?;
     let per: Vec<ArrayReport> = arrays
         .iter()
         .zip(&a.sensitivities)

@@ -36,10 +36,10 @@ pub enum StudyError {
         case: String,
     },
     /// The capacitive threshold sensing could not be set up.
-    #[error("electrodes")]
+    #[error("electrodes: {0}")]
     Electrodes(#[source] Cause),
     /// A stage variant of the `[coupling]` sweep could not be derived.
-    #[error("coupling {} = {value}", knob.name())]
+    #[error("coupling {} = {value}: {source}", knob.name())]
     CouplingVariant {
         /// The knob swept.
         knob: CouplingKnob,
