@@ -7,7 +7,8 @@
 use std::path::{Path, PathBuf};
 
 use twin::lab::estimate::estimate;
-use twin::study::experiment::{RunOptions, run_scene};
+use twin::study::experiment::run_scene;
+use twin::study::runner::RunOptions;
 
 /// Table I with 1 seed and 30 cycles (the round trip needs a run, not statistics).
 fn export_table1(dir: &Path) -> PathBuf {

@@ -8,7 +8,8 @@ use anyhow::Context;
 
 use twin::model::derived::Derived;
 use twin::scene::{Invalid, Scene, SceneError};
-use twin::study::experiment::{RunOptions, SceneResult, run_scene_with};
+use twin::study::experiment::run_scene_with;
+use twin::study::runner::{RunOptions, SceneResult};
 
 use crate::cli::print_stdout;
 
@@ -146,7 +147,7 @@ fn load(args: &RunArgs) -> anyhow::Result<(Scene, Derived)> {
 /// The printed tables: Table I, the identified model, the coupling sweep
 /// and the six-axis study.
 fn tables(d: &Derived, result: &SceneResult) -> String {
-    let mut table = twin::io::output::table(result);
+    let mut table = twin::io::tables::table(result);
     if let Some(i) = &d.identified {
         table.push_str(&format!(
             "identified from the {:?} twin (free decay + 1 V step): f_n = {:.3} ± {:.3} Hz, zeta = {:.5} ± {:.5}, gain = {:.6e} rad/V (linearisation: {:.3} Hz, {:.5}, {:.6e} rad/V)\n",
@@ -161,9 +162,7 @@ fn tables(d: &Derived, result: &SceneResult) -> String {
             i.linear_gain_rad_per_v
         ));
     }
-    table.push_str(&twin::study::experiment::coupling_table(
-        &result.summary.coupling,
-    ));
+    table.push_str(&twin::io::tables::coupling_table(&result.summary.coupling));
     if let Some(x) = &result.summary.six_axis {
         table.push_str(&twin::io::sixaxis_tables::table(x));
         if let Some(c) = &x.calibration3 {
