@@ -59,4 +59,54 @@ pub enum EstimationError {
         /// What is wrong.
         reason: String,
     },
+    /// Fewer threshold intervals than the fit has unknowns plus one.
+    #[error("{intervals} threshold intervals, at least {needed} needed")]
+    TooFewIntervals {
+        /// Intervals available.
+        intervals: usize,
+        /// Intervals needed.
+        needed: usize,
+    },
+    /// Fewer than two distinct threshold levels: the gain is not identifiable.
+    #[error("{levels} distinct threshold level(s), at least 2 needed")]
+    TooFewLevels {
+        /// Distinct levels seen.
+        levels: usize,
+    },
+    /// Times that must increase strictly do not.
+    #[error("{what} times are not strictly increasing at index {index}")]
+    NotSorted {
+        /// Which series.
+        what: &'static str,
+        /// First index whose time is not after its predecessor's.
+        index: usize,
+    },
+    /// A time outside the span that a record covers.
+    #[error("time {time_s} s is outside the {what} record [{first_s}, {last_s}] s")]
+    NotCovered {
+        /// Which record.
+        what: &'static str,
+        /// The time asked for.
+        time_s: f64,
+        /// Start of the record.
+        first_s: f64,
+        /// End of the record.
+        last_s: f64,
+    },
+    /// A least-squares design whose columns are (numerically) dependent.
+    #[error("singular design in {what}: {reason}")]
+    SingularDesign {
+        /// Which fit.
+        what: &'static str,
+        /// Which columns, or why.
+        reason: String,
+    },
+    /// Threshold crossings that a continuous angle cannot produce.
+    #[error("crossing {index} is inconsistent: {reason}")]
+    InconsistentCrossing {
+        /// Index of the offending crossing.
+        index: usize,
+        /// What is wrong.
+        reason: &'static str,
+    },
 }
