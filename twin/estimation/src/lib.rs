@@ -27,6 +27,7 @@ pub mod control;
 pub mod discretise;
 pub mod error;
 pub mod identify;
+pub mod interval;
 pub mod kalman;
 pub mod late;
 pub mod metrics;
