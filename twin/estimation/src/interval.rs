@@ -43,6 +43,7 @@
 //! other and of the gyro noise. `b̂` in the weights is iterated from the fit.
 
 mod gyro;
+pub mod recursive;
 
 pub use gyro::{GyroRecord, MIN_SAMPLES, SamplingModel};
 
