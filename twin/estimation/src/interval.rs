@@ -1,4 +1,4 @@
-//! Gyro calibration from threshold intervals, with no plant model (DESIGN.md,
+//! Gyro calibration from threshold intervals, with no plant model (docs/design.md,
 //! "Beyond the paper: calibration from threshold intervals").
 //!
 //! Between two threshold crossings at `t_a`, `t_b` of known levels `θ_a`, `θ_b`
@@ -190,11 +190,17 @@ pub fn calibrate_intervals(
         Lag::Known(tau) => (finite(tau, "lag_s")?, false),
         Lag::Fitted => (0.0, true),
     };
-    let (mut eps, clock_fitted) = match config.clock {
+    let (eps, clock_fitted) = match config.clock {
         Clock::Given(ppm) => (finite(ppm, "clock_error_ppm")? * 1e-6, false),
         Clock::Fitted => (0.0, true),
     };
-    let p = 2 + usize::from(lag_fitted) + usize::from(clock_fitted);
+    let mut terms = Terms {
+        lag_known_s,
+        lag_fitted,
+        clock_fitted,
+        eps,
+    };
+    let p = terms.unknowns();
     let n = crossings.len() - 1;
     if n < p + 1 {
         return Err(EstimationError::TooFewIntervals {
@@ -208,21 +214,12 @@ pub fn calibrate_intervals(
     let mut iterations = 0;
     loop {
         iterations += 1;
-        let ends = evaluate(crossings, gyro, eps)?;
-        let sys = System::build(
-            crossings,
-            gyro,
-            &ends,
-            bias_v,
-            lag_known_s,
-            lag_fitted,
-            clock_fitted,
-            eps,
-        )?;
+        let ends = evaluate(crossings, gyro, terms.eps)?;
+        let sys = System::build(crossings, gyro, &ends, bias_v, &terms)?;
         let sol = sys.solve()?;
         let new_bias_v = sol.beta[1];
         // The clock column is per ppm.
-        let d_eps = if clock_fitted {
+        let d_eps = if terms.clock_fitted {
             sol.beta[p - 1] * 1e-6
         } else {
             0.0
@@ -230,17 +227,9 @@ pub fn calibrate_intervals(
         let converged =
             (new_bias_v - bias_v).abs() <= 1e-12 * (1.0 + bias_v.abs()) && d_eps.abs() <= 1e-14;
         bias_v = new_bias_v;
-        eps += d_eps;
+        terms.eps += d_eps;
         if (converged && iterations >= 2) || iterations >= MAX_ITERATIONS {
-            return Ok(sol.into_fit(
-                &sys,
-                crossings,
-                lag_known_s,
-                lag_fitted,
-                clock_fitted,
-                eps,
-                iterations,
-            ));
+            return Ok(sol.into_fit(&sys, crossings, &terms, iterations));
         }
     }
 }
@@ -338,20 +327,42 @@ struct System {
     off: Vec<f64>,
 }
 
+/// The lag and clock terms of the model at one iteration of the fit.
+#[derive(Debug, Clone, Copy)]
+struct Terms {
+    /// Known lag `τ` [s] (0 when fitted).
+    lag_known_s: f64,
+    /// `τ` is a column of the design.
+    lag_fitted: bool,
+    /// `ε` is a column of the design.
+    clock_fitted: bool,
+    /// The clock error of this iteration (given, or the current estimate).
+    eps: f64,
+}
+
+impl Terms {
+    /// Number of unknowns: `K, b`, then `τ` and `ε` where fitted.
+    fn unknowns(&self) -> usize {
+        2 + usize::from(self.lag_fitted) + usize::from(self.clock_fitted)
+    }
+}
+
 impl System {
-    #[allow(clippy::too_many_arguments)]
     fn build(
         crossings: &[Crossing],
         gyro: &GyroRecord,
         ends: &[End],
         bias_v: f64,
-        lag_known_s: f64,
-        lag_fitted: bool,
-        clock_fitted: bool,
-        eps: f64,
+        terms: &Terms,
     ) -> Result<Self> {
+        let Terms {
+            lag_known_s,
+            lag_fitted,
+            clock_fitted,
+            eps,
+        } = *terms;
         let n = crossings.len() - 1;
-        let p = 2 + usize::from(lag_fitted) + usize::from(clock_fitted);
+        let p = terms.unknowns();
         let mut y = DVector::zeros(n);
         let mut x = DMatrix::zeros(n, p);
         let mut diag = vec![0.0; n];
@@ -477,17 +488,19 @@ struct Solution {
 }
 
 impl Solution {
-    #[allow(clippy::too_many_arguments)]
     fn into_fit(
         self,
         sys: &System,
         crossings: &[Crossing],
-        lag_known_s: f64,
-        lag_fitted: bool,
-        clock_fitted: bool,
-        eps: f64,
+        terms: &Terms,
         iterations: usize,
     ) -> IntervalFit {
+        let Terms {
+            lag_known_s,
+            lag_fitted,
+            clock_fitted,
+            eps,
+        } = *terms;
         let p = self.beta.len();
         let fitted = &sys.x * &self.beta;
         let residuals = (0..sys.y.len())

@@ -1,4 +1,5 @@
-//! Late threshold events (DESIGN.md, step 3): a peak detector only knows a
+//! Late threshold events (docs/design.md, "One slow period, as data flows",
+//! step 3): a peak detector only knows a
 //! crossing after the peak has passed, so its event can arrive one or more
 //! slow periods after the period it belongs to. [`LateEventFilter`] keeps the
 //! posterior at the start of each recent period with that period's input,

@@ -17,7 +17,7 @@
 //! * Time is an integer count of fast-clock ticks `T_t = T_s / N` (eq. 4).
 //!
 //! The paper's printed equations have typos; the implemented forms are the
-//! corrected ones of `DESIGN.md` and are cited as "eq. N (corrected)".
+//! corrected ones of `docs/design.md` and are cited as "eq. N (corrected)".
 
 #![warn(missing_docs)]
 

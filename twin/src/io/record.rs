@@ -1,6 +1,6 @@
 //! Recording a scene run for the Rerun viewer.
 //!
-//! Entity paths (one scheme, documented in the README):
+//! Entity paths (one scheme, documented in docs/rerun.md):
 //! * `stage/platform` — modal plant: the platform as a box, rotated about x
 //!   by the true angle of the primary run (Transform3D is f32 in Rerun: for
 //!   display only);

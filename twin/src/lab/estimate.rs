@@ -117,7 +117,7 @@ fn est_at(file: &Path, line: u64) -> impl FnOnce(EstimationError) -> LabError + 
     move |source| LabError::Estimation {
         file: file.to_owned(),
         line,
-        source,
+        source: Box::new(source),
     }
 }
 

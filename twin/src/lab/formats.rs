@@ -171,8 +171,9 @@ pub enum LabError {
         line: Option<usize>,
         /// What is allowed, before the library's reason (may be empty).
         rule: &'static str,
-        /// The library's reason.
-        source: EstimationError,
+        /// The library's reason (boxed: it would make every `Result` of
+        /// this crate large).
+        source: Box<EstimationError>,
     },
     /// The data are too short to estimate anything.
     #[error("{}: {message}", file.display())]
@@ -197,8 +198,8 @@ pub enum LabError {
         file: PathBuf,
         /// 1-based line.
         line: u64,
-        /// Cause.
-        source: EstimationError,
+        /// Cause (boxed, as in `ModelRejected`).
+        source: Box<EstimationError>,
     },
 }
 
@@ -776,7 +777,7 @@ pub fn load_model(path: &Path) -> Result<LoadedModel, LabError> {
             key: key.to_owned(),
             line,
             rule,
-            source,
+            source: Box::new(source),
         }
     };
     twin_estimation::kalman::check(&initial, "initial estimate").map_err(rejected(

@@ -1,4 +1,4 @@
-//! One slow period of a one-axis run (DESIGN.md, "One slow period, as data
+//! One slow period of a one-axis run (docs/design.md, "One slow period, as data
 //! flows"): the controller computes the input from the last posterior; the
 //! plant advances `N` ticks with it held while the threshold detector (and
 //! the capacitive readout, and the gyro) watch every tick; the analog sensor
