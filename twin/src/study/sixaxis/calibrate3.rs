@@ -345,7 +345,10 @@ pub fn summarise3(
     let k_true: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| km[(i, j)]));
     let scale = g.scale_v_per_rad_s;
     let noise_std_v = GyroSampler::new(g)
-        .map_err(|e| SixAxisError::Setup(format!("gyro: {e}")))?
+        .map_err(|source| SixAxisError::Sensor {
+            sensor: "gyro",
+            source,
+        })?
         .noise_std_v();
     let excited: Vec<usize> = plan
         .axes
