@@ -495,12 +495,6 @@ impl Solution {
         terms: &Terms,
         iterations: usize,
     ) -> IntervalFit {
-        let Terms {
-            lag_known_s,
-            lag_fitted,
-            clock_fitted,
-            eps,
-        } = *terms;
         let p = self.beta.len();
         let fitted = &sys.x * &self.beta;
         let residuals = (0..sys.y.len())
@@ -512,16 +506,16 @@ impl Solution {
             })
             .collect();
         let std = |k: usize| self.covariance[(k, k)].max(0.0).sqrt();
-        let lag_index = lag_fitted.then_some(2);
+        let lag_index = terms.lag_fitted.then_some(2);
         IntervalFit {
             gain_v_per_rad_s: self.beta[0],
             bias_v: self.beta[1],
-            lag_s: lag_index.map_or(lag_known_s, |k| self.beta[k]),
-            clock_error_ppm: eps * 1e6,
+            lag_s: lag_index.map_or(terms.lag_known_s, |k| self.beta[k]),
+            clock_error_ppm: terms.eps * 1e6,
             gain_std_v_per_rad_s: std(0),
             bias_std_v: std(1),
             lag_std_s: lag_index.map(std),
-            clock_std_ppm: clock_fitted.then(|| std(p - 1)),
+            clock_std_ppm: terms.clock_fitted.then(|| std(p - 1)),
             residuals,
             chi2: self.chi2,
             dof: sys.y.len() - p,
