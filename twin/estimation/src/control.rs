@@ -41,6 +41,75 @@ pub struct Ilc {
     input_v: Vec<f64>,
     error_rad: Vec<f64>,
     iteration: u64,
+    /// The learning filter: `None` learns every harmonic (eq. 20 as printed).
+    harmonics: Option<HarmonicProjection>,
+}
+
+/// A zero-phase learning filter (a "Q-filter" of the ILC literature): the
+/// projection of one period's error onto harmonics `0..=H` of the period, by
+/// its discrete Fourier series.
+///
+/// Why it exists (docs/design.md, "ILC stability"): with the one-sample lead of
+/// eq. 20, plain proportional ILC on an underdamped axis driven below its
+/// resonance is unstable at every gain `G > 0`. Above the resonance the lead
+/// plant `z P(z)` has a phase near −157° (Table I's axis at 2 kHz), where
+/// `|1 − G z P(z)| > 1` for any positive `G`; the error at that harmonic grows
+/// by that factor each iteration. Learning only the harmonics where the phase
+/// stays within ±90° makes the learned part converge for
+/// `0 < G < 2 cos φ_m / |z P(z)|_m` at each kept harmonic `m`; the rest keeps
+/// the input it started with.
+#[derive(Debug, Clone, PartialEq)]
+struct HarmonicProjection {
+    /// `cos(2π m k / N_s)` and `sin(2π m k / N_s)`, harmonic-major, `m = 1..=H`.
+    cos: Vec<f64>,
+    sin: Vec<f64>,
+    harmonics: usize,
+}
+
+impl HarmonicProjection {
+    fn new(period_samples: usize, harmonics: usize) -> Self {
+        let n = period_samples as f64;
+        let mut cos = Vec::with_capacity(harmonics * period_samples);
+        let mut sin = Vec::with_capacity(harmonics * period_samples);
+        for m in 1..=harmonics {
+            for k in 0..period_samples {
+                let phase = std::f64::consts::TAU * (m * k) as f64 / n;
+                cos.push(phase.cos());
+                sin.push(phase.sin());
+            }
+        }
+        Self {
+            cos,
+            sin,
+            harmonics,
+        }
+    }
+
+    /// Replace `e` by its projection onto harmonics `0..=H`.
+    fn project(&self, e: &mut [f64]) {
+        let ns = e.len();
+        let n = ns as f64;
+        let mean = e.iter().sum::<f64>() / n;
+        let mut coeffs = Vec::with_capacity(self.harmonics);
+        for m in 0..self.harmonics {
+            let (c, s) = (
+                &self.cos[m * ns..(m + 1) * ns],
+                &self.sin[m * ns..(m + 1) * ns],
+            );
+            let a: f64 = e.iter().zip(c).map(|(x, c)| x * c).sum();
+            let b: f64 = e.iter().zip(s).map(|(x, s)| x * s).sum();
+            // The Nyquist harmonic (2m = N_s) is its own image: weight 1, not 2.
+            let w = if 2 * (m + 1) == ns { 1.0 } else { 2.0 } / n;
+            coeffs.push((w * a, w * b));
+        }
+        for (k, x) in e.iter_mut().enumerate() {
+            let mut v = mean;
+            for (m, (a, b)) in coeffs.iter().enumerate() {
+                v += a * self.cos[m * ns + k] + b * self.sin[m * ns + k];
+            }
+            *x = v;
+        }
+    }
 }
 
 impl Ilc {
@@ -55,7 +124,25 @@ impl Ilc {
             input_v: initial_v,
             error_rad: vec![0.0; period_samples],
             iteration: 0,
+            harmonics: None,
         })
+    }
+
+    /// Learn only harmonics `0..=harmonics` of the period (a zero-phase
+    /// Q-filter on the learning increment; see [`Ilc`] and docs/design.md, "ILC
+    /// stability"). `None` when `2 · harmonics > N_s` (beyond Nyquist).
+    pub fn with_learned_harmonics(mut self, harmonics: usize) -> Option<Self> {
+        let ns = self.error_rad.len();
+        if 2 * harmonics > ns {
+            return None;
+        }
+        self.harmonics = Some(HarmonicProjection::new(ns, harmonics));
+        Some(self)
+    }
+
+    /// The learned harmonics `H`, or `None` when every harmonic is learned.
+    pub fn learned_harmonics(&self) -> Option<usize> {
+        self.harmonics.as_ref().map(|h| h.harmonics)
     }
 
     /// The input of this iteration at phase `k` \[V\].
@@ -71,8 +158,12 @@ impl Ilc {
         self.error_rad[k % n] = reference_next_rad - prior_next_rad;
     }
 
-    /// End the iteration: `u_{j+1} = u_j + G e_j`.
+    /// End the iteration: `u_{j+1} = u_j + G Q(e_j)`, `Q` the identity
+    /// (eq. 20) or the harmonic projection of [`Ilc::with_learned_harmonics`].
     pub fn end_iteration(&mut self) {
+        if let Some(q) = &self.harmonics {
+            q.project(&mut self.error_rad);
+        }
         for (u, e) in self.input_v.iter_mut().zip(&self.error_rad) {
             *u += self.gain_v_per_rad * e;
         }

@@ -373,6 +373,11 @@ pub struct IlcParams {
     /// Start ILC from the nominal feedforward instead of zero. Default false
     /// (the paper starts at zero).
     pub start_from_feedforward: bool,
+    /// Learn only harmonics `0..=H` of the reference period (a zero-phase
+    /// Q-filter on the learning step). Absent (the default): every harmonic
+    /// is learned, eq. 20 as printed, which is unstable at every gain on an
+    /// axis driven below its resonance (docs/design.md, "ILC stability").
+    pub learned_harmonics: Option<u32>,
 }
 
 impl Default for IlcParams {
@@ -382,6 +387,7 @@ impl Default for IlcParams {
             search_coarse: vec![1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0],
             search_fine: (1..=20).map(|i| 10.0 * f64::from(i)).collect(),
             start_from_feedforward: false,
+            learned_harmonics: None,
         }
     }
 }

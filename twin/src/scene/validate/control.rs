@@ -31,6 +31,19 @@ pub(super) fn check_control(s: &Scene) -> Result<(), Invalid> {
             "gains must be finite and > 0".into()
         })?;
     }
+    if let Some(h) = ilc.learned_harmonics {
+        let ns = s.reference.samples_per_cycle;
+        check(
+            2 * u64::from(h) <= u64::from(ns),
+            "control.ilc.learned_harmonics",
+            || {
+                format!(
+                    "must be at most reference.samples_per_cycle / 2 = {} (Nyquist; got {h})",
+                    ns / 2
+                )
+            },
+        )?;
+    }
     check(
         ilc.gain_v_per_rad.is_some() || !ilc.search_fine.is_empty(),
         "control.ilc.search_fine",

@@ -69,7 +69,7 @@ pub enum RunError {
         case: String,
     },
     /// An ILC case with an empty period.
-    #[error("case {case}: setup: empty ILC period")]
+    #[error("case {case}: setup: the ILC period is empty or its learned harmonics exceed Nyquist")]
     EmptyIlcPeriod {
         /// Case id.
         case: String,

@@ -217,11 +217,14 @@ impl<'a, P: AxisPlant, F: RunFilter> OneAxisRun<'a, P, F> {
                     vec![0.0; ns]
                 };
                 let gain = spec.ilc_gain_v_per_rad.unwrap_or(0.0);
-                Some(
-                    Ilc::new(ns, gain, init).ok_or_else(|| RunError::EmptyIlcPeriod {
-                        case: ask.case.id.clone(),
-                    })?,
-                )
+                let empty = || RunError::EmptyIlcPeriod {
+                    case: ask.case.id.clone(),
+                };
+                let ilc = Ilc::new(ns, gain, init).ok_or_else(empty)?;
+                Some(match s.control.ilc.learned_harmonics {
+                    None => ilc,
+                    Some(h) => ilc.with_learned_harmonics(h as usize).ok_or_else(empty)?,
+                })
             }
             _ => None,
         };
