@@ -319,6 +319,29 @@ fn non_positive_ilc_gain() {
 }
 
 #[test]
+fn learned_harmonics_beyond_nyquist() {
+    // N_s = 20: harmonics 0..=10 exist.
+    let (text, line) = insert_after("[control.ilc]", "learned_harmonics = 11");
+    let shown = expect_invalid(&text, "control.ilc.learned_harmonics", line);
+    assert!(
+        shown.contains("at most reference.samples_per_cycle / 2 = 10"),
+        "{shown}"
+    );
+    let (text, _) = insert_after("[control.ilc]", "learned_harmonics = 10");
+    assert!(parse(bad(), &text).is_ok());
+}
+
+#[test]
+fn filter_start_and_noise_mismatch_keys() {
+    let (text, line) = insert_after("[filter]", "analog_noise_scale = 0.0");
+    expect_invalid(&text, "filter.analog_noise_scale", line);
+    let (text, line) = insert_after("[filter]", "initial_angle_error_fraction = inf");
+    expect_invalid(&text, "filter.initial_angle_error_fraction", line);
+    let (text, line) = insert_after("[disturbance]", "fraction_of = \"ac\"");
+    expect_parse_error(&text, "fraction_of", Some(line));
+}
+
+#[test]
 fn missing_file_names_the_path() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("no_such_scene.toml");

@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use crate::model::axis::SampledAxis;
 use crate::model::stage::{Identified, StageError, StageModel};
-use crate::scene::Scene;
+use crate::scene::{InputScale, Scene};
 
 /// Why a scene's constants could not be derived.
 #[derive(Debug, thiserror::Error)]
@@ -40,8 +40,16 @@ pub struct Derived {
     pub reference_rate_rad_s: Vec<f64>,
     /// Nominal-model feedforward `u_ff(k)` whose sampled response is `r(k)` [V].
     pub feedforward_v: Vec<f64>,
-    /// `max |u_ff|` [V]: the scale of "fraction of the input".
+    /// `max |u_ff|` [V]: the scale of the filter's "fraction of the input".
     pub peak_input_v: f64,
+    /// The scale of the disturbance and hysteresis fractions [V]:
+    /// `peak_input_v` or the AC drive amplitude (`disturbance.fraction_of`).
+    pub disturbance_scale_v: f64,
+    /// The analog noise σ the filter assumes [rad] (`filter.analog_noise_scale`
+    /// times the true `analog_noise_std_rad`).
+    pub filter_analog_noise_std_rad: f64,
+    /// The filter's initial error `[angle rad, rate rad/s]` (`filter.initial_*_error_fraction`).
+    pub initial_error: [f64; 2],
     /// Analog noise std [rad].
     pub analog_noise_std_rad: f64,
     /// True random-disturbance PSD [V²·s].
@@ -113,7 +121,8 @@ impl Derived {
             .map(|u| centre / dc + u)
             .collect();
         let peak_input_v = feedforward_v.iter().fold(0.0_f64, |m, u| m.max(u.abs()));
-        let true_psd = (s.disturbance.random_fraction * peak_input_v).powi(2) * ts;
+        let disturbance_scale_v = disturbance_scale_v(s, &feedforward_v);
+        let true_psd = (s.disturbance.random_fraction * disturbance_scale_v).powi(2) * ts;
         let filter_psd = (s.filter.input_noise_fraction * peak_input_v).powi(2) * ts;
         let filter_model = ContinuousModel::second_order(fn_hz, zeta, gain, filter_psd)?;
         let peak_rate = amp * w_drive;
@@ -134,6 +143,12 @@ impl Derived {
             feedforward_v,
             peak_input_v,
             analog_noise_std_rad: s.analog.noise_fraction * amp,
+            filter_analog_noise_std_rad: s.analog.noise_fraction * amp * f.analog_noise_scale,
+            initial_error: [
+                f.initial_angle_error_fraction * amp,
+                f.initial_rate_error_fraction * peak_rate,
+            ],
+            disturbance_scale_v,
             true_input_psd_v2_s: true_psd,
             filter_model,
             filter_input_psd_v2_s: filter_psd,
@@ -162,5 +177,23 @@ impl Derived {
             zeta * (1.0 + f.model_damping_error_fraction),
             gain * (1.0 + f.model_gain_error_fraction),
         )
+    }
+}
+
+/// The scale of a disturbance or hysteresis "fraction of the input" [V]
+/// (`disturbance.fraction_of`): `max |u_ff|`, or half the peak-to-peak of
+/// `u_ff` (the AC drive amplitude); 0 for an undriven axis (no feedforward).
+pub fn disturbance_scale_v(s: &Scene, feedforward_v: &[f64]) -> f64 {
+    match s.disturbance.fraction_of {
+        InputScale::PeakInput => feedforward_v.iter().fold(0.0_f64, |m, u| m.max(u.abs())),
+        InputScale::DriveAmplitude if feedforward_v.is_empty() => 0.0,
+        InputScale::DriveAmplitude => {
+            let (lo, hi) = feedforward_v
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), u| {
+                    (lo.min(*u), hi.max(*u))
+                });
+            0.5 * (hi - lo)
+        }
     }
 }

@@ -29,15 +29,16 @@ pub fn filter_config(s: &Scene, d: &Derived, update: UpdateModel) -> AxisFilterC
         d.filter_model,
         d.tick_s,
         s.timing.ticks_per_sample,
-        d.analog_noise_std_rad,
+        d.filter_analog_noise_std_rad,
         update.threshold_update(),
     )
 }
 
-/// The filter's initial state: at the reference's start, at rest.
+/// The filter's initial state: at the reference's start, at rest (where the
+/// stage starts), plus `filter.initial_*_error_fraction`.
 pub fn initial_estimate(d: &Derived) -> Gaussian<2> {
     Gaussian {
-        x: Vector2::new(d.reference_rad[0], 0.0),
+        x: Vector2::new(d.reference_rad[0] + d.initial_error[0], d.initial_error[1]),
         p: d.initial_cov,
     }
 }
@@ -50,7 +51,7 @@ pub fn augmented_config(s: &Scene, d: &Derived, update: UpdateModel) -> Augmente
         offset_walk_psd_rad2_per_s: s.filter.offset_walk_psd_rad2_per_s,
         tick_s: d.tick_s,
         ticks_per_sample: s.timing.ticks_per_sample,
-        r_analog: d.analog_noise_std_rad.powi(2),
+        r_analog: d.filter_analog_noise_std_rad.powi(2),
         update: update.threshold_update(),
     }
 }

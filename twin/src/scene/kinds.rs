@@ -57,6 +57,20 @@ pub enum ControlKind {
     Ilc,
 }
 
+/// What a disturbance or hysteresis "fraction of the input" is a fraction of
+/// (issue 12, question 1; docs/design.md, "Reference, feedforward and control").
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputScale {
+    /// `max |u_ff|`, the peak of the feedforward including its DC offset
+    /// (6.3 V on Table I's axis): the default, as the twin has always read it.
+    #[default]
+    PeakInput,
+    /// Half the feedforward's peak-to-peak, the AC drive amplitude (2.0 V on
+    /// Table I's axis): the paper's "5 % of the input" read against the drive.
+    DriveAmplitude,
+}
+
 /// The true plant the run loop steps.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -21,6 +21,8 @@ pub mod validate;
 
 pub use document::{MAX_STAGE_FRAMES, Scene};
 pub use invalid::Invalid;
-pub use kinds::{ControlKind, CouplingKnob, PlantKind, StagePreset, ThresholdSensor, UpdateModel};
+pub use kinds::{
+    ControlKind, CouplingKnob, InputScale, PlantKind, StagePreset, ThresholdSensor, UpdateModel,
+};
 pub use load::{SceneError, load, load_with_overrides, parse};
 pub use sections::*;

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::scene::{
-    ControlKind, CouplingKnob, PlantKind, StagePreset, ThresholdSensor, UpdateModel,
+    ControlKind, CouplingKnob, InputScale, PlantKind, StagePreset, ThresholdSensor, UpdateModel,
 };
 
 /// The time base (eq. 4): `T_t = T_s / N`.
@@ -102,6 +102,11 @@ pub struct Disturbance {
     pub periodic_tones: u32,
     /// Band of the tones [Hz], log-uniform. Default [5, 5000] (paper).
     pub periodic_band_hz: [f64; 2],
+    /// What the fractions of the disturbance and of the hysteresis
+    /// (`plant.hysteresis_fraction`) are fractions of: `"peak_input"` (default,
+    /// `max |u_ff|`) or `"drive_amplitude"` (the AC half peak-to-peak of `u_ff`).
+    /// The filter's `Q` (`filter.input_noise_fraction`) stays on the peak input.
+    pub fraction_of: InputScale,
 }
 
 impl Default for Disturbance {
@@ -111,6 +116,7 @@ impl Default for Disturbance {
             periodic_fraction: 0.05,
             periodic_tones: 3,
             periodic_band_hz: [5.0, 5000.0],
+            fraction_of: InputScale::PeakInput,
         }
     }
 }
@@ -306,6 +312,16 @@ pub struct FilterParams {
     pub gain_walk_psd_per_s: f64,
     /// Augmented filter: random-walk PSD of `β` [rad²/s]. Default 0.
     pub offset_walk_psd_rad2_per_s: f64,
+    /// Error of the filter's initial angle, as a fraction of the amplitude
+    /// (the filter starts at `r(0) + this × amplitude`; the stage at `r(0)`).
+    /// Default 0: the filter starts at the true state.
+    pub initial_angle_error_fraction: f64,
+    /// Error of the filter's initial rate, as a fraction of the peak reference
+    /// rate. Default 0.
+    pub initial_rate_error_fraction: f64,
+    /// The analog noise σ the filter assumes over the true one (its `R` is
+    /// this squared times the true `R`). Default 1: the true `R`.
+    pub analog_noise_scale: f64,
 }
 
 impl Default for FilterParams {
@@ -323,6 +339,9 @@ impl Default for FilterParams {
             initial_offset_std_fraction: 0.1,
             gain_walk_psd_per_s: 0.0,
             offset_walk_psd_rad2_per_s: 0.0,
+            initial_angle_error_fraction: 0.0,
+            initial_rate_error_fraction: 0.0,
+            analog_noise_scale: 1.0,
         }
     }
 }

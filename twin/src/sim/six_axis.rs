@@ -196,7 +196,7 @@ impl<'a, P: MultiAxisPlant> SixAxisSim<'a, P> {
         for ap in &plan.axes {
             periodic.push(if ap.driven {
                 Some(
-                    periodic_disturbance(s, &mut rng.disturbance, ap.peak_input_v)
+                    periodic_disturbance(s, &mut rng.disturbance, ap.disturbance_scale_v)
                         .map_err(SixAxisError::Disturbance)?,
                 )
             } else {

@@ -7,6 +7,7 @@ use twin_mechanics::stage::modal_analysis;
 use twin_mechanics::stage::modes::AXIS_NAMES;
 
 use crate::model::axis::SampledAxis;
+use crate::model::derived::disturbance_scale_v;
 use crate::model::six_axis::SixAxisError;
 use crate::model::six_axis::axis_scale;
 use crate::model::six_axis::drive::Drivability;
@@ -60,6 +61,8 @@ pub struct AxisPlan {
     pub feedforward_v: Vec<f64>,
     /// `max |u_ff|` [V].
     pub peak_input_v: f64,
+    /// The scale of the disturbance fractions [V] (`disturbance.fraction_of`).
+    pub disturbance_scale_v: f64,
     /// The per-axis filter's model.
     pub model: ContinuousModel<2, 1>,
     /// Threshold levels [axis units].
@@ -276,6 +279,7 @@ fn axis_plan(s: &Scene, drives: &Drives<'_>, a: AxisInputs<'_>) -> Result<AxisPl
         ),
     };
     let peak_u = peak(a.feedforward_v);
+    let dist_u = disturbance_scale_v(s, a.feedforward_v);
     let model = match d {
         Some(_) => ContinuousModel::second_order(
             id.natural_freq_hz,
@@ -339,6 +343,7 @@ fn axis_plan(s: &Scene, drives: &Drives<'_>, a: AxisInputs<'_>) -> Result<AxisPl
         linear_mode: a.linear_mode,
         feedforward_v: a.feedforward_v.to_vec(),
         peak_input_v: peak_u,
+        disturbance_scale_v: dist_u,
         model,
         levels_rad: x
             .threshold_fractions
@@ -347,7 +352,7 @@ fn axis_plan(s: &Scene, drives: &Drives<'_>, a: AxisInputs<'_>) -> Result<AxisPl
             .collect(),
         noise_std_rad: s.analog.noise_fraction * amp,
         initial_cov,
-        true_noise_std_v: ((s.disturbance.random_fraction * peak_u).powi(2) * ts
+        true_noise_std_v: ((s.disturbance.random_fraction * dist_u).powi(2) * ts
             / s.timing.tick_s())
         .sqrt(),
         reference_rad,

@@ -47,6 +47,21 @@ pub(super) fn check_filter(s: &Scene) -> Result<(), Invalid> {
         f.offset_walk_psd_rad2_per_s,
         "filter.offset_walk_psd_rad2_per_s",
     )?;
+    for (key, v) in [
+        (
+            "filter.initial_angle_error_fraction",
+            f.initial_angle_error_fraction,
+        ),
+        (
+            "filter.initial_rate_error_fraction",
+            f.initial_rate_error_fraction,
+        ),
+    ] {
+        check(v.is_finite() && v.abs() <= 10.0, key, || {
+            format!("must be finite and in [-10, 10] (got {v})")
+        })?;
+    }
+    positive(f.analog_noise_scale, "filter.analog_noise_scale")?;
     let levels = s.thresholds.levels_rad.len();
     check(
         !f.estimate_analog_gain || levels >= 2,

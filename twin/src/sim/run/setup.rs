@@ -98,13 +98,13 @@ pub(super) fn run(ask: Ask<'_>) -> Result<crate::sim::run::output::RunOutput, Ru
     let case = || ask.case.id.clone();
     let mut rng = Streams::new(s.base_seed, ask.spec.seed_index);
     let periodic =
-        periodic_disturbance(s, &mut rng.disturbance, d.peak_input_v).map_err(|source| {
+        periodic_disturbance(s, &mut rng.disturbance, d.disturbance_scale_v).map_err(|source| {
             RunError::Mechanics {
                 case: case(),
                 source,
             }
         })?;
-    let hysteresis_v = s.plant.hysteresis_fraction * d.peak_input_v;
+    let hysteresis_v = s.plant.hysteresis_fraction * d.disturbance_scale_v;
     match &d.stage {
         None => {
             let plant = modal_plant(s, d, hysteresis_v, periodic).map_err(|source| {
