@@ -49,6 +49,45 @@ impl ContinuousModel<2, 1> {
     }
 }
 
+impl ContinuousModel<3, 1> {
+    /// The single-axis model of [`ContinuousModel::second_order`] with an
+    /// input bias `b` as a third state (docs/design.md, "An input-bias state"):
+    /// `θ̈ + 2ζω θ̇ + ω² θ = g ω² (u + b + w)`, `ḃ = w_b`, state `[θ, θ̇, b]`
+    /// in rad, rad/s, V. `b` absorbs an input-referred disturbance that is
+    /// constant over the filter's memory, such as eq. 1's slow periodic tones
+    /// `d`; its random walk has PSD `bias_walk_psd_v2_per_s` [V²/s].
+    ///
+    /// # Errors
+    /// As [`ContinuousModel::second_order`], or a negative or non-finite walk PSD.
+    pub fn second_order_with_input_bias(
+        natural_freq_hz: f64,
+        damping_ratio: f64,
+        gain_rad_per_v: f64,
+        input_noise_psd_v2_s: f64,
+        bias_walk_psd_v2_per_s: f64,
+    ) -> Result<Self> {
+        if !(bias_walk_psd_v2_per_s.is_finite() && bias_walk_psd_v2_per_s >= 0.0) {
+            return Err(invalid("bias_walk_psd_v2_per_s", "must be finite and >= 0"));
+        }
+        let two = ContinuousModel::<2, 1>::second_order(
+            natural_freq_hz,
+            damping_ratio,
+            gain_rad_per_v,
+            input_noise_psd_v2_s,
+        )?;
+        let mut a = SMatrix::<f64, 3, 3>::zeros();
+        a.fixed_view_mut::<2, 2>(0, 0).copy_from(&two.a);
+        // The bias enters where the input does.
+        a.fixed_view_mut::<2, 1>(0, 2).copy_from(&two.b);
+        let mut b = SMatrix::<f64, 3, 1>::zeros();
+        b.fixed_view_mut::<2, 1>(0, 0).copy_from(&two.b);
+        let mut q_psd = SMatrix::<f64, 3, 3>::zeros();
+        q_psd.fixed_view_mut::<2, 2>(0, 0).copy_from(&two.q_psd);
+        q_psd[(2, 2)] = bias_walk_psd_v2_per_s;
+        Ok(Self { a, b, q_psd })
+    }
+}
+
 fn invalid(name: &'static str, reason: &str) -> EstimationError {
     EstimationError::InvalidParameter {
         name,
