@@ -66,15 +66,28 @@ impl ContinuousModel<3, 1> {
         input_noise_psd_v2_s: f64,
         bias_walk_psd_v2_per_s: f64,
     ) -> Result<Self> {
-        if !(bias_walk_psd_v2_per_s.is_finite() && bias_walk_psd_v2_per_s >= 0.0) {
-            return Err(invalid("bias_walk_psd_v2_per_s", "must be finite and >= 0"));
-        }
         let two = ContinuousModel::<2, 1>::second_order(
             natural_freq_hz,
             damping_ratio,
             gain_rad_per_v,
             input_noise_psd_v2_s,
         )?;
+        Self::with_input_bias(&two, bias_walk_psd_v2_per_s)
+    }
+
+    /// Any 2-state axis `[θ, θ̇]` with one input, its input bias appended as
+    /// a third state entering where the input does (`A₁₃ = B`), with a random
+    /// walk of PSD `bias_walk_psd_v2_per_s` [input²/s].
+    ///
+    /// # Errors
+    /// A negative or non-finite walk PSD.
+    pub fn with_input_bias(
+        two: &ContinuousModel<2, 1>,
+        bias_walk_psd_v2_per_s: f64,
+    ) -> Result<Self> {
+        if !(bias_walk_psd_v2_per_s.is_finite() && bias_walk_psd_v2_per_s >= 0.0) {
+            return Err(invalid("bias_walk_psd_v2_per_s", "must be finite and >= 0"));
+        }
         let mut a = SMatrix::<f64, 3, 3>::zeros();
         a.fixed_view_mut::<2, 2>(0, 0).copy_from(&two.a);
         // The bias enters where the input does.

@@ -3,10 +3,11 @@
 //! translation of detected crossings into the estimator's events.
 
 use nalgebra::{SVector, Vector2};
-use twin_estimation::ThresholdEvent;
 use twin_estimation::augmented::{AugmentedConfig, NA};
 use twin_estimation::kalman::Gaussian;
+use twin_estimation::kalman::Row;
 use twin_estimation::threshold::AxisFilterConfig;
+use twin_estimation::{ContinuousModel, EstimationError, ThresholdEvent};
 use twin_sensors::Crossing;
 
 use crate::model::axis::axis_filter_config;
@@ -40,6 +41,42 @@ pub fn initial_estimate(d: &Derived) -> Gaussian<2> {
     Gaussian {
         x: Vector2::new(d.reference_rad[0] + d.initial_error[0], d.initial_error[1]),
         p: d.initial_cov,
+    }
+}
+
+/// The input-bias filter's configuration of a scene (`filter.estimate_input_bias`):
+/// the believed axis with the bias `b` as a third state.
+///
+/// # Errors
+/// A walk PSD the model rejects (validation already excludes it).
+pub fn input_bias_config(
+    s: &Scene,
+    d: &Derived,
+    update: UpdateModel,
+) -> Result<AxisFilterConfig<3, 1>, EstimationError> {
+    let model =
+        ContinuousModel::with_input_bias(&d.filter_model, s.filter.input_bias_walk_psd_v2_per_s)?;
+    Ok(AxisFilterConfig {
+        model,
+        tick_s: d.tick_s,
+        ticks_per_sample: s.timing.ticks_per_sample,
+        c_analog: Row::<3>::new(1.0, 0.0, 0.0),
+        r_analog: d.filter_analog_noise_std_rad.powi(2),
+        c_threshold: Row::<3>::new(1.0, 0.0, 0.0),
+        update: update.threshold_update(),
+    })
+}
+
+/// The input-bias filter's initial state: [`initial_estimate`] with `b = 0`,
+/// `σ_b = filter.initial_input_bias_std_fraction` × peak input, uncorrelated.
+pub fn initial_input_bias(s: &Scene, d: &Derived) -> Gaussian<3> {
+    let two = initial_estimate(d);
+    let mut p = nalgebra::SMatrix::<f64, 3, 3>::zeros();
+    p.fixed_view_mut::<2, 2>(0, 0).copy_from(&two.p);
+    p[(2, 2)] = (s.filter.initial_input_bias_std_fraction * d.peak_input_v).powi(2);
+    Gaussian {
+        x: nalgebra::Vector3::new(two.x[0], two.x[1], 0.0),
+        p,
     }
 }
 

@@ -322,6 +322,17 @@ pub struct FilterParams {
     /// The analog noise σ the filter assumes over the true one (its `R` is
     /// this squared times the true `R`). Default 1: the true `R`.
     pub analog_noise_scale: f64,
+    /// Beyond the paper: also run every case with the input-bias filter
+    /// (state `[θ, θ̇, b]`, an input-referred bias `b` that absorbs the slow
+    /// periodic tones; docs/design.md, "An input-bias state"), reported as the
+    /// estimators `bias_filter` / `bias_smoother` next to the 2-state rows on
+    /// the same seeds. Default false.
+    pub estimate_input_bias: bool,
+    /// Input-bias filter: random-walk PSD of `b` [V²/s]. Default 100.
+    pub input_bias_walk_psd_v2_per_s: f64,
+    /// Input-bias filter: initial standard deviation of `b` as a fraction of
+    /// the peak input. Default 0.1.
+    pub initial_input_bias_std_fraction: f64,
 }
 
 impl Default for FilterParams {
@@ -342,6 +353,9 @@ impl Default for FilterParams {
             initial_angle_error_fraction: 0.0,
             initial_rate_error_fraction: 0.0,
             analog_noise_scale: 1.0,
+            estimate_input_bias: false,
+            input_bias_walk_psd_v2_per_s: 100.0,
+            initial_input_bias_std_fraction: 0.1,
         }
     }
 }

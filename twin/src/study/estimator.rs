@@ -17,15 +17,21 @@ pub enum Estimator {
     AugmentedFilter,
     /// The RTS smoother over the gain-augmented filter.
     AugmentedSmoother,
+    /// The input-bias filter (`filter.estimate_input_bias`).
+    BiasFilter,
+    /// The RTS smoother over the input-bias filter.
+    BiasSmoother,
 }
 
 impl Estimator {
     /// Every estimator, in the order rows are written.
-    pub const ALL: [Self; 4] = [
+    pub const ALL: [Self; 6] = [
         Self::Filter,
         Self::Smoother,
         Self::AugmentedFilter,
         Self::AugmentedSmoother,
+        Self::BiasFilter,
+        Self::BiasSmoother,
     ];
 
     /// The forward filter and its smoother (of the 2-state filter).
@@ -34,6 +40,9 @@ impl Estimator {
     /// The forward filter and its smoother of the gain-augmented filter.
     pub const AUGMENTED: [Self; 2] = [Self::AugmentedFilter, Self::AugmentedSmoother];
 
+    /// The forward filter and its smoother of the input-bias filter.
+    pub const BIAS: [Self; 2] = [Self::BiasFilter, Self::BiasSmoother];
+
     /// The name in `summary.json`, tables and profiles.
     pub const fn name(self) -> &'static str {
         match self {
@@ -41,13 +50,18 @@ impl Estimator {
             Self::Smoother => "smoother",
             Self::AugmentedFilter => "augmented_filter",
             Self::AugmentedSmoother => "augmented_smoother",
+            Self::BiasFilter => "bias_filter",
+            Self::BiasSmoother => "bias_smoother",
         }
     }
 
     /// A forward filter (its estimate at a node uses the data up to it);
     /// otherwise a smoother.
     pub const fn is_filter(self) -> bool {
-        matches!(self, Self::Filter | Self::AugmentedFilter)
+        matches!(
+            self,
+            Self::Filter | Self::AugmentedFilter | Self::BiasFilter
+        )
     }
 
     /// Of the gain-augmented filter.

@@ -170,6 +170,22 @@ fn jobs(s: &Scene, vars: &[UpdateModel], seeds: u32) -> Vec<Job> {
             }
         }
     }
+    // The input-bias filter: every update model, the analog-only one included
+    // (its bias is observable from the analog samples alone).
+    if s.filter.estimate_input_bias {
+        for case in 0..s.cases.len() {
+            for variant in 0..vars.len() {
+                for seed in 0..2 * u64::from(seeds) {
+                    jobs.push(Job {
+                        case,
+                        variant,
+                        seed,
+                        kind: FilterKind::InputBias,
+                    });
+                }
+            }
+        }
+    }
     jobs
 }
 
@@ -300,6 +316,16 @@ fn reduce_outputs(
 ) -> Reduced {
     let per_seed = 2 * seeds as usize;
     let two_state_runs = s.cases.len() * vars.len() * per_seed;
+    let aug_runs_total = if s.filter.estimate_analog_gain {
+        let thresholded = vars.iter().filter(|u| **u != UpdateModel::None).count();
+        s.cases.len() * thresholded * per_seed
+    } else {
+        0
+    };
+    // Job order (see `jobs`): 2-state, then gain-augmented, then input-bias.
+    let mut bias_outputs = outputs
+        .split_off((two_state_runs + aug_runs_total).min(outputs.len()))
+        .into_iter();
     let mut aug_outputs = outputs
         .split_off(two_state_runs.min(outputs.len()))
         .into_iter();
@@ -314,10 +340,18 @@ fn reduce_outputs(
                 } else {
                     Vec::new()
                 };
-            // The 2-state filter's rows, then the gain-augmented filter's
-            // (same seeds) when it ran.
-            for (set, estimators) in [(&runs, Estimator::PLAIN), (&aug_runs, Estimator::AUGMENTED)]
-            {
+            let bias_runs: Vec<RunOutput> = if s.filter.estimate_input_bias {
+                bias_outputs.by_ref().take(per_seed).collect()
+            } else {
+                Vec::new()
+            };
+            // The 2-state filter's rows, then the gain-augmented filter's and
+            // the input-bias filter's (same seeds) when they ran.
+            for (set, estimators) in [
+                (&runs, Estimator::PLAIN),
+                (&aug_runs, Estimator::AUGMENTED),
+                (&bias_runs, Estimator::BIAS),
+            ] {
                 if set.is_empty() {
                     continue;
                 }

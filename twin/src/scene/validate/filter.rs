@@ -62,6 +62,14 @@ pub(super) fn check_filter(s: &Scene) -> Result<(), Invalid> {
         })?;
     }
     positive(f.analog_noise_scale, "filter.analog_noise_scale")?;
+    non_negative(
+        f.input_bias_walk_psd_v2_per_s,
+        "filter.input_bias_walk_psd_v2_per_s",
+    )?;
+    positive(
+        f.initial_input_bias_std_fraction,
+        "filter.initial_input_bias_std_fraction",
+    )?;
     let levels = s.thresholds.levels_rad.len();
     check(
         !f.estimate_analog_gain || levels >= 2,

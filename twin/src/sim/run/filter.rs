@@ -11,8 +11,8 @@ use twin_estimation::{EstimationError, Node, ThresholdEvent};
 
 use crate::sim::run::output::AnalogGainEstimate;
 
-/// The angle–rate part of an augmented estimate.
-fn head(g: &Gaussian<NA>) -> Gaussian<2> {
+/// The angle–rate part of an augmented or input-bias estimate.
+fn head<const NX: usize>(g: &Gaussian<NX>) -> Gaussian<2> {
     Gaussian {
         x: g.x.fixed_rows::<2>(0).into_owned(),
         p: g.p.fixed_view::<2, 2>(0, 0).into_owned(),
@@ -101,7 +101,17 @@ impl RunFilter for LateEventFilter<NA, 1, AugmentedKalman> {
             offset_rad: end.x[3],
             offset_std_rad: end.p[(3, 3)].max(0.0).sqrt(),
         };
-        let nodes = nodes
+        Ok(Smoothed {
+            analog_gain: Some(gain),
+            ..project(&nodes, &smoothed)
+        })
+    }
+}
+
+/// The nodes and smoothed estimates of a run projected on `[θ, θ̇]`.
+fn project<const NX: usize>(nodes: &[Node<NX>], smoothed: &[Gaussian<NX>]) -> Smoothed {
+    Smoothed {
+        nodes: nodes
             .iter()
             .map(|n| Node {
                 tick: n.tick,
@@ -112,11 +122,32 @@ impl RunFilter for LateEventFilter<NA, 1, AugmentedKalman> {
                 posterior: head(&n.posterior),
                 innovation: n.innovation,
             })
-            .collect();
-        Ok(Smoothed {
-            nodes,
-            smoothed: smoothed.iter().map(head).collect(),
-            analog_gain: Some(gain),
-        })
+            .collect(),
+        smoothed: smoothed.iter().map(head).collect(),
+        analog_gain: None,
+    }
+}
+
+impl RunFilter for LateEventFilter<3, 1> {
+    #[inline]
+    fn estimate(&self) -> (f64, f64, u64) {
+        let (g, t) = self.filter().posterior();
+        (g.x[0], g.x[1], t)
+    }
+    #[inline]
+    fn step(&mut self, u: f64, events: &[ThresholdEvent], y: f64) -> Result<(), EstimationError> {
+        LateEventFilter::step(self, &SVector::<f64, 1>::new(u), events, y)
+    }
+    fn late_event(&mut self, e: ThresholdEvent) -> Result<(), EstimationError> {
+        LateEventFilter::late_event(self, e)
+    }
+    fn last_prior_angle(&self) -> Option<f64> {
+        self.nodes().last().map(|n| n.prior.x[0])
+    }
+    fn finish(self, _true_gain: f64) -> Result<Smoothed, EstimationError> {
+        let cache = self.filter().cache().clone();
+        let nodes = self.into_nodes();
+        let smoothed = rts_smooth(&nodes, &cache)?;
+        Ok(project(&nodes, &smoothed))
     }
 }

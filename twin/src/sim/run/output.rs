@@ -185,6 +185,9 @@ pub enum FilterKind {
     /// The 4-state `[θ, θ̇, γ, β]` filter that estimates the analog sensor's
     /// gain and offset online (`twin_estimation::augmented`).
     AugmentedGain,
+    /// The 3-state `[θ, θ̇, b]` filter with an input bias
+    /// (`filter.estimate_input_bias`).
+    InputBias,
 }
 
 /// The augmented filter's final posterior of the analog sensor's gain and

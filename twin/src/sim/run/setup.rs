@@ -18,7 +18,10 @@ use twin_sensors::{
 use crate::model::axis::{DivergenceLimit, PdLaw, periodic_disturbance};
 use crate::model::capacitive::CapacitiveThresholds;
 use crate::model::derived::Derived;
-use crate::model::filter::{augmented_config, filter_config, initial_augmented, initial_estimate};
+use crate::model::filter::{
+    augmented_config, filter_config, initial_augmented, initial_estimate, initial_input_bias,
+    input_bias_config,
+};
 use crate::scene::{Case, ControlKind, Scene, ThresholdSensor, UpdateModel};
 use crate::sim::run::filter::RunFilter;
 use crate::sim::run::output::{FilterKind, MAX_READOUT_SAMPLES, RunError, RunSpec};
@@ -141,6 +144,7 @@ fn with_filter<P: AxisPlant>(
     match ask.kind {
         FilterKind::TwoState => OneAxisRun::new(ask, rng, plant, two_state)?.run(),
         FilterKind::AugmentedGain => OneAxisRun::new(ask, rng, plant, augmented)?.run(),
+        FilterKind::InputBias => OneAxisRun::new(ask, rng, plant, input_bias)?.run(),
     }
 }
 
@@ -319,6 +323,16 @@ fn two_state(ask: Ask<'_>) -> Result<LateEventFilter<2, 1>, RunError> {
     let est = |e| ask.estimation(e);
     let kf =
         ThresholdKalman::new(filter_config(s, d, update), initial_estimate(d), 0).map_err(est)?;
+    LateEventFilter::new(kf, horizon).map_err(est)
+}
+
+/// The input-bias filter at its initial estimate.
+fn input_bias(ask: Ask<'_>) -> Result<LateEventFilter<3, 1>, RunError> {
+    let (s, d, update) = (ask.s, ask.d, ask.spec.update);
+    let horizon = s.thresholds.capacitive.late_horizon_periods as usize;
+    let est = |e| ask.estimation(e);
+    let cfg = input_bias_config(s, d, update).map_err(est)?;
+    let kf = ThresholdKalman::new(cfg, initial_input_bias(s, d), 0).map_err(est)?;
     LateEventFilter::new(kf, horizon).map_err(est)
 }
 
