@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::scene::{
-    ControlKind, CouplingKnob, PlantKind, StagePreset, ThresholdSensor, UpdateModel,
+    ControlKind, CouplingKnob, InputScale, PlantKind, StagePreset, ThresholdSensor, UpdateModel,
 };
 
 /// The time base (eq. 4): `T_t = T_s / N`.
@@ -102,6 +102,11 @@ pub struct Disturbance {
     pub periodic_tones: u32,
     /// Band of the tones [Hz], log-uniform. Default [5, 5000] (paper).
     pub periodic_band_hz: [f64; 2],
+    /// What the fractions of the disturbance and of the hysteresis
+    /// (`plant.hysteresis_fraction`) are fractions of: `"peak_input"` (default,
+    /// `max |u_ff|`) or `"drive_amplitude"` (the AC half peak-to-peak of `u_ff`).
+    /// The filter's `Q` (`filter.input_noise_fraction`) stays on the peak input.
+    pub fraction_of: InputScale,
 }
 
 impl Default for Disturbance {
@@ -111,6 +116,7 @@ impl Default for Disturbance {
             periodic_fraction: 0.05,
             periodic_tones: 3,
             periodic_band_hz: [5.0, 5000.0],
+            fraction_of: InputScale::PeakInput,
         }
     }
 }
@@ -306,6 +312,27 @@ pub struct FilterParams {
     pub gain_walk_psd_per_s: f64,
     /// Augmented filter: random-walk PSD of `β` [rad²/s]. Default 0.
     pub offset_walk_psd_rad2_per_s: f64,
+    /// Error of the filter's initial angle, as a fraction of the amplitude
+    /// (the filter starts at `r(0) + this × amplitude`; the stage at `r(0)`).
+    /// Default 0: the filter starts at the true state.
+    pub initial_angle_error_fraction: f64,
+    /// Error of the filter's initial rate, as a fraction of the peak reference
+    /// rate. Default 0.
+    pub initial_rate_error_fraction: f64,
+    /// The analog noise σ the filter assumes over the true one (its `R` is
+    /// this squared times the true `R`). Default 1: the true `R`.
+    pub analog_noise_scale: f64,
+    /// Beyond the paper: also run every case with the input-bias filter
+    /// (state `[θ, θ̇, b]`, an input-referred bias `b` that absorbs the slow
+    /// periodic tones; docs/design.md, "An input-bias state"), reported as the
+    /// estimators `bias_filter` / `bias_smoother` next to the 2-state rows on
+    /// the same seeds. Default false.
+    pub estimate_input_bias: bool,
+    /// Input-bias filter: random-walk PSD of `b` [V²/s]. Default 100.
+    pub input_bias_walk_psd_v2_per_s: f64,
+    /// Input-bias filter: initial standard deviation of `b` as a fraction of
+    /// the peak input. Default 0.1.
+    pub initial_input_bias_std_fraction: f64,
 }
 
 impl Default for FilterParams {
@@ -323,6 +350,12 @@ impl Default for FilterParams {
             initial_offset_std_fraction: 0.1,
             gain_walk_psd_per_s: 0.0,
             offset_walk_psd_rad2_per_s: 0.0,
+            initial_angle_error_fraction: 0.0,
+            initial_rate_error_fraction: 0.0,
+            analog_noise_scale: 1.0,
+            estimate_input_bias: false,
+            input_bias_walk_psd_v2_per_s: 100.0,
+            initial_input_bias_std_fraction: 0.1,
         }
     }
 }
@@ -373,6 +406,11 @@ pub struct IlcParams {
     /// Start ILC from the nominal feedforward instead of zero. Default false
     /// (the paper starts at zero).
     pub start_from_feedforward: bool,
+    /// Learn only harmonics `0..=H` of the reference period (a zero-phase
+    /// Q-filter on the learning step). Absent (the default): every harmonic
+    /// is learned, eq. 20 as printed, which is unstable at every gain on an
+    /// axis driven below its resonance (docs/design.md, "ILC stability").
+    pub learned_harmonics: Option<u32>,
 }
 
 impl Default for IlcParams {
@@ -382,6 +420,7 @@ impl Default for IlcParams {
             search_coarse: vec![1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0],
             search_fine: (1..=20).map(|i| 10.0 * f64::from(i)).collect(),
             start_from_feedforward: false,
+            learned_harmonics: None,
         }
     }
 }
