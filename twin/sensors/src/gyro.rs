@@ -41,6 +41,16 @@
 //! white, band-limited by an ideal anti-aliasing filter at Nyquist:
 //! `σ = N √(f_s / 2)`. Exactly three standard normals are drawn per sample,
 //! whatever the parameters.
+//!
+//! # Integrating output
+//! With `integrating = true` the gyro is an integrating (anti-aliasing) ADC:
+//! sample `j ≥ 1` is the mean of `V_b + y(t)` over its window `(t_{j−1}, t_j]`
+//! (integrated exactly for the piecewise-linear input, with or without the
+//! low-pass), plus a noise that is the window mean of a white noise of
+//! density `N`: independent between samples, `σ = N √(f_s / 2)` (the low-pass
+//! is then taken to act on the signal only). The first sample has no window
+//! and is the point value `V_b + y + n` (a window reader ignores it). This is
+//! `twin_estimation::interval::SamplingModel::IntegratingAdc`.
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::RngCore;
@@ -81,6 +91,9 @@ pub struct Gyro3 {
     /// Gyro clock rate error \[ppm\] (finite, `> −10⁶`): positive = the gyro
     /// samples faster than nominal. Default 0.
     pub clock_ppm: f64,
+    /// Integrating (window-mean) output instead of point samples (module
+    /// docs, "Integrating output"). Default false.
+    pub integrating: bool,
 }
 
 impl Default for Gyro3 {
@@ -95,6 +108,7 @@ impl Default for Gyro3 {
             sample_rate_hz: 8000.0,
             clock_offset_s: 0.0,
             clock_ppm: 0.0,
+            integrating: false,
         }
     }
 }
@@ -200,6 +214,8 @@ pub struct GyroSampler {
     /// Noise state n \[V\] and time of the last sample \[s\].
     noise: Option<(Vector3<f64>, f64)>,
     next_index: u64,
+    /// Integrating output: `∫y dt` [V·s] since the last sample.
+    window_v_s: Vector3<f64>,
 }
 
 impl GyroSampler {
@@ -214,7 +230,7 @@ impl GyroSampler {
         } else {
             0.0
         };
-        let band = if gyro.bandwidth_hz.is_finite() {
+        let band = if gyro.bandwidth_hz.is_finite() && !gyro.integrating {
             PI * gyro.bandwidth_hz / 2.0
         } else {
             gyro.sample_rate_hz / 2.0
@@ -228,6 +244,7 @@ impl GyroSampler {
             y: Vector3::zeros(),
             noise: None,
             next_index: 0,
+            window_v_s: Vector3::zeros(),
         })
     }
 
@@ -312,11 +329,14 @@ impl GyroSampler {
 
     /// Advances the filter from `(ta, ua)` to `(tb, ub)`, linear input.
     fn advance(&mut self, ta: f64, ua: Vector3<f64>, tb: f64, ub: Vector3<f64>) {
+        let h = tb - ta;
         if self.tau_s == 0.0 {
+            if h > 0.0 {
+                self.window_v_s += (ua + ub) * (0.5 * h);
+            }
             self.y = ub;
             return;
         }
-        let h = tb - ta;
         if h <= 0.0 {
             return;
         }
@@ -329,6 +349,15 @@ impl GyroSampler {
         } else {
             1.0 - one_minus_a / x
         };
+        if self.gyro.integrating {
+            // ∫₀ʰ y = ua h + r h²/2 − r τ h + (y₀ − ua + r τ) τ (1 − e^{−x}),
+            // r = (ub − ua)/h: the exact response to the linear input.
+            let tau = self.tau_s;
+            let r = (ub - ua) / h;
+            self.window_v_s += ua * h
+                + r * (0.5 * h * h - tau * h)
+                + (self.y - ua + r * tau) * (tau * one_minus_a);
+        }
         self.y = self.y * a + ua * one_minus_a + (ub - ua) * ramp;
     }
 
@@ -342,15 +371,21 @@ impl GyroSampler {
     ) {
         let xi = Vector3::from_fn(|_, _| StandardNormal.sample(rng));
         let sigma = Vector3::from(self.noise_std_v);
+        let window = self.noise.map(|(_, t_prev)| time_s - t_prev);
         let n = match self.noise {
-            Some((n_prev, t_prev)) if self.tau_s > 0.0 => {
+            Some((n_prev, t_prev)) if self.tau_s > 0.0 && !self.gyro.integrating => {
                 let a = (-(time_s - t_prev) / self.tau_s).exp();
                 n_prev * a + sigma.component_mul(&xi) * (1.0 - a * a).max(0.0).sqrt()
             }
             _ => sigma.component_mul(&xi),
         };
         self.noise = Some((n, time_s));
-        let v = Vector3::from(self.gyro.bias_v) + self.y + n;
+        let signal = match window {
+            Some(h) if self.gyro.integrating && h > 0.0 => self.window_v_s / h,
+            _ => self.y,
+        };
+        self.window_v_s = Vector3::zeros();
+        let v = Vector3::from(self.gyro.bias_v) + signal + n;
         out.push(GyroSample {
             index,
             time_s,
