@@ -11,6 +11,7 @@ use std::path::Path;
 
 use twin::model::derived::Derived;
 use twin::scene::load_with_overrides;
+use twin::study::calibrate::{CalibrationMethod, CalibrationSource};
 use twin::study::estimator::Estimator;
 use twin::study::experiment::run_scene_with;
 use twin::study::runner::RunOptions;
@@ -41,11 +42,19 @@ fn run(extra: &[&str]) -> Summary {
     .summary
 }
 
-/// `(case, update, method) -> gain_est / gain_true` of the smoother rows.
+/// `(case, update, method) -> gain_est / gain_true` of the smoother's
+/// phase-based rows on the estimated rates (two-point, held-out, WLS).
 fn gains(s: &Summary) -> Vec<(String, f64)> {
     s.calibration
         .iter()
-        .filter(|c| c.estimator == Estimator::Smoother)
+        .filter(|c| {
+            c.estimator == Estimator::Smoother
+                && c.source == CalibrationSource::Estimate
+                && !matches!(
+                    c.method,
+                    CalibrationMethod::Intervals | CalibrationMethod::Recursive
+                )
+        })
         .map(|c| {
             (
                 format!("{} {:?} {}", c.case, c.update, c.method.name()),

@@ -98,6 +98,8 @@ pub(crate) fn run(args: &RunArgs, sink: Sink) -> anyhow::Result<()> {
         .unwrap_or_else(|| PathBuf::from("out").join(&s.name));
     twin::io::output::write_all(&dir, &s, &d, &result)
         .with_context(|| format!("writing results to {}", dir.display()))?;
+    twin::io::calibration_record::write(&dir, &s, &result.summary.calibration)
+        .with_context(|| format!("writing the calibration record to {}", dir.display()))?;
     if let Some(export) = &args.export_recording {
         twin::lab::export::export_recording(export, &s, &d, &result)
             .with_context(|| format!("exporting the recording to {}", export.display()))?;

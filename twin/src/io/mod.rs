@@ -1,6 +1,7 @@
 //! Files and views of results: atomic writes, the outputs of `twin run`
 //! (summary.json, traces, models, tables) and the Rerun recorder.
 
+pub mod calibration_record;
 pub mod output;
 pub mod record;
 pub mod sixaxis_tables;

@@ -114,20 +114,35 @@ fn calibration_table(t: &mut String, summary: &Summary) {
             .fold(8, usize::max);
         let _ = writeln!(
             t,
-            "\ngyro calibration (true errors, RMS over seeds)\n{:<4} {:<13} {:<w$} {:<18} | {:>12} {:>12} {:>12}",
-            "case", "thresholds", "estim.", "method", "gain [ppm]", "bias [mV]", "eq.23/σ [ppm]"
+            "\ngyro calibration (true errors, RMS over seeds)\n{:<4} {:<13} {:<w$} {:<18} {:<10} | {:>12} {:>12} {:>12} {:>10} {:>10} {:>8}",
+            "case",
+            "thresholds",
+            "estim.",
+            "method",
+            "source",
+            "gain [ppm]",
+            "bias [mV]",
+            "eq.23/σ [ppm]",
+            "mean [ppm]",
+            "σ [ppm]",
+            "record [s]"
         );
         for c in &summary.calibration {
             let _ = writeln!(
                 t,
-                "{:<4} {:<13} {:<w$} {:<18} | {:>12.0} {:>12.3} {:>12.0}",
+                "{:<4} {:<13} {:<w$} {:<18} {:<10} | {:>12.0} {:>12.3} {:>12.0} {:>10.0} {:>10} {:>8.3}",
                 c.case,
                 c.update.name(),
                 c.estimator.name(),
                 c.method.name(),
+                c.source.name(),
                 c.gain_error_ppm,
                 1e3 * c.bias_error_v,
-                c.implied_scale_ppm
+                c.implied_scale_ppm,
+                c.gain_mean_error_ppm,
+                c.gain_stated_std_ppm
+                    .map_or_else(|| "-".to_owned(), |v| format!("{v:.0}")),
+                c.record_s
             );
         }
     }

@@ -75,6 +75,9 @@ pub struct Scene {
     /// The six-axis estimation study (`crate::study::sixaxis`). Default: off.
     #[serde(default)]
     pub six_axis: SixAxisSection,
+    /// The one-axis gyro calibration's options.
+    #[serde(default)]
+    pub calibration: crate::scene::CalibrationParams,
 }
 
 impl Scene {

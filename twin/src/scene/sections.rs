@@ -246,6 +246,23 @@ pub struct GyroParams {
     /// Misalignment of the gyro's sensing frame from the platform's [rad]
     /// (axis-angle vector). Default 0.
     pub misalignment_rad: [f64; 3],
+    /// How a sample relates to the output. Default `"integrating"`: each
+    /// sample is the mean over its window (an anti-aliasing integrating ADC,
+    /// noise `N √(f_s/2)`); `"point"`: the point value of the low-passed
+    /// output (noise band-limited by `bandwidth_hz` only; with a wide band
+    /// it aliases, and a phase-locked rate aliases the held input's kinks).
+    pub output: GyroOutput,
+}
+
+/// `gyro.output`: what a gyro sample is.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GyroOutput {
+    /// The mean over the sample's window (integrating ADC).
+    #[default]
+    Integrating,
+    /// The point value at the sample time.
+    Point,
 }
 
 impl Default for GyroParams {
@@ -260,6 +277,7 @@ impl Default for GyroParams {
             clock_ppm: 0.0,
             cross_axis: [[0.0; 3]; 3],
             misalignment_rad: [0.0; 3],
+            output: GyroOutput::default(),
         }
     }
 }
@@ -503,4 +521,65 @@ pub struct CouplingSection {
     pub knob: CouplingKnob,
     /// Its values (at least one).
     pub values: Vec<f64>,
+}
+
+/// `[calibration]`: the one-axis gyro calibration's options beyond
+/// `[metrics]` (docs/calibration.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibrationParams {
+    /// Add the threshold-interval rows (`method = "intervals"` and
+    /// `"recursive"`, twin-estimation's `interval`) to every threshold
+    /// update model's calibration. Default true.
+    pub intervals: bool,
+    /// Fit the gyro lag `τ` with `K` and `b` instead of taking it as known
+    /// (`1/(2π gyro.bandwidth_hz)`, 0 for `inf`). Default false.
+    pub fit_lag: bool,
+    /// The recursive method's bias random walk [V/√s]. Default 0 (constant
+    /// bias: the recursive form of the batch fit).
+    pub bias_walk_v_per_sqrt_s: f64,
+    /// Extra record lengths [s]: the interval methods are also fitted on the
+    /// crossings of the first `record_s` seconds from the first crossing
+    /// (each `> 0` and at most the run's `metrics.cycles` drive periods).
+    /// With any, `twin run` writes `calibration_record.csv` and
+    /// `calibration_record.png` (error against record length). Default none.
+    pub record_s: Vec<f64>,
+    /// How the gyro is read at the filter's nodes for `two_point` and `wls`.
+    /// Default `"sampling_model"`: the derivative of the cubic antiderivative
+    /// of an integrating output, or the 4-point cubic of a point output;
+    /// `"lagrange4"`: the 4-point cubic through the point values whatever
+    /// `gyro.output` (the behaviour before `gyro.output` existed).
+    pub node_interpolation: NodeInterpolation,
+    /// Ideal thresholds only: the interval rows read their crossings on a
+    /// threshold clock running this many ppm fast against the stage's
+    /// (period `T_t / (1 + 10⁻⁶ ppm)`, in phase at t = 0), so the drive
+    /// period is not a whole number of its ticks and the crossings dither in
+    /// sub-tick phase from cycle to cycle; 0: the stage's ticks (the events
+    /// the filter sees). Default 0. The filter still takes the stage-tick
+    /// events.
+    pub threshold_clock_ppm: f64,
+}
+
+impl Default for CalibrationParams {
+    fn default() -> Self {
+        Self {
+            intervals: true,
+            fit_lag: false,
+            bias_walk_v_per_sqrt_s: 0.0,
+            record_s: Vec::new(),
+            node_interpolation: NodeInterpolation::default(),
+            threshold_clock_ppm: 0.0,
+        }
+    }
+}
+
+/// `calibration.node_interpolation`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NodeInterpolation {
+    /// As the gyro's sampling model says.
+    #[default]
+    SamplingModel,
+    /// The 4-point Lagrange cubic through the samples as point values.
+    Lagrange4,
 }

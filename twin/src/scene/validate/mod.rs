@@ -31,6 +31,7 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
     axis::check_analog(s)?;
     sensors::check_thresholds(s)?;
     sensors::check_gyro(s)?;
+    sensors::check_calibration(s)?;
     filter::check_filter(s)?;
     control::check_control(s)?;
     control::check_metrics(s)?;

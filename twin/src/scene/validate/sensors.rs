@@ -4,7 +4,7 @@
 use std::collections::BTreeSet;
 
 use crate::scene::invalid::{Invalid, check, non_negative, positive};
-use crate::scene::{Scene, UpdateModel};
+use crate::scene::{Scene, ThresholdSensor, UpdateModel};
 
 /// `[thresholds]`: levels inside the reference's range (checked before),
 /// the update models, and `[thresholds.capacitive]`.
@@ -128,5 +128,50 @@ pub(super) fn check_gyro(s: &Scene) -> Result<(), Invalid> {
                 g.misalignment_rad
             )
         },
+    )
+}
+
+/// `[calibration]`.
+pub(super) fn check_calibration(s: &Scene) -> Result<(), Invalid> {
+    let c = &s.calibration;
+    non_negative(
+        c.bias_walk_v_per_sqrt_s,
+        "calibration.bias_walk_v_per_sqrt_s",
+    )?;
+    let period_s = s.timing.sample_period_s * f64::from(s.reference.samples_per_cycle);
+    let run_s = f64::from(s.metrics.cycles) * period_s;
+    for (i, &r) in c.record_s.iter().enumerate() {
+        check(
+            r.is_finite() && r > 0.0 && r <= run_s,
+            "calibration.record_s",
+            || {
+                format!(
+                    "entry {i} = {r}: must be > 0 and at most the run's {run_s} s (metrics.cycles = {} drive periods of {period_s} s); raise metrics.cycles for longer records",
+                    s.metrics.cycles
+                )
+            },
+        )?;
+    }
+    check(
+        c.threshold_clock_ppm.is_finite() && c.threshold_clock_ppm.abs() < 1e5,
+        "calibration.threshold_clock_ppm",
+        || {
+            format!(
+                "must be finite with |ppm| < 100000 (got {})",
+                c.threshold_clock_ppm
+            )
+        },
+    )?;
+    check(
+        c.threshold_clock_ppm == 0.0 || s.thresholds.sensor == ThresholdSensor::Ideal,
+        "calibration.threshold_clock_ppm",
+        || {
+            "needs thresholds.sensor = \"ideal\" (a capacitive event's time comes from its own peak detector)".into()
+        },
+    )?;
+    check(
+        c.record_s.windows(2).all(|w| w[0] < w[1]),
+        "calibration.record_s",
+        || format!("must increase strictly (got {:?})", c.record_s),
     )
 }

@@ -8,6 +8,8 @@ use twin_estimation::metrics::{PhaseAccumulator, PhaseKey};
 use twin_estimation::{Node, NodeKind};
 use twin_sensors::GyroSample;
 
+use crate::scene::NodeInterpolation;
+
 use crate::model::capacitive::CapacitiveThresholds;
 use crate::sim::phases::EventPhases;
 use crate::sim::run::filter::RunFilter;
@@ -36,7 +38,27 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
             inputs: &self.inputs,
             ticks_per_sample: d.ticks_per_sample,
         };
-        let gyro = self.gyro.is_some().then_some(&self.gyro_samples[..]);
+        let record = self
+            .gyro
+            .as_ref()
+            .and_then(|_| crate::model::gyro::gyro_record(s, &self.gyro_samples));
+        let samples = &self.gyro_samples[..];
+        let gyro_at = |t: f64| match (&record, s.calibration.node_interpolation) {
+            (Some(r), NodeInterpolation::SamplingModel) => {
+                r.value_v(t).unwrap_or_else(|_| interpolate(samples, t))
+            }
+            _ => interpolate(samples, t),
+        };
+        let gyro = self
+            .gyro
+            .is_some()
+            .then_some(&gyro_at as &dyn Fn(f64) -> f64);
+        let interval = match &record {
+            Some(r) if s.calibration.intervals && !s.thresholds.levels_rad.is_empty() => {
+                interval_records(s, r, &nodes, &self.truth, d.tick_s)
+            }
+            _ => Vec::new(),
+        };
         let phases = Phases {
             nodes: &nodes,
             smoothed: &smoothed,
@@ -67,6 +89,7 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
             trace,
             cross_axis_amplitude_rad: self.span.map(|sp| sp.map(|(lo, hi)| hi - lo)),
             analog_gain,
+            interval,
             sensor_log: self.ask.spec.keep_trace.then(|| SensorLog {
                 gyro: self.gyro_samples,
                 capacitance: self
@@ -106,6 +129,37 @@ impl Logged<'_> {
     }
 }
 
+/// The interval calibrations of a run from its event nodes (detected
+/// crossings) and its per-tick truth (true crossings).
+fn interval_records(
+    s: &crate::scene::Scene,
+    record: &twin_estimation::interval::GyroRecord,
+    nodes: &[Node<2>],
+    truth: &[[f64; 2]],
+    tick_s: f64,
+) -> Vec<crate::model::gyro::IntervalRecord> {
+    use crate::model::gyro::{clocked_crossings, detected_crossings, true_crossings};
+    let levels = &s.thresholds.levels_rad;
+    let detected: Vec<_> = nodes
+        .iter()
+        .filter_map(|n| match n.kind {
+            NodeKind::Event { sensor, direction } => Some((n.tick, sensor as usize, direction)),
+            NodeKind::Sample => None,
+        })
+        .collect();
+    if detected.is_empty() {
+        return Vec::new();
+    }
+    let t = true_crossings(truth, levels, tick_s);
+    let ppm = s.calibration.threshold_clock_ppm;
+    let d = if ppm == 0.0 {
+        detected_crossings(&detected, levels, tick_s)
+    } else {
+        clocked_crossings(&t, tick_s / (1.0 + 1e-6 * ppm))
+    };
+    crate::model::gyro::interval_records(s, record, &d, &t)
+}
+
 /// The smoothed run's nodes and their (low-passed) rates.
 struct Phases<'r> {
     nodes: &'r [Node<2>],
@@ -122,7 +176,7 @@ impl Phases<'_> {
         &self,
         kept: &KeptCycles,
         logged: &Logged<'_>,
-        gyro: Option<&[GyroSample]>,
+        gyro: Option<&dyn Fn(f64) -> f64>,
         tick_s: f64,
     ) -> (
         PhaseAccumulator,
@@ -151,7 +205,7 @@ impl Phases<'_> {
             x.rate_var_filter_sum += node.posterior.p[(1, 1)];
             x.rate_var_smoother_sum += smoothed[i].p[(1, 1)];
             if let Some(g) = gyro {
-                x.gyro_v_sum += interpolate(g, node.tick as f64 * tick_s);
+                x.gyro_v_sum += g(node.tick as f64 * tick_s);
             }
             x.n += 1;
             acc_f.add(key, rate_f[i], t[1]);

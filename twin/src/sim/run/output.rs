@@ -152,6 +152,10 @@ pub struct RunOutput {
     pub analog_gain: Option<AnalogGainEstimate>,
     /// The sensor streams for recording (runs with `keep_trace` only).
     pub sensor_log: Option<SensorLog>,
+    /// The threshold-interval calibrations of the gyro (`[gyro] enabled`,
+    /// thresholds on, `calibration.intervals`): the whole run, then each
+    /// `calibration.record_s`.
+    pub interval: Vec<crate::model::gyro::IntervalRecord>,
 }
 
 /// Most capacitance readouts kept per array and run for recording (8 MiB).
