@@ -244,3 +244,52 @@ fn errors_are_typed() {
         assert!(GyroSampler::new(bad).is_err(), "{bad:?}");
     }
 }
+
+#[test]
+fn integrating_output_is_the_window_mean_of_the_closed_form_response() {
+    // A ramp ω = a t from y = u at tick 0: without the low-pass the window
+    // mean is K a (t₁+t₂)/2; with it, y = K a (t − τ) + K a τ e^{−t/τ}, whose
+    // window mean is K a ((t₁+t₂)/2 − τ) + K a τ² (e^{−t₁/τ} − e^{−t₂/τ})/h.
+    let a = 4000.0;
+    let rate = |t: f64| [a * t, 0.0, 0.0];
+    for bandwidth_hz in [f64::INFINITY, 20_000.0] {
+        let g = Gyro3 {
+            bandwidth_hz,
+            clock_offset_s: 0.0,
+            clock_ppm: 0.0,
+            integrating: true,
+            ..noiseless()
+        };
+        let tau = if bandwidth_hz.is_finite() {
+            1.0 / (std::f64::consts::TAU * bandwidth_hz)
+        } else {
+            0.0
+        };
+        let out = run(g, 5_000, rate, 1);
+        assert!(out.len() > 30);
+        let k = g.scale_v_per_rad_s[0];
+        for w in out.windows(2) {
+            let (t1, t2) = (w[0].time_s, w[1].time_s);
+            let h = t2 - t1;
+            let mut want = k * a * (0.5 * (t1 + t2) - tau);
+            if tau > 0.0 {
+                want += k * a * tau * tau * ((-t1 / tau).exp() - (-t2 / tau).exp()) / h;
+            }
+            let got = w[1].vout_v[0] - g.bias_v[0];
+            assert!(
+                (got - want).abs() < 1e-12 * (1.0 + want.abs()),
+                "B = {bandwidth_hz}: {got} vs {want}"
+            );
+        }
+    }
+    // Its noise is the window mean of white noise of density N: N √(f_s/2),
+    // whatever the bandwidth.
+    let g = Gyro3 {
+        integrating: true,
+        bandwidth_hz: 1.0e6,
+        ..Gyro3::default()
+    };
+    let s = GyroSampler::new(g).expect("valid");
+    let want = g.noise_density_v_per_sqrt_hz[0] * (g.sample_rate_hz / 2.0).sqrt();
+    assert!((s.noise_std_v()[0] - want).abs() < 1e-15);
+}
