@@ -206,7 +206,7 @@ fn noiseless_calibration_recovers_gyro_to_1_ppm() {
             "noise_density_v_per_sqrt_hz = 2.2e-5",
             "noise_density_v_per_sqrt_hz = 0.0",
         ),
-        ("bandwidth_hz = 1.0e6 ", "bandwidth_hz = 1.0e12 "),
+        ("output = \"integrating\"", "output = \"point\""),
         ("sample_rate_hz = 40000.0 ", "sample_rate_hz = 1.0e6 "),
         ("cycles = 100 ", "cycles = 30 "),
         ("averaged_cycles = 20 ", "averaged_cycles = 10 "),
