@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The README's interval-calibration table: true K error against record length
 # for every calibration method, over a grid of scene settings.
-#   scenes/twin/interval_grid.sh BIN OUT [SEEDS]
+#   scenes/twin/interval_grid.sh BIN OUT [SEEDS [CONFIG...]]
+# (CONFIG...: run only these configurations, by name; default all.)
 # Every point is its own run of `metrics.cycles = T · 1000` drive periods with
 # `calibration.record_s = [T]` (independent runs per length), SEEDS main seeds
 # (default 15) plus as many held-out ones: the interval rows use all 2·SEEDS.
@@ -12,6 +13,8 @@ set -euo pipefail
 BIN=${1:?usage: interval_grid.sh BIN OUT [SEEDS]}
 OUT=${2:?usage: interval_grid.sh BIN OUT [SEEDS]}
 SEEDS=${3:-15}
+shift 2; [ $# -gt 0 ] && shift
+ONLY=("$@")
 mkdir -p "$OUT"
 QUIET=(--set disturbance.random_fraction=0.0 --set disturbance.periodic_fraction=0.0 --set plant.hysteresis_fraction=0.0)
 WIDE=(--set 'thresholds.levels_rad=[0.0017453292519943296,0.015707963267948967]')
@@ -19,6 +22,7 @@ IDEAL=(--set 'thresholds.sensor="ideal"')
 TEN=(--set timing.ticks_per_sample=500)
 one() { # name scene seeds lengths... -- overrides...
   local name=$1 scene=$2 seeds=$3; shift 3
+  if [ ${#ONLY[@]} -gt 0 ] && [[ ! " ${ONLY[*]} " == *" $name "* ]]; then return 0; fi
   local lengths=()
   while [ "$1" != "--" ]; do lengths+=("$1"); shift; done
   shift
@@ -30,7 +34,7 @@ one() { # name scene seeds lengths... -- overrides...
       --set 'thresholds.updates=["timing_aware"]' \
       --set metrics.cycles="$cycles" --set "calibration.record_s=[$t]" "$@" > "$dir.txt" 2>&1 \
       || { echo "FAILED: $name T=$t (see $dir.txt)"; continue; }
-    echo "$name T=$t: $(tail -n 3 "$dir.txt" | head -n 1)"
+    echo "$name T=$t: $(grep -E ' intervals +estimate ' "$dir.txt" | head -n 1)"
   done
 }
 C=scenes/twin/calibrate.toml
@@ -40,11 +44,14 @@ one cap_dist   $C "$SEEDS" $L --
 one ideal_dist $C "$SEEDS" $L -- "${IDEAL[@]}"
 one cap_quiet  $C "$SEEDS" $L -- "${QUIET[@]}"
 one ideal_quiet $C "$SEEDS" $L -- "${IDEAL[@]}" "${QUIET[@]}"
-one cap_wide   $C "$SEEDS" $L -- "${WIDE[@]}"
 one ideal_wide $C "$SEEDS" $L -- "${IDEAL[@]}" "${WIDE[@]}"
-one ideal_10mhz $C "$SEEDS" 0.1 0.3 1 -- "${IDEAL[@]}" "${TEN[@]}"
+one cap_wide   $C "$SEEDS" $L -- "${WIDE[@]}"
+one ideal_10mhz $C "$SEEDS" 0.1 0.3 -- "${IDEAL[@]}" "${TEN[@]}"
+# 10 MHz, 1 s: 8 + 8 seeds only (ten times the ticks of a 1 MHz run).
+one ideal_10mhz_1s $C 8 1 -- "${IDEAL[@]}" "${TEN[@]}"
 one lin_ideal  $S "$SEEDS" 0.1 0.3 1 -- "${IDEAL[@]}" --set 'stage.plant="linearised"'
 one rapier_ideal $S 4 0.1 -- "${IDEAL[@]}" --set 'stage.plant="rapier"'
+[ ${#ONLY[@]} -gt 0 ] && exit 0
 first=1
 for f in $(find "$OUT" -name calibration_record.csv | sort); do
   if [ $first = 1 ]; then head -n 1 "$f" > "$OUT/grid.csv.tmp"; first=0; fi

@@ -1,7 +1,7 @@
 //! The interval calibration against record length (`calibration.record_s`):
 //! `calibration_record.csv` and a log-log figure `calibration_record.png`
-//! drawn here (no plotting dependency: an RGB raster written as a PNG with
-//! stored deflate blocks).
+//! drawn here (no plotting dependency: an RGB raster written as a PNG by a
+//! minimal fixed-Huffman deflate).
 //!
 //! The figure: abscissa record length, 0.03 … 10 s; ordinate RMS true gain
 //! error, 1 … 10⁴ ppm; both logarithmic, grey lines at every decade (and at
@@ -206,7 +206,9 @@ fn figure(rows: &[&CalibrationRow]) -> Vec<u8> {
     png_rgb(W, H, &c.0)
 }
 
-/// An RGB8 image as a PNG with stored (uncompressed) deflate blocks.
+/// An RGB8 image as a PNG: one fixed-Huffman deflate block whose only
+/// matches repeat the previous pixel or the row above (RFC 1951), enough for
+/// a plot on a white ground.
 fn png_rgb(w: usize, h: usize, rgb: &[u8]) -> Vec<u8> {
     let mut raw = Vec::with_capacity(h * (3 * w + 1));
     for row in rgb.chunks(3 * w) {
@@ -214,14 +216,7 @@ fn png_rgb(w: usize, h: usize, rgb: &[u8]) -> Vec<u8> {
         raw.extend_from_slice(row);
     }
     let mut z = vec![0x78, 0x01];
-    let blocks: Vec<&[u8]> = raw.chunks(65_535).collect();
-    for (i, b) in blocks.iter().enumerate() {
-        z.push(u8::from(i + 1 == blocks.len()));
-        let n = b.len() as u16;
-        z.extend_from_slice(&n.to_le_bytes());
-        z.extend_from_slice(&(!n).to_le_bytes());
-        z.extend_from_slice(b);
-    }
+    z.extend_from_slice(&deflate_fixed(&raw, &[3, 3 * w + 1]));
     let (mut a, mut bb) = (1u32, 0u32);
     for &x in &raw {
         a = (a + u32::from(x)) % 65_521;
@@ -237,6 +232,102 @@ fn png_rgb(w: usize, h: usize, rgb: &[u8]) -> Vec<u8> {
     chunk(&mut out, b"IDAT", &z);
     chunk(&mut out, b"IEND", &[]);
     out
+}
+
+/// LSB-first bit writer of deflate.
+struct Bits {
+    out: Vec<u8>,
+    acc: u64,
+    n: u32,
+}
+
+impl Bits {
+    fn put(&mut self, value: u32, bits: u32) {
+        self.acc |= u64::from(value) << self.n;
+        self.n += bits;
+        while self.n >= 8 {
+            self.out.push(self.acc as u8);
+            self.acc >>= 8;
+            self.n -= 8;
+        }
+    }
+
+    /// A Huffman code, most significant bit first.
+    fn code(&mut self, code: u32, bits: u32) {
+        let rev = code.reverse_bits() >> (32 - bits);
+        self.put(rev, bits);
+    }
+
+    fn literal(&mut self, sym: u32) {
+        match sym {
+            0..=143 => self.code(0x30 + sym, 8),
+            144..=255 => self.code(0x190 + sym - 144, 9),
+            256..=279 => self.code(sym - 256, 7),
+            _ => self.code(0xc0 + sym - 280, 8),
+        }
+    }
+}
+
+/// Length base values of codes 257..=285 (RFC 1951 3.2.5).
+const LEN_BASE: [u32; 29] = [
+    3, 4, 5, 6, 7, 8, 9, 10, 11, 13, 15, 17, 19, 23, 27, 31, 35, 43, 51, 59, 67, 83, 99, 115, 131,
+    163, 195, 227, 258,
+];
+const LEN_EXTRA: [u32; 29] = [
+    0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3, 4, 4, 4, 4, 5, 5, 5, 5, 0,
+];
+const DIST_BASE: [u32; 30] = [
+    1, 2, 3, 4, 5, 7, 9, 13, 17, 25, 33, 49, 65, 97, 129, 193, 257, 385, 513, 769, 1025, 1537,
+    2049, 3073, 4097, 6145, 8193, 12289, 16385, 24577,
+];
+const DIST_EXTRA: [u32; 30] = [
+    0, 0, 0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7, 8, 8, 9, 9, 10, 10, 11, 11, 12, 12, 13,
+    13,
+];
+
+/// One final fixed-Huffman block of `data`, greedy matches at the given
+/// distances only (each ≤ 32768).
+fn deflate_fixed(data: &[u8], distances: &[usize]) -> Vec<u8> {
+    let mut b = Bits {
+        out: Vec::new(),
+        acc: 0,
+        n: 0,
+    };
+    b.put(1, 1);
+    b.put(1, 2);
+    let mut i = 0;
+    while i < data.len() {
+        let mut best = (0usize, 0usize);
+        for &d in distances {
+            if d <= i {
+                let mut l = 0;
+                while l < 258 && i + l < data.len() && data[i + l] == data[i + l - d] {
+                    l += 1;
+                }
+                if l > best.0 {
+                    best = (l, d);
+                }
+            }
+        }
+        if best.0 >= 3 {
+            let (len, dist) = (best.0 as u32, best.1 as u32);
+            let k = LEN_BASE.iter().rposition(|&v| v <= len).unwrap_or(0);
+            b.literal(257 + k as u32);
+            b.put(len - LEN_BASE[k], LEN_EXTRA[k]);
+            let j = DIST_BASE.iter().rposition(|&v| v <= dist).unwrap_or(0);
+            b.code(j as u32, 5);
+            b.put(dist - DIST_BASE[j], DIST_EXTRA[j]);
+            i += best.0;
+        } else {
+            b.literal(u32::from(data[i]));
+            i += 1;
+        }
+    }
+    b.literal(256);
+    if b.n > 0 {
+        b.out.push(b.acc as u8);
+    }
+    b.out
 }
 
 fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
