@@ -7,7 +7,7 @@
 # `calibration.record_s = [T]` (independent runs per length), SEEDS main seeds
 # (default 15) plus as many held-out ones: the interval rows use all 2·SEEDS.
 # Each configuration writes OUT/<config>/T<T>/calibration_record.{csv,png};
-# OUT/grid.csv concatenates the CSVs. A reduced grid (see scenes/twin/README.md):
+# OUT/grid.csv concatenates the CSVs with the configuration's name in front. A reduced grid (see scenes/twin/README.md):
 # the 10 MHz clock, the linearised and the rapier plants on fewer lengths.
 set -euo pipefail
 BIN=${1:?usage: interval_grid.sh BIN OUT [SEEDS]}
@@ -49,13 +49,22 @@ one cap_wide   $C "$SEEDS" $L -- "${WIDE[@]}"
 one ideal_10mhz $C "$SEEDS" 0.1 0.3 -- "${IDEAL[@]}" "${TEN[@]}"
 # 10 MHz, 1 s: 8 + 8 seeds only (ten times the ticks of a 1 MHz run).
 one ideal_10mhz_1s $C 8 1 -- "${IDEAL[@]}" "${TEN[@]}"
+# The stage scene as is (S_xy = 2 % and a stiffer leg: the cross-axis rate is a true
+# calibration error, docs/calibration.md), then without the cross-axis sensitivity.
 one lin_ideal  $S "$SEEDS" 0.1 0.3 1 -- "${IDEAL[@]}" --set 'stage.plant="linearised"'
-one rapier_ideal $S 4 0.1 -- "${IDEAL[@]}" --set 'stage.plant="rapier"'
+NOX=(--set 'gyro.cross_axis=[[0.0,0.0,0.0],[0.0,0.0,0.0],[0.0,0.0,0.0]]')
+one lin_ideal_nox $S "$SEEDS" 0.1 0.3 -- "${IDEAL[@]}" "${NOX[@]}" --set 'stage.plant="linearised"'
+# Rapier needs a tick that is a whole number of its 10 us steps: a 100 kHz threshold
+# clock, 4 + 4 seeds, against the linearised stage at the same tick.
+R10=(--set timing.sample_period_s=50e-6 --set timing.ticks_per_sample=5)
+one rapier_ideal $S 4 0.1 -- "${IDEAL[@]}" "${NOX[@]}" "${R10[@]}" --set 'stage.plant="rapier"'
+one lin_ideal_10us $S 4 0.1 -- "${IDEAL[@]}" "${NOX[@]}" "${R10[@]}" --set 'stage.plant="linearised"'
 [ ${#ONLY[@]} -gt 0 ] && exit 0
 first=1
 for f in $(find "$OUT" -name calibration_record.csv | sort); do
-  if [ $first = 1 ]; then head -n 1 "$f" > "$OUT/grid.csv.tmp"; first=0; fi
-  tail -n +2 "$f" >> "$OUT/grid.csv.tmp"
+  c=$(basename "$(dirname "$(dirname "$f")")")
+  if [ $first = 1 ]; then echo "config,$(head -n 1 "$f")" > "$OUT/grid.csv.tmp"; first=0; fi
+  tail -n +2 "$f" | sed "s/^/$c,/" >> "$OUT/grid.csv.tmp"
 done
 mv "$OUT/grid.csv.tmp" "$OUT/grid.csv"
-echo "wrote $OUT/grid.csv"
+echo "wrote $OUT/grid.csv (table: python3 scenes/twin/interval_table.py $OUT/grid.csv)"
