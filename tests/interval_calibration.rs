@@ -179,3 +179,55 @@ fn record_prefixes_shrink_the_error_and_bad_keys_name_themselves() {
         assert!(msg.contains(leaf), "{key}: {msg}");
     }
 }
+
+#[test]
+fn a_detuned_threshold_clock_removes_the_phase_locked_quantisation_bias() {
+    // The quiet open-loop stage repeats one trajectory every cycle: each
+    // crossing keeps its sub-tick phase, so its quantisation error is the same
+    // every cycle and does not average. A threshold clock 137 ppm fast makes
+    // the drive period 999.863 of its ticks: the phases dither.
+    let quiet = [
+        "seeds=6",
+        "metrics.cycles=300",
+        "disturbance.random_fraction=0.0",
+        "disturbance.periodic_fraction=0.0",
+        "plant.hysteresis_fraction=0.0",
+    ];
+    let locked = run(&quiet);
+    let mut o = quiet.to_vec();
+    o.push("calibration.threshold_clock_ppm=137.0");
+    let detuned = run(&o);
+    let (a, b) = (
+        row(
+            &locked,
+            "2",
+            CalibrationMethod::Intervals,
+            CalibrationSource::Estimate,
+        ),
+        row(
+            &detuned,
+            "2",
+            CalibrationMethod::Intervals,
+            CalibrationSource::Estimate,
+        ),
+    );
+    eprintln!(
+        "locked {:.1} ppm (mean {:.1}), detuned {:.1} ppm (mean {:.1}), stated {:.1}",
+        a.gain_error_ppm,
+        a.gain_mean_error_ppm,
+        b.gain_error_ppm,
+        b.gain_mean_error_ppm,
+        b.gain_stated_std_ppm.unwrap()
+    );
+    // Locked: a bias well above the stated σ; detuned: below it.
+    assert!(a.gain_mean_error_ppm.abs() > 2.0 * a.gain_stated_std_ppm.unwrap());
+    assert!(b.gain_error_ppm < b.gain_stated_std_ppm.unwrap());
+    assert!(b.gain_error_ppm < 0.2 * a.gain_error_ppm);
+    // The capacitive readout has its own clock: the key is refused there.
+    let e = load_with_overrides(
+        Path::new(SCENE),
+        &["calibration.threshold_clock_ppm=137.0".to_owned()],
+    )
+    .expect_err("capacitive with a threshold clock accepted");
+    assert!(format!("{e:#}").contains("threshold_clock_ppm"), "{e:#}");
+}
