@@ -4,7 +4,7 @@
 use std::collections::BTreeSet;
 
 use crate::scene::invalid::{Invalid, check, non_negative, positive};
-use crate::scene::{Scene, ThresholdSensor, UpdateModel};
+use crate::scene::{GyroOutput, Scene, ThresholdSensor, UpdateModel};
 
 /// `[thresholds]`: levels inside the reference's range (checked before),
 /// the update models, and `[thresholds.capacitive]`.
@@ -152,6 +152,11 @@ pub(super) fn check_calibration(s: &Scene) -> Result<(), Invalid> {
             },
         )?;
     }
+    check(
+        !(s.six_axis.enabled && s.gyro.enabled && s.gyro.output == GyroOutput::Integrating),
+        "gyro.output",
+        || "the six-axis study's three-axis calibration regresses point samples at their own times: set gyro.output = \"point\" (\"integrating\" is for the one-axis calibration)".into(),
+    )?;
     check(
         c.threshold_clock_ppm.is_finite() && c.threshold_clock_ppm.abs() < 1e5,
         "calibration.threshold_clock_ppm",
