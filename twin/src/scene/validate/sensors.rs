@@ -155,7 +155,9 @@ pub(super) fn check_calibration(s: &Scene) -> Result<(), Invalid> {
     check(
         !(s.six_axis.enabled && s.gyro.enabled && s.gyro.output == GyroOutput::Integrating),
         "gyro.output",
-        || "the six-axis study's three-axis calibration regresses point samples at their own times: set gyro.output = \"point\" (\"integrating\" is for the one-axis calibration)".into(),
+        || {
+            "the six-axis study's three-axis calibration regresses point samples at their own times: set gyro.output = \"point\" (\"integrating\" is for the one-axis calibration)".into()
+        },
     )?;
     check(
         c.threshold_clock_ppm.is_finite() && c.threshold_clock_ppm.abs() < 1e5,
