@@ -136,6 +136,7 @@ impl AugmentedKalman {
         y_analog: f64,
         nodes: &mut Vec<Node<NA>>,
     ) -> Result<()> {
+        crate::threshold::check_inputs(&[u], &[y_analog], events)?;
         let uv = SVector::<f64, 1>::new(u);
         let start = self.tick;
         let end = start + u64::from(self.cfg.ticks_per_sample);

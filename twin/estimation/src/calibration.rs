@@ -24,17 +24,20 @@ impl LinearGyro {
 
 /// Two-point calibration (eq. 22): from outputs `v1, v2` read at true rates
 /// whose estimates are `w1_est, w2_est`, `K̂ = (V₁ − V₂)/(ω̂₁ − ω̂₂)` and
-/// `V̂_b = V₁ − K̂ ω̂₁`. `None` when the two rate estimates coincide.
+/// `V̂_b = V₁ − K̂ ω̂₁`. `None` when the two rate estimates coincide or an
+/// input is not finite.
 pub fn two_point(v1: f64, v2: f64, w1_est: f64, w2_est: f64) -> Option<LinearGyro> {
     let dw = w1_est - w2_est;
     if dw == 0.0 || !dw.is_finite() {
         return None;
     }
     let k = (v1 - v2) / dw;
-    Some(LinearGyro {
+    let gyro = LinearGyro {
         gain_v_per_rad_s: k,
         bias_v: v1 - k * w1_est,
-    })
+    };
+    // A non-finite output or a quotient that overflowed: no calibration.
+    (gyro.gain_v_per_rad_s.is_finite() && gyro.bias_v.is_finite()).then_some(gyro)
 }
 
 /// Implied relative gain error of a two-point calibration (eq. 23 corrected):
@@ -59,8 +62,8 @@ pub struct LineFit {
 /// Weighted least squares over `(ω̂ᵢ, Vᵢ, wᵢ)`: minimises `Σ wᵢ (Vᵢ − K ω̂ᵢ − V_b)²`
 /// (normal equations of a straight line, in closed form:
 /// `Δ = S·Sωω − Sω²`, `K = (S·SωV − Sω·SV)/Δ`, `V_b = (Sωω·SV − Sω·SωV)/Δ`,
-/// var(K) = `S/Δ`). `None` with fewer than two distinct rates or a
-/// non-positive weight.
+/// var(K) = `S/Δ`). `None` with fewer than two distinct rates, a
+/// non-positive weight or a non-finite value.
 pub fn weighted_line_fit(points: &[(f64, f64, f64)]) -> Option<LineFit> {
     if points.len() < 2 || points.iter().any(|p| !(p.2 > 0.0 && p.2.is_finite())) {
         return None;
@@ -77,14 +80,16 @@ pub fn weighted_line_fit(points: &[(f64, f64, f64)]) -> Option<LineFit> {
     if !(delta > 0.0 && delta.is_finite()) {
         return None;
     }
-    Some(LineFit {
+    let fit = LineFit {
         gyro: LinearGyro {
             gain_v_per_rad_s: (s * sxy - sx * sy) / delta,
             bias_v: (sxx * sy - sx * sxy) / delta,
         },
         gain_variance: s / delta,
         points: points.len(),
-    })
+    };
+    // A non-finite output (a NaN or infinite voltage): no fit.
+    (fit.gyro.gain_v_per_rad_s.is_finite() && fit.gyro.bias_v.is_finite()).then_some(fit)
 }
 
 /// An ordinary least-squares fit `y = X β + e` with heteroscedasticity- and

@@ -1,6 +1,8 @@
 //! Controllers of the paper's section IV-C: PD on the estimate, proportional
 //! ILC over the reference period (eq. 20 corrected), and the ILC gain search.
 
+use crate::EstimationError;
+
 /// PD on the estimate: `u = u_ff + K_p (r − θ̂) + K_d (ṙ − θ̂̇)`.
 ///
 /// Units: `K_p` in V/rad, `K_d` in V·s/rad (the paper's 1200 and 0.15 read in
@@ -46,8 +48,14 @@ pub struct Ilc {
 impl Ilc {
     /// ILC over `period_samples` samples, its input initiated at `initial_v`
     /// (the paper initiates it at zero).
+    /// `None` for an empty period, an initial input of another length, or a
+    /// non-finite gain or initial input.
     pub fn new(period_samples: usize, gain_v_per_rad: f64, initial_v: Vec<f64>) -> Option<Self> {
-        if period_samples == 0 || initial_v.len() != period_samples {
+        if period_samples == 0
+            || initial_v.len() != period_samples
+            || !gain_v_per_rad.is_finite()
+            || initial_v.iter().any(|v| !v.is_finite())
+        {
             return None;
         }
         Some(Self {
@@ -65,10 +73,26 @@ impl Ilc {
     }
 
     /// Record `r(k+1) − x̂(k+1)` for phase `k` of the current iteration.
+    ///
+    /// # Errors
+    /// A non-finite reference or estimate ([`EstimationError::NonFinite`]),
+    /// which would otherwise enter every later input; nothing is recorded.
     #[inline]
-    pub fn record(&mut self, k: usize, reference_next_rad: f64, prior_next_rad: f64) {
+    pub fn record(
+        &mut self,
+        k: usize,
+        reference_next_rad: f64,
+        prior_next_rad: f64,
+    ) -> Result<(), EstimationError> {
+        let e = reference_next_rad - prior_next_rad;
+        if !e.is_finite() {
+            return Err(EstimationError::NonFinite {
+                what: "ILC tracking error",
+            });
+        }
         let n = self.error_rad.len();
-        self.error_rad[k % n] = reference_next_rad - prior_next_rad;
+        self.error_rad[k % n] = e;
+        Ok(())
     }
 
     /// End the iteration: `u_{j+1} = u_j + G e_j`.

@@ -86,6 +86,15 @@ pub fn discretise<const NX: usize, const NU: usize>(
     if !(dt_s.is_finite() && dt_s >= 0.0) {
         return Err(invalid("dt_s", "must be finite and >= 0"));
     }
+    // Checked before the exponentials, which are not defined on NaN.
+    crate::kalman::check_finite(
+        model
+            .a
+            .iter()
+            .chain(model.b.iter())
+            .chain(model.q_psd.iter()),
+        "continuous model",
+    )?;
     if dt_s == 0.0 {
         return Ok(Discrete::identity());
     }

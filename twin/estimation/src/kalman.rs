@@ -140,6 +140,22 @@ pub fn check<const NX: usize>(g: &Gaussian<NX>, what: &'static str) -> Result<()
     Ok(())
 }
 
+/// `Ok` when every value is finite, else [`EstimationError::NonFinite`]
+/// naming `what`: the per-call input check of the public filter steps, so a
+/// NaN or an infinity in an input is reported as the input it was rather
+/// than as a non-finite state later (no allocation).
+#[inline]
+pub fn check_finite<'a>(
+    values: impl IntoIterator<Item = &'a f64>,
+    what: &'static str,
+) -> Result<()> {
+    if values.into_iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(EstimationError::NonFinite { what })
+    }
+}
+
 /// The smallest eigenvalue of a symmetric matrix (for tests and diagnostics).
 pub fn min_eigenvalue<const NX: usize>(p: &SMatrix<f64, NX, NX>) -> f64 {
     // Via a dynamic matrix: nalgebra's eigen-solvers need typenum bounds that

@@ -164,6 +164,9 @@ impl<const NX: usize, const NU: usize, F: PeriodFilter<NX, NU>> LateEventFilter<
                 end: now,
             });
         };
+        // Checked before the event is stored: a bad event must not stay in
+        // the history that later roll-backs re-run.
+        crate::kalman::check_finite(&[e.level], "threshold event level")?;
         if e.tick <= first.start_tick || e.tick > now {
             return Err(EstimationError::EventOutOfPeriod {
                 tick: e.tick,

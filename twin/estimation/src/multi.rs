@@ -177,6 +177,13 @@ impl<const NX: usize, const NU: usize> MultiRowKalman<NX, NU> {
             });
         }
         crate::kalman::check(&initial, "initial state")?;
+        crate::kalman::check_finite(
+            cfg.analog
+                .iter()
+                .flat_map(|a| a.c_analog.iter())
+                .chain(cfg.c_threshold.iter().flat_map(|c| c.iter())),
+            "output rows C_p, C_t",
+        )?;
         let step = IntervalStep::new(&cfg.model, cfg.tick_s, cfg.ticks_per_sample)?;
         let half = HalfTick::new(&cfg.model, cfg.tick_s)?;
         let thresholds = cfg
@@ -269,6 +276,7 @@ impl<const NX: usize, const NU: usize> MultiRowKalman<NX, NU> {
                 ),
             });
         }
+        crate::threshold::check_inputs(u.as_slice(), y_analog, events.iter().map(|e| &e.event))?;
         let mut cur = start;
         let mut g = self.posterior;
         if self.cfg.update != ThresholdUpdate::None {

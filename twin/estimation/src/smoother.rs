@@ -77,6 +77,11 @@ pub fn smoother_gain<const NX: usize>(
     a: &SMatrix<f64, NX, NX>,
     p_next: &SMatrix<f64, NX, NX>,
 ) -> Result<SMatrix<f64, NX, NX>> {
+    // Checked before the factorisations: a non-finite matrix has no gain.
+    crate::kalman::check_finite(
+        z.iter().chain(a.iter()).chain(p_next.iter()),
+        "smoother gain inputs",
+    )?;
     let rhs = a * z;
     if let Some(ch) = p_next.cholesky() {
         let jt = ch.solve(&rhs);

@@ -321,6 +321,24 @@ pub(crate) fn check_event_tick(tick: u64, start: u64, end: u64, cur: u64) -> Res
     Ok(())
 }
 
+/// Checks a period's inputs before anything is predicted or stored: the input
+/// `u`, the analog samples and every event's level must be finite
+/// ([`EstimationError::NonFinite`] names which is not), so a bad value is
+/// reported as the input it was and the filter is left unchanged.
+#[inline]
+pub(crate) fn check_inputs<'a>(
+    u: &[f64],
+    y_analog: &[f64],
+    events: impl IntoIterator<Item = &'a ThresholdEvent>,
+) -> Result<()> {
+    crate::kalman::check_finite(u, "input u")?;
+    crate::kalman::check_finite(y_analog, "analog sample")?;
+    crate::kalman::check_finite(
+        events.into_iter().map(|e| &e.level),
+        "threshold event level",
+    )
+}
+
 /// The threshold-event Kalman filter of one axis.
 #[derive(Debug, Clone)]
 pub struct ThresholdKalman<const NX: usize, const NU: usize> {
@@ -350,6 +368,10 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
             });
         }
         crate::kalman::check(&initial, "initial state")?;
+        crate::kalman::check_finite(
+            cfg.c_analog.iter().chain(cfg.c_threshold.iter()),
+            "output rows C_p, C_t",
+        )?;
         let step = IntervalStep::new(&cfg.model, cfg.tick_s, cfg.ticks_per_sample)?;
         let half = HalfTick::new(&cfg.model, cfg.tick_s)?;
         let threshold = ThresholdRow::new(&cfg.model, &half, &cfg.c_threshold, cfg.tick_s);
@@ -427,6 +449,7 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
                 reason: format!("sample tick {end_tick} is not after the posterior's tick {start}"),
             });
         }
+        check_inputs(u.as_slice(), std::slice::from_ref(&y_analog), events)?;
         let mut cur = start;
         let mut g = self.posterior;
         if self.cfg.update != ThresholdUpdate::None {

@@ -69,7 +69,7 @@ fn ilc_errors(g: f64, gain: f64, iters: usize) -> Vec<Vec<f64>> {
         let mut e = Vec::with_capacity(NS);
         for (k, r) in r_next.iter().enumerate() {
             let y = g * ilc.input_v(k);
-            ilc.record(k, *r, y);
+            ilc.record(k, *r, y).unwrap();
             e.push(r - y);
         }
         out.push(e);

@@ -66,7 +66,7 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
         if let Some(c) = self.ilc.as_mut() {
             let next = (k + 1) % ns;
             if let Some(last) = self.filter.last_prior_angle() {
-                c.record(k, d.reference_rad[next], last);
+                c.record(k, d.reference_rad[next], last).map_err(est)?;
             }
             if next == 0 {
                 c.end_iteration();
