@@ -6,6 +6,11 @@ Runs the `twin` binary on a reduced Table I scene, reads OUT/run.rrd with
   * the documented entity paths exist;
   * the truth, estimate and smoothed series equal the run's trace CSVs to the
     last bit (the CSVs print floats in shortest round-trip form);
+  * every other documented value, recomputed from the trace CSV: `error/rate`
+    and `error/rate_smoothed` = estimate - truth exactly, `sigma/rate` =
+    +-sqrt(p22), `events/threshold` and `events/log` at the event ticks with
+    their sensor, direction and level, `control/rx/u`, `control/ilc/iteration`
+    (completed periods), and `results/table` = the table printed on stdout;
   * `--record-seed 1` records seed 1 only (equal to its trace, not seed 0's);
   * `--no-record` writes no recording;
   * sensors (scenes/twin/calibrate.toml, reduced: gyro + capacitive thresholds):
@@ -455,11 +460,103 @@ def same_bits(a, b):
     return sorted(map(key, a)) == sorted(map(key, b))
 
 
+def trace_rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def text_rows(chunks, entity, component):
+    """[(tick or None for static, text)] of a text entity."""
+    out = []
+    for c in chunks:
+        if c.entity_path != "/" + entity:
+            continue
+        rb = c.to_record_batch()
+        i = rb.schema.get_field_index(component)
+        if i < 0:
+            continue
+        ticks = ([None] * rb.num_rows if c.is_static
+                 else rb.column(rb.schema.get_field_index("tick")).to_pylist())
+        for k, v in zip(ticks, rb.column(i).to_pylist()):
+            for x in v or []:
+                out.append((None if k is None else int(k), x))
+    return out
+
+
+def check_derived_values(store, out, scene, stdout):
+    """Every documented value that is not a trace column, recomputed from the
+    trace CSV (the other output path) and compared bit for bit: the errors,
+    the sigma band, the events and their log, the input, the ILC iteration,
+    and the results table against the printed one."""
+    import math
+    text = open(scene).read()
+    spc = int(re.search(r"^samples_per_cycle = (\d+)", text, re.M).group(1))
+    tps = int(re.search(r"^ticks_per_sample = (\d+)", text, re.M).group(1))
+    for case in ["1", "2", "3", "5"]:
+        for u in ["none", "perfect", "timing_aware"]:
+            p = f"cases/{case}/{u}"
+            rows = trace_rows(os.path.join(out, case, f"trace_{u}.csv"))
+            f = lambda r, k: float(r[k])
+            tag = f"case {case} {u}"
+            for ent, est in (("error/rate", "v_est"), ("error/rate_smoothed", "v_smooth")):
+                want = [(int(r["tick"]), f(r, est) - f(r, "v_true")) for r in rows]
+                got = scalar_series(store, f"{p}/axis/rx/{ent}")
+                check(f"{tag} {ent} == {est} - v_true (bit-exact, {len(want)})", same_bits(got, want),
+                      f"{len(got)} recorded vs {len(want)}")
+            want = []
+            for r in rows:
+                s = math.sqrt(max(f(r, "p22"), 0.0))
+                want += [(int(r["tick"]), s), (int(r["tick"]), -s)]
+            got = scalar_series(store, f"{p}/axis/rx/sigma/rate")
+            check(f"{tag} sigma/rate == +-sqrt(p22) (bit-exact, {len(want)})", same_bits(got, want),
+                  f"{len(got)} recorded vs {len(want)}")
+            samples = [r for r in rows if r["kind"] == "sample"]
+            want = [(int(r["tick"]), f(r, "u")) for r in samples]
+            got = scalar_series(store, f"{p}/control/rx/u")
+            check(f"{tag} control/rx/u == trace u (bit-exact, {len(want)})", same_bits(got, want))
+            events = [r for r in rows if r["kind"] == "event"]
+            if u == "none":
+                check(f"{tag}: no events without a threshold update",
+                      not events and not scalar_series(store, f"{p}/events/threshold"))
+                continue
+            want = [(int(r["tick"]), f(r, "y")) for r in events]
+            got = scalar_series(store, f"{p}/events/threshold")
+            check(f"{tag} events/threshold at their ticks with their levels ({len(want)})",
+                  len(want) > 0 and same_bits(got, want), f"{len(got)} recorded vs {len(want)}")
+            logs = text_rows(store, f"{p}/events/log", "TextLog:text")
+            parsed = []
+            for k, line in logs:
+                m = re.fullmatch(r"sensor (\d+) (rising|falling) level (\S+) rad", line)
+                parsed.append(m and (k, m.group(1), 1 if m.group(2) == "rising" else -1, float(m.group(3)).hex()))
+            want = [(int(r["tick"]), r["sensor"], int(r["direction"]), f(r, "y").hex()) for r in events]
+            check(f"{tag} events/log: sensor, direction and level at each event tick ({len(want)})",
+                  sorted(parsed, key=str) == sorted(want, key=str), f"{logs[:2]} vs {want[:2]}")
+            # The ILC case (5): the iteration at each period start, k // (N_s N).
+            it = f"{p}/control/ilc/iteration"
+            got = scalar_series(store, it)
+            if case == "5":
+                per = spc * tps
+                want = [(int(r["tick"]), float(int(r["tick"]) // per)) for r in samples
+                        if int(r["tick"]) % per == 0]
+                check(f"{tag} control/ilc/iteration == completed periods ({len(want)})",
+                      len(want) > 0 and same_bits(got, want), f"{got[:3]} vs {want[:3]}")
+            else:
+                check(f"{tag}: no ILC iteration without ILC", not got)
+    # The recorded table is the printed one (stdout up to the run line).
+    table = stdout[:re.search(r"^\d+ seeds \(\+\d+ held-out\)", stdout, re.M).start()]
+    name = re.search(r'^name = "([^"]+)"', text, re.M).group(1)
+    want = f"# {name}\n\nrecorded seed 0\n\n```\n{table}```\n"
+    docs = text_rows(store, "results/table", "TextDocument:text")
+    check("results/table == the printed table (one static document)",
+          len(docs) == 1 and docs[0] == (None, want) and "|" in table,
+          f"{len(docs)} documents; {docs[0][1][:200] if docs else ''!r} vs {want[:200]!r}")
+
+
 def main():
     with tempfile.TemporaryDirectory() as d:
         scene = small_scene(d)
         a = os.path.join(d, "a")
-        run(scene, "--out", a)
+        first = run(scene, "--out", a)
         rrd = os.path.join(a, "run.rrd")
         check("default run writes OUT/run.rrd", os.path.getsize(rrd) > 0)
         store = load_chunks(rrd)
@@ -469,7 +566,8 @@ def main():
             for u in ["none", "perfect", "timing_aware"]:
                 p = f"cases/{case}/{u}"
                 expected += [f"{p}/axis/rx/{w}/{q}" for w in ("truth", "estimate", "smoothed") for q in ("angle", "rate")]
-                expected += [f"{p}/axis/rx/error/rate", f"{p}/axis/rx/sigma/rate", f"{p}/sensors/analog/rx", f"{p}/control/rx/u"]
+                expected += [f"{p}/axis/rx/error/rate", f"{p}/axis/rx/error/rate_smoothed", f"{p}/axis/rx/sigma/rate",
+                             f"{p}/sensors/analog/rx", f"{p}/control/rx/u"]
                 if u != "none":
                     expected += [f"{p}/events/threshold", f"{p}/events/log"]
         expected.append("cases/5/perfect/control/ilc/iteration")
@@ -489,6 +587,7 @@ def main():
         got = scalar_series(store, "cases/2/perfect/sensors/analog/rx")
         want = trace_series(os.path.join(a, "2", "trace_perfect.csv"), "y", kinds=("sample",))
         check("analog samples == trace.csv y (bit-exact)", same_bits(got, want))
+        check_derived_values(store, a, scene, first.stdout)
 
         b = os.path.join(d, "b")
         run(scene, "--out", b, "--record-seed", "1")
