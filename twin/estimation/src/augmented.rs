@@ -51,6 +51,8 @@ pub struct AugmentedKalman {
     rate_input: f64,
     posterior: Gaussian<NA>,
     tick: u64,
+    /// The event gate ([`set_event_gate`](Self::set_event_gate)).
+    gate: Option<f64>,
 }
 
 /// The augmented continuous model: `diag(A_c, 0, 0)`, `[B_c; 0; 0]`,
@@ -102,7 +104,18 @@ impl AugmentedKalman {
             cache,
             posterior: initial,
             tick: start_tick,
+            gate: None,
         })
+    }
+
+    /// Gate threshold events by their innovation, as
+    /// [`ThresholdKalman::set_event_gate`](crate::threshold::ThresholdKalman::set_event_gate).
+    ///
+    /// # Errors
+    /// `nis_max` not finite and > 0.
+    pub fn set_event_gate(&mut self, nis_max: f64) -> Result<()> {
+        self.gate = Some(crate::threshold::check_gate(nis_max)?);
+        Ok(())
     }
 
     /// The current posterior and its tick.
@@ -151,26 +164,31 @@ impl AugmentedKalman {
                     });
                 }
                 let prior = predict(&g, self.cache.get(e.tick - cur)?, &uv);
-                let (post, innovation) = match self.cfg.update {
+                let (row, y, r, what) = match self.cfg.update {
                     ThresholdUpdate::TimingAware => {
                         let speed = (self.rate_row * prior.x)[(0, 0)] + self.rate_input * u;
                         let r = speed * speed * self.cfg.tick_s * self.cfg.tick_s / 12.0;
-                        update(
-                            &prior,
-                            &self.half_row,
+                        (
+                            self.half_row,
                             e.level + self.half_input * u,
                             r,
                             "augmented timing-aware update",
-                        )?
+                        )
                     }
-                    _ => update(
-                        &prior,
-                        &Row::<NA>::new(1.0, 0.0, 0.0, 0.0),
+                    _ => (
+                        Row::<NA>::new(1.0, 0.0, 0.0, 0.0),
                         e.level,
                         0.0,
                         "augmented perfect update",
-                    )?,
+                    ),
                 };
+                if self.gate.is_some() {
+                    let i = crate::threshold::innovation(&prior, &row, y, r);
+                    if crate::threshold::gated(self.gate, &i) {
+                        continue;
+                    }
+                }
+                let (post, innovation) = update(&prior, &row, y, r, what)?;
                 nodes.push(Node {
                     tick: e.tick,
                     kind: NodeKind::Event {

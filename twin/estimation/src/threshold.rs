@@ -197,6 +197,28 @@ impl<const NX: usize, const NU: usize> ThresholdRow<NX, NU> {
         }
     }
 
+    /// The innovation the update of an event at `level` would have on `g`
+    /// (the same rows and variance as [`update`](Self::update)), for the
+    /// event gate.
+    #[inline]
+    pub(crate) fn innovation(
+        &self,
+        g: &Gaussian<NX>,
+        level: f64,
+        u: &SVector<f64, NU>,
+        mode: ThresholdUpdate,
+    ) -> Innovation {
+        let (row, y, r) = match mode {
+            ThresholdUpdate::TimingAware => {
+                let speed = (self.rate_row * g.x + self.rate_input * u)[(0, 0)];
+                let r = speed * speed * self.tick_s * self.tick_s / 12.0;
+                (&self.half_row, level + (self.half_input * u)[(0, 0)], r)
+            }
+            _ => (&self.c, level, 0.0),
+        };
+        innovation(g, row, y, r)
+    }
+
     /// The threshold update of an event at `level` on the estimate `g` at
     /// the event's tick, under the input `u` held over the period.
     ///
@@ -312,6 +334,31 @@ impl<const NX: usize, const NU: usize> IntervalStep<NX, NU> {
     }
 }
 
+/// The innovation `ν = y − C x̂`, `S = C P C' + R` of a scalar update.
+#[inline]
+pub(crate) fn innovation<const NX: usize>(
+    g: &Gaussian<NX>,
+    c: &Row<NX>,
+    y: f64,
+    r: f64,
+) -> Innovation {
+    Innovation {
+        residual: y - (c * g.x)[(0, 0)],
+        variance: (c * g.p * c.transpose())[(0, 0)] + r,
+    }
+}
+
+/// The event gate (issue 16): a threshold event is taken only when its
+/// innovation is consistent with the prediction, `ν²/S ≤ nis_max`. An event
+/// with `S ≤ 0` (a second perfect update of the same level at the same tick:
+/// a doubled pulse) or a larger NIS (a spurious pulse, or one far off in
+/// time) is skipped instead of updating, so a faulty sensor degrades the
+/// estimate rather than aborting the run. `None`: every event is taken.
+#[inline]
+pub(crate) fn gated(gate: Option<f64>, i: &Innovation) -> bool {
+    gate.is_some_and(|max| !(i.variance > 0.0 && i.nis() <= max))
+}
+
 /// Checks that an event at `tick` lies in the period `(start, end]` and not
 /// before `cur`, the tick of the previous node.
 pub(crate) fn check_event_tick(tick: u64, start: u64, end: u64, cur: u64) -> Result<()> {
@@ -339,6 +386,18 @@ pub(crate) fn check_inputs<'a>(
     )
 }
 
+/// `nis_max` if it is finite and > 0.
+pub(crate) fn check_gate(nis_max: f64) -> Result<f64> {
+    if nis_max.is_finite() && nis_max > 0.0 {
+        Ok(nis_max)
+    } else {
+        Err(EstimationError::InvalidParameter {
+            name: "nis_max",
+            reason: format!("the event gate must be finite and > 0, not {nis_max}"),
+        })
+    }
+}
+
 /// The threshold-event Kalman filter of one axis.
 #[derive(Debug, Clone)]
 pub struct ThresholdKalman<const NX: usize, const NU: usize> {
@@ -348,9 +407,24 @@ pub struct ThresholdKalman<const NX: usize, const NU: usize> {
     threshold: ThresholdRow<NX, NU>,
     posterior: Gaussian<NX>,
     tick: u64,
+    /// The event gate ([`set_event_gate`](Self::set_event_gate)).
+    gate: Option<f64>,
 }
 
 impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
+    /// Gate threshold events by their innovation: an event whose normalised
+    /// innovation squared `ν²/S` exceeds `nis_max`, or whose innovation
+    /// variance is not positive, is skipped (no node, no update). For a
+    /// faulty threshold sensor: doubled, spurious or mistimed pulses. Off by
+    /// default.
+    ///
+    /// # Errors
+    /// `nis_max` not finite and > 0.
+    pub fn set_event_gate(&mut self, nis_max: f64) -> Result<()> {
+        self.gate = Some(check_gate(nis_max)?);
+        Ok(())
+    }
+
     /// A filter whose posterior at `start_tick` is `initial`.
     ///
     /// # Errors
@@ -381,6 +455,7 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
             threshold,
             posterior: initial,
             tick: start_tick,
+            gate: None,
         })
     }
 
@@ -457,6 +532,14 @@ impl<const NX: usize, const NU: usize> ThresholdKalman<NX, NU> {
                 check_event_tick(e.tick, start, end_tick, cur)?;
                 let interval = e.tick - cur;
                 let prior = self.step.predict(&g, interval, u)?;
+                if self.gate.is_some() {
+                    let i = self
+                        .threshold
+                        .innovation(&prior, e.level, u, self.cfg.update);
+                    if gated(self.gate, &i) {
+                        continue;
+                    }
+                }
                 let (post, innovation) =
                     self.threshold.update(&prior, e.level, u, self.cfg.update)?;
                 nodes.push(Node {

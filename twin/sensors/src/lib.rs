@@ -12,6 +12,8 @@
 //!   rejects turnarounds (its timing error vs SNR is the `peak_timing`
 //!   example).
 //! * [`gyro`] — the virtual three-axis MEMS gyro payload on its own clock.
+//! * [`faults`] — dropped, doubled and spurious pulses of a threshold sensor,
+//!   at set rates, from a seeded stream.
 //!
 //! Conventions: `f64` everywhere, SI units (radians); time is an integer
 //! tick of the fast clock `T_t = T_s / N`.
@@ -20,6 +22,7 @@
 
 pub mod analog;
 pub mod electrode;
+pub mod faults;
 pub mod gyro;
 pub mod peak;
 pub(crate) mod special;
@@ -33,6 +36,7 @@ pub use electrode::{
     ElectrodeAnalysis, ElectrodeArray, FringeModel, Peak, PeakSensitivity, Perturbation, Pose,
     analyse_arrays,
 };
+pub use faults::{Fate, PulseFaults};
 pub use gyro::{Gyro3, GyroSample, GyroSampler};
 pub use peak::{PeakDetector, PeakDetectorConfig, PeakEvent, PeakOutcome, RejectReason};
 pub use threshold::{Crossing, Direction, ThresholdDetector};

@@ -96,6 +96,7 @@ pub(crate) fn run(args: &RunArgs, sink: Sink) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&s.name));
+    start_output(&dir).with_context(|| format!("preparing {}", dir.display()))?;
     twin::io::output::write_all(&dir, &s, &d, &result)
         .with_context(|| format!("writing results to {}", dir.display()))?;
     if let Some(export) = &args.export_recording {
@@ -111,6 +112,7 @@ pub(crate) fn run(args: &RunArgs, sink: Sink) -> anyhow::Result<()> {
         dir: &dir,
     };
     let rec_line = record(args, sink, &ran)?;
+    finish_output(&dir).with_context(|| format!("finishing {}", dir.display()))?;
     let text = format!(
         "{table}{} seeds (+{} held-out) in {sim_s:.3} s on {} thread(s); results in {}\n{rec_line}",
         result.summary.seeds,
@@ -119,6 +121,30 @@ pub(crate) fn run(args: &RunArgs, sink: Sink) -> anyhow::Result<()> {
         dir.display()
     );
     print_stdout(&text)
+}
+
+/// The file in an output folder that a run is writing: present from before
+/// the first output is written until the last (the recording) is in place,
+/// so an interrupted run never leaves a folder that looks complete.
+pub(crate) const INCOMPLETE: &str = "INCOMPLETE";
+
+/// Marks `dir` as being written ([`INCOMPLETE`]) and removes the
+/// `summary.json` of an earlier run there, which would otherwise stand
+/// beside this run's files if it stopped part way.
+fn start_output(dir: &Path) -> std::io::Result<()> {
+    twin::io::output::write_atomic(
+        &dir.join(INCOMPLETE),
+        b"twin run: outputs are being written; this file is removed when the run completes\n",
+    )?;
+    match std::fs::remove_file(dir.join("summary.json")) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
+        _ => Ok(()),
+    }
+}
+
+/// Every output is in place: remove the [`INCOMPLETE`] mark.
+fn finish_output(dir: &Path) -> std::io::Result<()> {
+    std::fs::remove_file(dir.join(INCOMPLETE))
 }
 
 /// The scene with its overrides, its derived model, and the check that

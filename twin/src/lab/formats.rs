@@ -256,16 +256,13 @@ impl Csv {
             time_in_ticks: true,
         };
         let have = csv.next_line()?;
+        // A header that is not UTF-8 is a wrong header (on line 1), not an
+        // I/O error without a line.
         let text = if have {
             let (a, b) = csv.row;
-            std::str::from_utf8(&csv.buf[a..b]).map_err(|_| {
-                io(std::io::Error::new(
-                    std::io::ErrorKind::InvalidData,
-                    "stream did not contain valid UTF-8",
-                ))
-            })?
+            String::from_utf8_lossy(&csv.buf[a..b])
         } else {
-            ""
+            "".into()
         };
         let found: String = text.split(',').map(str::trim).collect::<Vec<_>>().join(",");
         let ticks = format!("tick,{rest}");

@@ -15,7 +15,9 @@ use std::sync::Arc;
 use rand::Rng;
 use rand_distr::StandardNormal;
 use twin_estimation::ThresholdEvent;
-use twin_sensors::{ElectrodeArray, PeakDetector, PeakDetectorConfig, PeakOutcome, SensorError};
+use twin_sensors::{
+    ElectrodeArray, Fate, PeakDetector, PeakDetectorConfig, PeakOutcome, PulseFaults, SensorError,
+};
 
 use crate::scene::Scene;
 
@@ -33,6 +35,12 @@ pub enum CapacitiveError {
     /// The capacitance could not be evaluated while tabulating.
     #[error("tabulating the capacitance: {source}")]
     Table {
+        /// Cause.
+        source: SensorError,
+    },
+    /// The fault rates are invalid.
+    #[error("fault injection: {source}")]
+    Faults {
         /// Cause.
         source: SensorError,
     },
@@ -174,9 +182,15 @@ pub struct CapacitiveThresholds {
     outcomes: Vec<PeakOutcome>,
     /// Maxima rejected as turnarounds (or without a rising flank).
     pub rejected: u64,
-    /// Events emitted.
+    /// Events emitted (with fault injection: the delivered ones, doubles
+    /// and spurious pulses included).
     pub emitted: u64,
     window: Option<ReadoutWindow>,
+    /// The pulse faults and the level of each array (for spurious pulses).
+    faults: PulseFaults,
+    levels_rad: Vec<f64>,
+    /// Pulses dropped, doubled and spurious pulses fired.
+    pub faults_injected: [u64; 3],
 }
 
 impl CapacitiveThresholds {
@@ -212,6 +226,13 @@ impl CapacitiveThresholds {
             })?);
             noise_std_f.push(sigma);
         }
+        let c = &s.thresholds.capacitive;
+        let faults = PulseFaults::new(
+            c.fault_drop_fraction,
+            c.fault_double_fraction,
+            c.fault_spurious_per_s * s.timing.tick_s(),
+        )
+        .map_err(|source| CapacitiveError::Faults { source })?;
         Ok(Self {
             setup,
             detectors,
@@ -220,6 +241,9 @@ impl CapacitiveThresholds {
             rejected: 0,
             emitted: 0,
             window: None,
+            faults,
+            levels_rad: s.thresholds.levels_rad.clone(),
+            faults_injected: [0; 3],
         })
     }
 
@@ -251,13 +275,41 @@ impl CapacitiveThresholds {
     /// Read every array at `tick` (true angle `angle_rad`; `aux_rad`, an angle
     /// estimate, tells passes from turnarounds and gives the direction) and
     /// append the events detected now. An event's tick is the first tick at
-    /// or after the estimated peak time (the convention of eq. 6).
+    /// or after the estimated peak time (the convention of eq. 6). The pulse
+    /// faults draw from `fault_rng` (nothing when they are off).
     pub fn observe<R: Rng + ?Sized>(
         &mut self,
         tick: u64,
         angle_rad: f64,
         aux_rad: f64,
         rng: &mut R,
+        fault_rng: &mut R,
+        out: &mut Vec<ThresholdEvent>,
+    ) {
+        self.observe_arrays(tick, angle_rad, aux_rad, rng, fault_rng, out);
+        if self.faults.spurious(fault_rng) {
+            let sensor = fault_rng.random_range(0..self.levels_rad.len().max(1));
+            let rising = fault_rng.random_bool(0.5);
+            if let Some(&level) = self.levels_rad.get(sensor) {
+                self.faults_injected[2] += 1;
+                self.emitted += 1;
+                out.push(ThresholdEvent {
+                    tick: tick.max(1),
+                    sensor: sensor as u32,
+                    level,
+                    direction: if rising { 1 } else { -1 },
+                });
+            }
+        }
+    }
+
+    fn observe_arrays<R: Rng + ?Sized>(
+        &mut self,
+        tick: u64,
+        angle_rad: f64,
+        aux_rad: f64,
+        rng: &mut R,
+        fault_rng: &mut R,
         out: &mut Vec<ThresholdEvent>,
     ) {
         for (i, det) in self.detectors.iter_mut().enumerate() {
@@ -279,13 +331,27 @@ impl CapacitiveThresholds {
             for o in &self.outcomes {
                 match o {
                     PeakOutcome::Event(e) => {
-                        self.emitted += 1;
-                        out.push(ThresholdEvent {
+                        let event = ThresholdEvent {
                             tick: (e.peak_time_ticks.ceil().max(1.0) as u64).min(tick),
                             sensor: e.sensor as u32,
                             level: e.level_rad,
                             direction: e.direction.code(),
-                        });
+                        };
+                        let copies = match self.faults.fate(fault_rng) {
+                            Fate::Keep => 1,
+                            Fate::Drop => {
+                                self.faults_injected[0] += 1;
+                                0
+                            }
+                            Fate::Double => {
+                                self.faults_injected[1] += 1;
+                                2
+                            }
+                        };
+                        for _ in 0..copies {
+                            self.emitted += 1;
+                            out.push(event);
+                        }
                     }
                     PeakOutcome::Rejected { .. } => self.rejected += 1,
                 }

@@ -179,6 +179,22 @@ pub struct Capacitive {
     pub outer_radius_m: f64,
     /// Electrode gap [m]. Default 5 µm.
     pub gap_m: f64,
+    /// Fault injection (issue 16): the fraction of detected pulses lost.
+    /// Default 0 (a perfect detector). Drawn from a stream of its own, so
+    /// with every fault rate 0 the run is bit-identical to one without.
+    pub fault_drop_fraction: f64,
+    /// Fault injection: the fraction of detected pulses delivered twice (at
+    /// the same tick). Default 0.
+    pub fault_double_fraction: f64,
+    /// Fault injection: spurious pulses (a noise peak taken for a crossing)
+    /// per second, at uniformly random ticks, each on a random array with a
+    /// random direction. Default 0.
+    pub fault_spurious_per_s: f64,
+    /// The filter's event gate: an event whose normalised innovation squared
+    /// exceeds this is skipped (no update), as is one with no innovation
+    /// variance (a doubled pulse). Default 0: off (every event is taken, and a
+    /// doubled pulse is a singular-innovation error).
+    pub event_gate_nis: f64,
 }
 
 impl Default for Capacitive {
@@ -191,6 +207,10 @@ impl Default for Capacitive {
             inner_radius_m: 0.5e-3,
             outer_radius_m: 1.5e-3,
             gap_m: 5e-6,
+            fault_drop_fraction: 0.0,
+            fault_double_fraction: 0.0,
+            fault_spurious_per_s: 0.0,
+            event_gate_nis: 0.0,
         }
     }
 }

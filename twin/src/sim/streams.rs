@@ -46,6 +46,9 @@ pub struct Streams {
     pub readout: ChaCha8Rng,
     /// The gyro's noise.
     pub gyro: ChaCha8Rng,
+    /// The threshold sensor's pulse faults (`[thresholds.capacitive]
+    /// fault_*`).
+    pub faults: ChaCha8Rng,
 }
 
 /// SplitMix64 finaliser: decorrelates seeds built from small integers.
@@ -67,6 +70,7 @@ impl Streams {
             disturbance: s.stream(3),
             readout: s.stream(4),
             gyro: s.stream(5),
+            faults: s.stream(6),
         }
     }
 }

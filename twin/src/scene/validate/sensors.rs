@@ -44,8 +44,50 @@ pub(super) fn check_thresholds(s: &Scene) -> Result<(), Invalid> {
     check_capacitive(s)
 }
 
+/// The fault-injection keys of `[thresholds.capacitive]` and its event gate.
+fn check_faults(s: &Scene) -> Result<(), Invalid> {
+    let c = &s.thresholds.capacitive;
+    for (v, key) in [
+        (
+            c.fault_drop_fraction,
+            "thresholds.capacitive.fault_drop_fraction",
+        ),
+        (
+            c.fault_double_fraction,
+            "thresholds.capacitive.fault_double_fraction",
+        ),
+    ] {
+        check((0.0..=1.0).contains(&v), key, || {
+            format!("must be in [0, 1] (got {v})")
+        })?;
+    }
+    check(
+        c.fault_drop_fraction + c.fault_double_fraction <= 1.0,
+        "thresholds.capacitive.fault_double_fraction",
+        || "fault_drop_fraction + fault_double_fraction must be <= 1".into(),
+    )?;
+    let per_tick = c.fault_spurious_per_s * s.timing.tick_s();
+    check(
+        (0.0..=1.0).contains(&per_tick),
+        "thresholds.capacitive.fault_spurious_per_s",
+        || {
+            format!(
+                "must be >= 0 and at most one per tick, 1/T_t = {} /s (got {})",
+                1.0 / s.timing.tick_s(),
+                c.fault_spurious_per_s
+            )
+        },
+    )?;
+    check(
+        c.event_gate_nis.is_finite() && c.event_gate_nis >= 0.0,
+        "thresholds.capacitive.event_gate_nis",
+        || format!("must be finite and >= 0 (0: off; got {})", c.event_gate_nis),
+    )
+}
+
 /// `[thresholds.capacitive]`.
 fn check_capacitive(s: &Scene) -> Result<(), Invalid> {
+    check_faults(s)?;
     let c = &s.thresholds.capacitive;
     positive(c.readout_snr, "thresholds.capacitive.readout_snr")?;
     check(

@@ -314,8 +314,12 @@ fn two_state(ask: Ask<'_>) -> Result<LateEventFilter<2, 1>, RunError> {
     let (s, d, update) = (ask.s, ask.d, ask.spec.update);
     let horizon = s.thresholds.capacitive.late_horizon_periods as usize;
     let est = |e| ask.estimation(e);
-    let kf =
+    let mut kf =
         ThresholdKalman::new(filter_config(s, d, update), initial_estimate(d), 0).map_err(est)?;
+    let gate = s.thresholds.capacitive.event_gate_nis;
+    if gate > 0.0 {
+        kf.set_event_gate(gate).map_err(est)?;
+    }
     LateEventFilter::new(kf, horizon).map_err(est)
 }
 
@@ -324,7 +328,11 @@ fn augmented(ask: Ask<'_>) -> Result<LateEventFilter<NA, 1, AugmentedKalman>, Ru
     let (s, d, update) = (ask.s, ask.d, ask.spec.update);
     let horizon = s.thresholds.capacitive.late_horizon_periods as usize;
     let est = |e| ask.estimation(e);
-    let kf = AugmentedKalman::new(augmented_config(s, d, update), initial_augmented(s, d), 0)
+    let mut kf = AugmentedKalman::new(augmented_config(s, d, update), initial_augmented(s, d), 0)
         .map_err(est)?;
+    let gate = s.thresholds.capacitive.event_gate_nis;
+    if gate > 0.0 {
+        kf.set_event_gate(gate).map_err(est)?;
+    }
     LateEventFilter::new(kf, horizon).map_err(est)
 }

@@ -121,6 +121,7 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
                 self.plant.angle_rad(),
                 aux,
                 &mut self.rng.readout,
+                &mut self.rng.faults,
                 &mut self.late,
             );
         }
