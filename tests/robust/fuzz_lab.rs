@@ -100,7 +100,8 @@ fn file(g: &mut Gen, kinds: &[Kind], headers: &[&str]) -> Vec<u8> {
         1 => b"tick , y_rad,u_v ".to_vec(),
         _ => g.bytes(16),
     };
-    let nl: &[u8] = *g.pick(&[&b"\n"[..], &b"\r\n"[..], &b"\n\n"[..]]);
+    const ENDINGS: [&[u8]; 3] = [b"\n", b"\r\n", b"\n\n"];
+    let nl = ENDINGS[g.below(ENDINGS.len())];
     let time = if g.chance(0.5) {
         Kind::Tick
     } else {

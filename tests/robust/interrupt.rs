@@ -2,9 +2,10 @@
 //! `twin run` writes an `INCOMPLETE` file into the output folder before its
 //! first output and removes it after its last (the recording), and removes
 //! the `summary.json` of an earlier run there first. So after a kill at any
-//! moment the folder is absent, marked `INCOMPLETE`, or complete (every file
-//! of an uninterrupted run, byte-identical but for the recording, which
-//! carries its own ids and times).
+//! moment the folder is absent, does not look complete (no `summary.json`,
+//! or marked `INCOMPLETE`), or is complete (every file of an uninterrupted
+//! run, byte-identical but for the recording, which carries its own ids and
+//! times).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -52,6 +53,7 @@ fn copy_dir(from: &Path, to: &Path) {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 enum Left {
     Absent,
+    NoSummary,
     MarkedIncomplete,
     Complete,
 }
@@ -63,11 +65,14 @@ fn judge(out: &Path, reference: &BTreeMap<PathBuf, Vec<u8>>, when: &str) -> Left
     if out.join("INCOMPLETE").exists() {
         return Left::MarkedIncomplete;
     }
+    if !out.join("summary.json").exists() {
+        return Left::NoSummary;
+    }
     let got = files(out);
     assert_eq!(
         got.keys().collect::<Vec<_>>(),
         reference.keys().collect::<Vec<_>>(),
-        "{when}: an unmarked folder without every output"
+        "{when}: a folder that looks complete (summary.json, no INCOMPLETE) is not"
     );
     for (k, v) in reference {
         assert!(

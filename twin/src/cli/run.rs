@@ -132,8 +132,10 @@ pub(crate) const INCOMPLETE: &str = "INCOMPLETE";
 /// `summary.json` of an earlier run there, which would otherwise stand
 /// beside this run's files if it stopped part way.
 fn start_output(dir: &Path) -> std::io::Result<()> {
-    twin::io::output::write_atomic(
-        &dir.join(INCOMPLETE),
+    // Written in place, not atomically: its existence is the mark.
+    std::fs::create_dir_all(dir)?;
+    std::fs::write(
+        dir.join(INCOMPLETE),
         b"twin run: outputs are being written; this file is removed when the run completes\n",
     )?;
     match std::fs::remove_file(dir.join("summary.json")) {
