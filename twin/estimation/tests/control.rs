@@ -217,7 +217,7 @@ fn carried_over_steps(ilc: &mut Ilc, iters: usize) -> Vec<f64> {
         let before = ilc.inputs_v().to_vec();
         for k in 0..NS_T1 {
             x = a * x + b * ilc.input_v(k);
-            ilc.record(k, 0.0, x[0]);
+            ilc.record(k, 0.0, x[0]).unwrap();
         }
         ilc.end_iteration();
         let step: f64 = before
@@ -317,7 +317,7 @@ fn the_projection_learns_the_kept_harmonics_and_leaves_the_others() {
                 (e - want).abs() < 1e-14,
                 "iteration {j}, phase {k}: {e:e} against {want:e}"
             );
-            ilc.record(k, *rk, y);
+            ilc.record(k, *rk, y).unwrap();
         }
         ilc.end_iteration();
     }
