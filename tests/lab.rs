@@ -673,7 +673,10 @@ fn synthetic_recording_and_no_trace() {
             &rec.join("events.csv"),
             &rec.join("model.toml"),
             out,
-            &EstimateOptions { trace },
+            &EstimateOptions {
+                trace,
+                ..EstimateOptions::default()
+            },
         )
         .unwrap()
     };

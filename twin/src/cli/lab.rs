@@ -10,10 +10,12 @@ use crate::cli::{print_stdout, write_json};
 /// The arguments of `twin estimate`.
 #[derive(Debug, clap::Args)]
 pub(crate) struct EstimateArgs {
-    /// Analog samples: CSV `tick,y_rad,u_v` or `time_s,y_rad,u_v`.
+    /// Analog samples: CSV `tick,y_rad,u_v` or `time_s,y_rad,u_v`, or
+    /// Parquet with these columns (by the extension `.parquet`).
     #[arg(long)]
     analog: PathBuf,
-    /// Threshold events: CSV `tick,sensor,level_rad,direction` (or `time_s,...`).
+    /// Threshold events: CSV `tick,sensor,level_rad,direction` (or
+    /// `time_s,...`), or Parquet with these columns (`.parquet`).
     #[arg(long)]
     events: PathBuf,
     /// The axis model (TOML).
@@ -26,6 +28,40 @@ pub(crate) struct EstimateArgs {
     /// rates.csv and summary.json; a trace.csv already in OUT is removed.
     #[arg(long)]
     no_trace: bool,
+    /// The outputs' file format: trace.csv and rates.csv, or trace.parquet
+    /// and rates.parquet (same columns and values, docs/lab.md).
+    #[arg(long, value_enum, default_value = "csv")]
+    format: FormatArg,
+    /// Compression of Parquet outputs: none, snappy, zstd, zstd-N (N in 1..=22).
+    #[arg(long, default_value = "snappy", value_parser = parse_compression)]
+    compression: twin::io::parquet::Compression,
+}
+
+/// `--format` / `--trace-format`: the file format of the large tables.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum FormatArg {
+    /// CSV, floats in shortest round-trip form.
+    Csv,
+    /// Apache Parquet (compression: `--compression`).
+    Parquet,
+}
+
+impl FormatArg {
+    /// The table format with `compression` (used by Parquet only).
+    pub(crate) fn with(
+        self,
+        compression: twin::io::parquet::Compression,
+    ) -> twin::io::parquet::TableFormat {
+        match self {
+            Self::Csv => twin::io::parquet::TableFormat::Csv,
+            Self::Parquet => twin::io::parquet::TableFormat::Parquet(compression),
+        }
+    }
+}
+
+/// Parse `--compression`.
+pub(crate) fn parse_compression(s: &str) -> Result<twin::io::parquet::Compression, String> {
+    s.parse()
 }
 
 /// Filter and smooth a lab recording, and print the throughput.
@@ -41,6 +77,7 @@ pub(crate) fn estimate(args: &EstimateArgs) -> anyhow::Result<()> {
         &out,
         &twin::lab::estimate::EstimateOptions {
             trace: !args.no_trace,
+            format: args.format.with(args.compression),
         },
     )?;
     let total = r.forward_s + r.backward_s + r.output_s;
@@ -71,12 +108,17 @@ pub(crate) struct LabRecordingArgs {
     /// Seed of the analog noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// The tables' format: analog.csv and events.csv, or analog.parquet and
+    /// events.parquet (the same values).
+    #[arg(long, value_enum, default_value = "csv")]
+    format: FormatArg,
 }
 
 /// Write a synthetic lab recording.
 pub(crate) fn lab_recording(args: &LabRecordingArgs) -> anyhow::Result<()> {
     let out = &args.out;
-    let r = twin::lab::synth::write_recording(out, args.rows, args.seed)
+    let parquet = args.format == FormatArg::Parquet;
+    let r = twin::lab::synth::write_recording_as(out, args.rows, args.seed, parquet)
         .with_context(|| format!("writing the recording to {}", out.display()))?;
     print_stdout(&format!(
         "{} analog rows, {} events in {}\n",

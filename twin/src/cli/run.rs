@@ -43,6 +43,13 @@ pub(crate) struct RunArgs {
     /// events.csv, model.toml} (the input formats of `twin estimate`).
     #[arg(long, value_name = "DIR")]
     export_recording: Option<PathBuf>,
+    /// The traces' file format: `trace*.csv` or `trace*.parquet` (same
+    /// columns and values, docs/outputs.md).
+    #[arg(long, value_enum, default_value = "csv")]
+    trace_format: crate::cli::lab::FormatArg,
+    /// Compression of Parquet traces: none, snappy, zstd, zstd-N (N in 1..=22).
+    #[arg(long, default_value = "snappy", value_parser = crate::cli::lab::parse_compression)]
+    compression: twin::io::parquet::Compression,
 }
 
 fn default_threads() -> u32 {
@@ -96,7 +103,8 @@ pub(crate) fn run(args: &RunArgs, sink: Sink) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&s.name));
-    twin::io::output::write_all(&dir, &s, &d, &result)
+    let format = args.trace_format.with(args.compression);
+    twin::io::output::write_all_with(&dir, &s, &d, &result, format)
         .with_context(|| format!("writing results to {}", dir.display()))?;
     if let Some(export) = &args.export_recording {
         twin::lab::export::export_recording(export, &s, &d, &result)

@@ -2,6 +2,7 @@
 //! (summary.json, traces, models, tables) and the Rerun recorder.
 
 pub mod output;
+pub mod parquet;
 pub mod record;
 pub mod sixaxis_tables;
 pub mod tables;

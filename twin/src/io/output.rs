@@ -9,6 +9,7 @@ use std::path::Path;
 use serde_json::json;
 use twin_estimation::discretise::discretise;
 
+use crate::io::parquet::TableFormat;
 use crate::io::trace::{TRACE_HEADER, TraceLine, push_trace_row};
 use crate::model::derived::Derived;
 use crate::model::filter::{filter_config, initial_estimate};
@@ -117,29 +118,52 @@ pub fn model_json(
 
 /// Write every output of a scene run under `dir`.
 pub fn write_all(dir: &Path, s: &Scene, d: &Derived, r: &SceneResult) -> std::io::Result<()> {
+    write_all_with(dir, s, d, r, TableFormat::Csv)
+}
+
+/// A trace file's bytes in `format`.
+fn trace_file(rows: &[TraceRow], tick_s: f64, format: TableFormat) -> std::io::Result<Vec<u8>> {
+    match format {
+        TableFormat::Csv => Ok(trace_csv(rows, tick_s).into_bytes()),
+        TableFormat::Parquet(c) => {
+            crate::io::parquet::trace_parquet(rows, tick_s, c).map_err(std::io::Error::other)
+        }
+    }
+}
+
+/// [`write_all`] with the traces in `format` (`twin run --trace-format`):
+/// `trace*.csv` or `trace*.parquet` ([`crate::io::parquet`]).
+pub fn write_all_with(
+    dir: &Path,
+    s: &Scene,
+    d: &Derived,
+    r: &SceneResult,
+    format: TableFormat,
+) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
+    let ext = format.extension();
     let json = serde_json::to_string_pretty(&r.summary).map_err(std::io::Error::other)?;
     let primary = s.primary_update();
     for (ci, update, run) in &r.traces {
         let case_dir = dir.join(&s.cases[*ci].id);
         if let Some(rows) = &run.trace {
-            let csv = trace_csv(rows, d.tick_s);
+            let bytes = trace_file(rows, d.tick_s, format)?;
             if *update == primary {
-                write_atomic(&case_dir.join("trace.csv"), csv.as_bytes())?;
+                write_atomic(&case_dir.join(format!("trace.{ext}")), &bytes)?;
             }
             write_atomic(
-                &case_dir.join(format!("trace_{}.csv", update.name())),
-                csv.as_bytes(),
+                &case_dir.join(format!("trace_{}.{ext}", update.name())),
+                &bytes,
             )?;
         }
     }
     if r.recorded_seed != 0 {
         for (ci, update, run) in &r.recorded {
             if let Some(rows) = &run.trace {
-                let name = format!("trace_{}_seed{}.csv", update.name(), r.recorded_seed);
+                let name = format!("trace_{}_seed{}.{ext}", update.name(), r.recorded_seed);
                 write_atomic(
                     &dir.join(&s.cases[*ci].id).join(name),
-                    trace_csv(rows, d.tick_s).as_bytes(),
+                    &trace_file(rows, d.tick_s, format)?,
                 )?;
             }
         }

@@ -54,6 +54,7 @@ use super::nodelog::{REC_BYTES, Rec, SM_BYTES, decode, encode, get_gauss, put_ga
 use super::prefetch::Prefetch;
 use super::sink::Sink;
 use super::summary::{IntervalTicks, LabSummary, MaxRate, MeanNis, NOTES, Recording};
+use crate::io::parquet::{RatesColumns, TableFormat, TableWriter, TraceColumns};
 use crate::io::trace::{TRACE_HEADER, TraceLine, TraceSpans, push_f64, push_trace_row, push_u64};
 
 /// Nodes per chunk of the backward and output passes.
@@ -143,13 +144,14 @@ struct Workspace {
 }
 
 impl Workspace {
-    fn create(out: &Path) -> Result<Self, LabError> {
+    /// `ext`: the outputs' extension (`csv`, `parquet`).
+    fn create(out: &Path, ext: &str) -> Result<Self, LabError> {
         std::fs::create_dir_all(out).map_err(io_at(out))?;
         let pid = std::process::id();
         let tmp_dir = out.join(format!(".estimate-tmp-{pid}"));
         std::fs::create_dir_all(&tmp_dir).map_err(io_at(&tmp_dir))?;
-        let trace_tmp = out.join(format!(".trace.csv.tmp-{pid}"));
-        let rates_tmp = out.join(format!(".rates.csv.tmp-{pid}"));
+        let trace_tmp = out.join(format!(".trace.{ext}.tmp-{pid}"));
+        let rates_tmp = out.join(format!(".rates.{ext}.tmp-{pid}"));
         Ok(Self {
             out: out.to_owned(),
             nodes: tmp_dir.join("nodes.bin"),
@@ -169,11 +171,20 @@ pub struct EstimateOptions {
     /// `summary.json` are written, and a `trace.csv` left in `out/` by an
     /// earlier run is removed so that it cannot be mistaken for this one's.
     pub trace: bool,
+    /// The outputs' format (`twin estimate --format`, `--compression`):
+    /// `trace.csv` and `rates.csv`, or `trace.parquet` and `rates.parquet`
+    /// ([`crate::io::parquet`]: the same columns, the same values bit for
+    /// bit). The outputs of the other format left in `out/` by an earlier
+    /// run are removed.
+    pub format: TableFormat,
 }
 
 impl Default for EstimateOptions {
     fn default() -> Self {
-        Self { trace: true }
+        Self {
+            trace: true,
+            format: TableFormat::Csv,
+        }
     }
 }
 
@@ -209,7 +220,7 @@ pub fn estimate_with(
     };
     let t0 = Instant::now();
     let model = load_model(model_path)?;
-    let ws = Workspace::create(out)?;
+    let ws = Workspace::create(out, options.format.extension())?;
     let forward = forward_pass(inputs, &model, &ws.nodes)?;
     let forward_s = t0.elapsed().as_secs_f64();
 
@@ -218,7 +229,7 @@ pub fn estimate_with(
     let backward_s = t1.elapsed().as_secs_f64();
 
     let t2 = Instant::now();
-    let written = output_pass(&forward, &model, &ws, options.trace, analog_path)?;
+    let written = output_pass(&forward, &model, &ws, options, analog_path)?;
     let stats = &forward.stats;
     let summary = LabSummary::new(recording(inputs, &model, stats, written.max_rate, options));
     let summary_path = out.join("summary.json");
@@ -226,7 +237,7 @@ pub fn estimate_with(
         file: summary_path.clone(),
         source,
     })?;
-    publish(&ws, text.as_bytes(), options.trace)?;
+    publish(&ws, text.as_bytes(), options)?;
     let output_s = t2.elapsed().as_secs_f64();
     Ok(EstimateReport {
         analog_rows: stats.analog_rows,
@@ -473,35 +484,95 @@ fn backward_pass(
 pub const RATES_HEADER: &str =
     "tick,time_s,rate_filter_rad_s,rate_filter_std_rad_s,rate_smooth_rad_s,rate_smooth_std_rad_s\n";
 
-/// The formatted rows of one slice of a chunk.
+/// The formatted rows of one slice of a chunk: CSV text, or Parquet
+/// columns (only those of the run's format are filled).
 #[derive(Debug, Clone, Default)]
 struct ChunkText {
     trace: Vec<u8>,
     rates: Vec<u8>,
+    trace_cols: TraceColumns,
+    rates_cols: RatesColumns,
+}
+
+/// One output file being written.
+enum Out {
+    Csv(Sink),
+    Parquet(TableWriter<Sink>),
+}
+
+/// `LabError::Parquet` on `file`, for `map_err`.
+fn pq_at(file: &Path) -> impl FnOnce(parquet::errors::ParquetError) -> LabError + '_ {
+    move |source| LabError::Parquet {
+        file: file.to_owned(),
+        source: Box::new(source),
+    }
+}
+
+impl Out {
+    /// Create `path` with the CSV `header`, or a Parquet table of `schema`.
+    fn create(
+        path: &Path,
+        format: TableFormat,
+        header: &str,
+        schema: fn() -> arrow_schema::SchemaRef,
+    ) -> Result<Self, LabError> {
+        let mut sink = Sink::create(path).map_err(io_at(path))?;
+        Ok(match format {
+            TableFormat::Csv => {
+                sink.write_all(header.as_bytes()).map_err(io_at(path))?;
+                Self::Csv(sink)
+            }
+            TableFormat::Parquet(c) => {
+                Self::Parquet(TableWriter::new(sink, schema(), c).map_err(pq_at(path))?)
+            }
+        })
+    }
+
+    /// Append the CSV `text` or the Parquet batch of `cols` (which is left empty).
+    fn write(
+        &mut self,
+        path: &Path,
+        text: &[u8],
+        cols: impl FnOnce() -> Result<arrow_array::RecordBatch, parquet::errors::ParquetError>,
+    ) -> Result<(), LabError> {
+        match self {
+            Self::Csv(s) => s.write_all(text).map_err(io_at(path)),
+            Self::Parquet(w) => {
+                let batch = cols().map_err(pq_at(path))?;
+                w.write(&batch).map_err(pq_at(path))
+            }
+        }
+    }
+
+    /// Finish the file and wait until it is on disk.
+    fn finish(self, path: &Path) -> Result<(), LabError> {
+        let sink = match self {
+            Self::Csv(s) => s,
+            Self::Parquet(w) => w.finish().map_err(pq_at(path))?,
+        };
+        let f = sink.finish().map_err(io_at(path))?;
+        f.sync_all().map_err(io_at(path))
+    }
 }
 
 /// The two output files being written (`trace` absent with `--no-trace`).
 struct Sinks {
-    trace: Option<Sink>,
-    rates: Sink,
+    trace: Option<Out>,
+    rates: Out,
 }
 
 impl Sinks {
-    /// Create the temporary outputs and write their headers.
-    fn create(ws: &Workspace, with_trace: bool) -> Result<Self, LabError> {
-        let mut trace = if with_trace {
-            Some(Sink::create(&ws.trace_tmp).map_err(io_at(&ws.trace_tmp))?)
+    /// Create the temporary outputs (CSV: and write their headers).
+    fn create(ws: &Workspace, options: &EstimateOptions) -> Result<Self, LabError> {
+        let f = options.format;
+        let trace = if options.trace {
+            let schema = crate::io::parquet::trace_schema;
+            Some(Out::create(&ws.trace_tmp, f, TRACE_HEADER, schema)?)
         } else {
             None
         };
-        let mut rates = Sink::create(&ws.rates_tmp).map_err(io_at(&ws.rates_tmp))?;
-        if let Some(t) = trace.as_mut() {
-            t.write_all(TRACE_HEADER.as_bytes())
-                .map_err(io_at(&ws.trace_tmp))?;
-        }
-        rates
-            .write_all(RATES_HEADER.as_bytes())
-            .map_err(io_at(&ws.rates_tmp))?;
+        let schema = crate::io::parquet::rates_schema;
+        let rates = Out::create(&ws.rates_tmp, f, RATES_HEADER, schema)?;
         Ok(Self { trace, rates })
     }
 
@@ -513,14 +584,15 @@ impl Sinks {
         empty: Sender<Vec<ChunkText>>,
         ws: &Workspace,
     ) -> Result<Self, LabError> {
-        for bufs in full {
-            for text in &bufs {
+        for mut bufs in full {
+            for text in &mut bufs {
                 if let Some(t) = self.trace.as_mut() {
-                    t.write_all(&text.trace).map_err(io_at(&ws.trace_tmp))?;
+                    let cols = &mut text.trace_cols;
+                    t.write(&ws.trace_tmp, &text.trace, || cols.take_batch())?;
                 }
+                let cols = &mut text.rates_cols;
                 self.rates
-                    .write_all(&text.rates)
-                    .map_err(io_at(&ws.rates_tmp))?;
+                    .write(&ws.rates_tmp, &text.rates, || cols.take_batch())?;
             }
             let _ = empty.send(bufs);
         }
@@ -529,16 +601,10 @@ impl Sinks {
 
     /// Write what is staged and wait until both files are on disk.
     fn finish(self, ws: &Workspace) -> Result<(), LabError> {
-        for (w, p) in self
-            .trace
-            .map(|t| (t, &ws.trace_tmp))
-            .into_iter()
-            .chain([(self.rates, &ws.rates_tmp)])
-        {
-            let f = w.finish().map_err(io_at(p))?;
-            f.sync_all().map_err(io_at(p))?;
+        if let Some(t) = self.trace {
+            t.finish(&ws.trace_tmp)?;
         }
-        Ok(())
+        self.rates.finish(&ws.rates_tmp)
     }
 }
 
@@ -590,16 +656,17 @@ fn output_pass(
     forward: &Forward,
     model: &LoadedModel,
     ws: &Workspace,
-    with_trace: bool,
+    options: &EstimateOptions,
     analog: &Path,
 ) -> Result<Written, LabError> {
-    let sinks = Sinks::create(ws, with_trace)?;
+    let sinks = Sinks::create(ws, options)?;
     let mut chunks = ChunkReader::open(ws)?;
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(8));
     let fmt = RowFormat {
         filter: &forward.filter,
         tick_s: model.config.tick_s,
-        with_trace,
+        with_trace: options.trace,
+        parquet: matches!(options.format, TableFormat::Parquet(_)),
     };
     let total = forward.stats.nodes;
     let (full_tx, full_rx) = std::sync::mpsc::sync_channel::<Vec<ChunkText>>(1);
@@ -673,6 +740,8 @@ struct RowFormat<'a> {
     tick_s: f64,
     /// Write `trace.csv` rows (else `rates.csv` rows only).
     with_trace: bool,
+    /// Gather Parquet columns instead of CSV text.
+    parquet: bool,
 }
 
 /// The node before a run of records: the prior of the run's first node is
@@ -758,10 +827,17 @@ fn format_rows(
     let n = run.nodes.len() / REC_BYTES;
     text.trace.clear();
     text.rates.clear();
-    if fmt.with_trace {
-        text.trace.reserve(n * 420);
+    if fmt.parquet {
+        if fmt.with_trace {
+            text.trace_cols.reserve(n);
+        }
+        text.rates_cols.reserve(n);
+    } else {
+        if fmt.with_trace {
+            text.trace.reserve(n * 420);
+        }
+        text.rates.reserve(n * 100);
     }
-    text.rates.reserve(n * 100);
     let mut max_rate = MaxRate::default();
     let mut previous = run.previous;
     for i in 0..n {
@@ -774,15 +850,27 @@ fn format_rows(
         };
         let s = get_gauss(&run.smoothed[i * SM_BYTES..(i + 1) * SM_BYTES], 0);
         let node = &r.node;
-        let spans = fmt.with_trace.then(|| {
-            let line = TraceLine {
-                node,
-                truth: None,
-                smoothed: &s,
-                input_v: r.u_v,
-            };
-            push_trace_row(&mut text.trace, &line, fmt.tick_s)
-        });
+        let line = TraceLine {
+            node,
+            truth: None,
+            smoothed: &s,
+            input_v: r.u_v,
+        };
+        if fmt.parquet {
+            if fmt.with_trace {
+                text.trace_cols.push(&line, fmt.tick_s);
+            }
+            if node.kind == NodeKind::Sample {
+                text.rates_cols
+                    .push(node.tick, rate_values(node, &s, fmt.tick_s));
+                max_rate.filter = max_rate.filter.max(node.posterior.x[1].abs());
+                max_rate.smoother = max_rate.smoother.max(s.x[1].abs());
+            }
+            continue;
+        }
+        let spans = fmt
+            .with_trace
+            .then(|| push_trace_row(&mut text.trace, &line, fmt.tick_s));
         if node.kind == NodeKind::Sample {
             let trace = spans.as_ref().map(|sp| (&text.trace[..], sp));
             push_rate_row(&mut text.rates, node, &s, fmt.tick_s, trace);
@@ -791,6 +879,21 @@ fn format_rows(
         }
     }
     Ok(max_rate)
+}
+
+/// The values of a sample node's `rates` row after its tick: `time_s`, the
+/// filter's rate and its standard deviation, the smoother's (the values
+/// [`push_rate_row`] prints).
+fn rate_values(node: &Node<2>, smoothed: &Gaussian<2>, tick_s: f64) -> [f64; 5] {
+    let p_std = node.posterior.p[(1, 1)].max(0.0).sqrt();
+    let s_std = smoothed.p[(1, 1)].max(0.0).sqrt();
+    [
+        node.tick as f64 * tick_s,
+        node.posterior.x[1],
+        p_std,
+        smoothed.x[1],
+        s_std,
+    ]
 }
 
 /// Append the `rates.csv` row of a sample node. With the node's trace row
@@ -861,21 +964,39 @@ fn recording(
             threshold: (nis.event_nodes > 0).then(|| nis.event / nis.event_nodes as f64),
         },
         max_abs_rate_rad_s: max_rate,
-        trace_csv: options.trace,
+        trace_csv: options.trace && options.format == TableFormat::Csv,
+        outputs: outputs(options),
         notes: NOTES,
     }
 }
 
-/// Move the outputs to their names (removing a stale `trace.csv` when none
-/// was written) and write `summary.json`, atomically.
-fn publish(ws: &Workspace, summary_json: &[u8], with_trace: bool) -> Result<(), LabError> {
-    let trace_path = ws.out.join("trace.csv");
-    let rates_path = ws.out.join("rates.csv");
+/// The file names a run writes besides `summary.json`.
+fn outputs(options: &EstimateOptions) -> Vec<String> {
+    let ext = options.format.extension();
+    let trace = options.trace.then(|| format!("trace.{ext}"));
+    trace.into_iter().chain([format!("rates.{ext}")]).collect()
+}
+
+/// Move the outputs to their names (removing a stale trace when none was
+/// written, and the outputs of the other format) and write
+/// `summary.json`, atomically.
+fn publish(ws: &Workspace, summary_json: &[u8], options: &EstimateOptions) -> Result<(), LabError> {
+    let ext = options.format.extension();
+    let trace_path = ws.out.join(format!("trace.{ext}"));
+    let rates_path = ws.out.join(format!("rates.{ext}"));
     let summary_path = ws.out.join("summary.json");
-    if with_trace {
+    let other = if ext == "csv" { "parquet" } else { "csv" };
+    let mut stale = vec![
+        ws.out.join(format!("trace.{other}")),
+        ws.out.join(format!("rates.{other}")),
+    ];
+    if options.trace {
         std::fs::rename(&ws.trace_tmp, &trace_path).map_err(io_at(&trace_path))?;
-    } else if trace_path.exists() {
-        std::fs::remove_file(&trace_path).map_err(io_at(&trace_path))?;
+    } else {
+        stale.push(trace_path);
+    }
+    for p in stale.iter().filter(|p| p.exists()) {
+        std::fs::remove_file(p).map_err(io_at(p))?;
     }
     std::fs::rename(&ws.rates_tmp, &rates_path).map_err(io_at(&rates_path))?;
     crate::io::output::write_atomic(&summary_path, summary_json).map_err(io_at(&summary_path))

@@ -42,6 +42,7 @@ use twin_estimation::threshold::AxisFilterConfig;
 use twin_estimation::{ContinuousModel, EstimationError, ThresholdUpdate};
 
 use super::numfmt::{parse_f64, parse_u64};
+use super::parquet::ParquetRows;
 
 /// An event's level may differ from the model's by this much [rad]
 /// (≈ 0.06 µdeg: a level printed with 9 significant digits passes).
@@ -67,6 +68,20 @@ pub enum LabError {
         found: String,
         /// What is allowed.
         expected: String,
+    },
+    /// A Parquet column has a type that cannot hold the column's values.
+    #[error("{}: column {column} `{name}`: type {found}: expected {expected}", file.display())]
+    ColumnType {
+        /// The file.
+        file: PathBuf,
+        /// 1-based column.
+        column: usize,
+        /// Column name.
+        name: String,
+        /// The column's Arrow type.
+        found: String,
+        /// What is allowed.
+        expected: &'static str,
     },
     /// A row has the wrong number of columns.
     #[error("{}:{line}: {found} column(s), expected {expected} ({header})", file.display())]
@@ -190,6 +205,14 @@ pub enum LabError {
         file: PathBuf,
         /// The serialiser's error.
         source: serde_json::Error,
+    },
+    /// A Parquet file cannot be read or written (the parquet crate's error).
+    #[error("{}: parquet: {source}", file.display())]
+    Parquet {
+        /// The file.
+        file: PathBuf,
+        /// The cause (boxed, as in `ModelRejected`).
+        source: Box<parquet::errors::ParquetError>,
     },
     /// The filter or smoother failed numerically at a row.
     #[error("{}:{line}: estimation failed: {source}", file.display())]
@@ -422,40 +445,213 @@ impl Csv {
     }
 }
 
-/// Parse a finite float field.
-fn float(csv: &Csv, column: usize, text: &[u8]) -> Result<f64, LabError> {
-    match parse_f64(text) {
-        Some(v) if v.is_finite() => Ok(v),
-        Some(_) => Err(csv.value_error(column, text, "must be a finite number (no NaN or inf)")),
-        None => Err(csv.value_error(column, text, "must be a number")),
-    }
-}
+/// Why a float field is refused (`None`: it is a finite number).
+pub(super) const NOT_FINITE: &str = "must be a finite number (no NaN or inf)";
+/// Why a field that is not a number is refused.
+pub(super) const NOT_A_NUMBER: &str = "must be a number";
+/// Why a tick is refused.
+pub(super) const NOT_A_TICK: &str = "must be a non-negative integer tick";
+/// Why a sensor id is refused.
+pub(super) const NOT_A_SENSOR: &str = "must be a non-negative integer sensor id";
+/// Why a direction is refused.
+pub(super) const NOT_A_DIRECTION: &str = "must be 1 (rising) or -1 (falling)";
 
-/// Parse the time column into a tick.
-fn tick(csv: &Csv, text: &[u8], base: &TimeBase) -> Result<u64, LabError> {
-    if csv.time_in_ticks {
-        return parse_u64(text)
-            .ok_or_else(|| csv.value_error(1, text, "must be a non-negative integer tick"));
-    }
-    let t = float(csv, 1, text)?;
+/// A time in seconds `t` as a tick of `base`, or why not.
+pub(super) fn seconds_to_tick(t: f64, base: &TimeBase) -> Result<u64, String> {
     let ticks = t / base.tick_s;
     let rounded = ticks.round();
     if !(0.0..9.0e15).contains(&rounded) {
-        return Err(csv.value_error(1, text, "must be >= 0 and below 9e15 ticks"));
+        return Err("must be >= 0 and below 9e15 ticks".to_owned());
     }
     if (ticks - rounded).abs() > base.tolerance_ticks {
-        return Err(csv.value_error(
-            1,
-            text,
-            format!(
-                "is {:.3} ticks from the nearest tick of T_t = {} s; allowed: {} (model key time_tolerance_ticks)",
-                (ticks - rounded).abs(),
-                base.tick_s,
-                base.tolerance_ticks
-            ),
+        return Err(format!(
+            "is {:.3} ticks from the nearest tick of T_t = {} s; allowed: {} (model key time_tolerance_ticks)",
+            (ticks - rounded).abs(),
+            base.tick_s,
+            base.tolerance_ticks
         ));
     }
     Ok(rounded as u64)
+}
+
+/// The current row of a table (CSV or Parquet): its fields read with the
+/// same rules and the same errors, whatever the file format. Columns are
+/// 1-based; column 1 is the time (`tick` or `time_s`).
+pub(super) trait RowFields {
+    /// 1-based line (CSV, the header is line 1) or row (Parquet).
+    fn line(&self) -> u64;
+    /// The file.
+    fn file(&self) -> &Path;
+    /// The time column as a tick.
+    fn tick(&self, base: &TimeBase) -> Result<u64, LabError>;
+    /// A finite float.
+    fn float(&self, column: usize) -> Result<f64, LabError>;
+    /// A non-negative integer; `message` says why another value is refused.
+    fn uint(&self, column: usize, message: &str) -> Result<u64, LabError>;
+    /// `1` or `-1` (CSV: also `+1`).
+    fn direction(&self, column: usize) -> Result<i8, LabError>;
+    /// The field at `column` is refused for `message`.
+    fn bad(&self, column: usize, message: String) -> LabError;
+    /// The time column broke `rule`.
+    fn non_monotonic(&self, rule: &'static str, tick: u64, previous: u64) -> LabError;
+}
+
+/// A CSV row: the fields' byte ranges in the reader's buffer.
+struct CsvRow<'a, const K: usize> {
+    csv: &'a Csv,
+    f: &'a [(usize, usize); K],
+}
+
+impl<const K: usize> CsvRow<'_, K> {
+    fn text(&self, column: usize) -> &[u8] {
+        self.csv.field(self.f[column - 1])
+    }
+}
+
+impl<const K: usize> RowFields for CsvRow<'_, K> {
+    fn line(&self) -> u64 {
+        self.csv.line
+    }
+
+    fn file(&self) -> &Path {
+        &self.csv.file
+    }
+
+    fn tick(&self, base: &TimeBase) -> Result<u64, LabError> {
+        let text = self.text(1);
+        if self.csv.time_in_ticks {
+            return parse_u64(text).ok_or_else(|| self.csv.value_error(1, text, NOT_A_TICK));
+        }
+        let t = self.float(1)?;
+        seconds_to_tick(t, base).map_err(|m| self.csv.value_error(1, text, m))
+    }
+
+    fn float(&self, column: usize) -> Result<f64, LabError> {
+        let text = self.text(column);
+        match parse_f64(text) {
+            Some(v) if v.is_finite() => Ok(v),
+            Some(_) => Err(self.csv.value_error(column, text, NOT_FINITE)),
+            None => Err(self.csv.value_error(column, text, NOT_A_NUMBER)),
+        }
+    }
+
+    fn uint(&self, column: usize, message: &str) -> Result<u64, LabError> {
+        let text = self.text(column);
+        parse_u64(text).ok_or_else(|| self.csv.value_error(column, text, message))
+    }
+
+    fn direction(&self, column: usize) -> Result<i8, LabError> {
+        match self.text(column) {
+            b"1" | b"+1" => Ok(1),
+            b"-1" => Ok(-1),
+            d => Err(self.csv.value_error(column, d, NOT_A_DIRECTION)),
+        }
+    }
+
+    fn bad(&self, column: usize, message: String) -> LabError {
+        self.csv.value_error(column, self.text(column), message)
+    }
+
+    fn non_monotonic(&self, rule: &'static str, tick: u64, previous: u64) -> LabError {
+        self.csv.non_monotonic(rule, tick, previous)
+    }
+}
+
+/// Whether `path` is read as Parquet (extension `.parquet`, any case) rather than CSV.
+pub fn is_parquet(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("parquet"))
+}
+
+/// A table being read: CSV, or Parquet ([`super::parquet`]).
+#[derive(Debug)]
+enum Source {
+    Csv(Csv),
+    Parquet(Box<ParquetRows>),
+}
+
+impl Source {
+    /// Open `path` (by its extension) with the columns `tick` or `time_s`, then `rest`.
+    fn open(path: &Path, rest: &[&str]) -> Result<Self, LabError> {
+        if is_parquet(path) {
+            Ok(Self::Parquet(Box::new(ParquetRows::open(path, rest)?)))
+        } else {
+            Ok(Self::Csv(Csv::open(path, &rest.join(","))?))
+        }
+    }
+
+    fn file(&self) -> &Path {
+        match self {
+            Self::Csv(c) => &c.file,
+            Self::Parquet(p) => p.file(),
+        }
+    }
+}
+
+/// An analog row from any row view.
+fn analog_row<R: RowFields>(
+    r: &R,
+    base: &TimeBase,
+    last: &mut Option<u64>,
+) -> Result<AnalogRow, LabError> {
+    let tick = r.tick(base)?;
+    let y_rad = r.float(2)?;
+    let u_v = r.float(3)?;
+    if let Some(previous) = *last
+        && tick <= previous
+    {
+        return Err(r.non_monotonic("strictly increasing", tick, previous));
+    }
+    *last = Some(tick);
+    Ok(AnalogRow {
+        line: r.line(),
+        tick,
+        y_rad,
+        u_v,
+    })
+}
+
+/// An event row from any row view.
+fn event_row<R: RowFields>(
+    r: &R,
+    base: &TimeBase,
+    levels_rad: &[f64],
+    last: &mut Option<u64>,
+) -> Result<EventRow, LabError> {
+    let tick = r.tick(base)?;
+    let sensor = r.uint(2, NOT_A_SENSOR)?;
+    let level = r.float(3)?;
+    let direction = r.direction(4)?;
+    let Some(&model_level) = usize::try_from(sensor).ok().and_then(|i| levels_rad.get(i)) else {
+        return Err(LabError::UnknownSensor {
+            file: r.file().to_owned(),
+            line: r.line(),
+            sensor,
+            known: levels_rad.len(),
+        });
+    };
+    if (level - model_level).abs() > LEVEL_TOLERANCE_RAD {
+        return Err(r.bad(
+            3,
+            format!(
+                "must equal the model's level {model_level} rad of sensor {sensor} (to {LEVEL_TOLERANCE_RAD} rad)"
+            ),
+        ));
+    }
+    if let Some(previous) = *last
+        && tick < previous
+    {
+        return Err(r.non_monotonic("non-decreasing", tick, previous));
+    }
+    *last = Some(tick);
+    Ok(EventRow {
+        line: r.line(),
+        tick,
+        sensor: sensor as u32,
+        level_rad: model_level,
+        direction,
+    })
 }
 
 /// One analog row.
@@ -471,19 +667,19 @@ pub struct AnalogRow {
     pub u_v: f64,
 }
 
-/// Streams `analog.csv`.
+/// Streams `analog.csv` (or `analog.parquet`).
 #[derive(Debug)]
 pub struct AnalogReader {
-    csv: Csv,
+    src: Source,
     base: TimeBase,
     last: Option<u64>,
 }
 
 impl AnalogReader {
-    /// Open and check the header.
+    /// Open and check the header (CSV) or the schema (Parquet, by the extension).
     pub fn open(path: &Path, base: TimeBase) -> Result<Self, LabError> {
         Ok(Self {
-            csv: Csv::open(path, "y_rad,u_v")?,
+            src: Source::open(path, &["y_rad", "u_v"])?,
             base,
             last: None,
         })
@@ -491,33 +687,25 @@ impl AnalogReader {
 
     /// The file.
     pub fn file(&self) -> &Path {
-        &self.csv.file
+        self.src.file()
     }
 
     /// The next row, `None` at the end.
     pub fn next_row(&mut self) -> Result<Option<AnalogRow>, LabError> {
-        let mut f = [(0, 0); 3];
-        if !self.csv.next_fields(&mut f)? {
-            return Ok(None);
+        match &mut self.src {
+            Source::Csv(csv) => {
+                let mut f = [(0, 0); 3];
+                if !csv.next_fields(&mut f)? {
+                    return Ok(None);
+                }
+                let row = CsvRow { csv, f: &f };
+                analog_row(&row, &self.base, &mut self.last).map(Some)
+            }
+            Source::Parquet(pq) => match pq.next_row()? {
+                Some(row) => analog_row(&row, &self.base, &mut self.last).map(Some),
+                None => Ok(None),
+            },
         }
-        let csv = &self.csv;
-        let tick = tick(csv, csv.field(f[0]), &self.base)?;
-        let y_rad = float(csv, 2, csv.field(f[1]))?;
-        let u_v = float(csv, 3, csv.field(f[2]))?;
-        if let Some(previous) = self.last
-            && tick <= previous
-        {
-            return Err(self
-                .csv
-                .non_monotonic("strictly increasing", tick, previous));
-        }
-        self.last = Some(tick);
-        Ok(Some(AnalogRow {
-            line: self.csv.line,
-            tick,
-            y_rad,
-            u_v,
-        }))
     }
 }
 
@@ -536,20 +724,21 @@ pub struct EventRow {
     pub direction: i8,
 }
 
-/// Streams `events.csv`.
+/// Streams `events.csv` (or `events.parquet`).
 #[derive(Debug)]
 pub struct EventReader {
-    csv: Csv,
+    src: Source,
     base: TimeBase,
     levels_rad: Vec<f64>,
     last: Option<u64>,
 }
 
 impl EventReader {
-    /// Open and check the header; `levels_rad` are the model's per-sensor levels.
+    /// Open and check the header (CSV) or the schema (Parquet, by the
+    /// extension); `levels_rad` are the model's per-sensor levels.
     pub fn open(path: &Path, base: TimeBase, levels_rad: Vec<f64>) -> Result<Self, LabError> {
         Ok(Self {
-            csv: Csv::open(path, "sensor,level_rad,direction")?,
+            src: Source::open(path, &["sensor", "level_rad", "direction"])?,
             base,
             levels_rad,
             last: None,
@@ -558,59 +747,26 @@ impl EventReader {
 
     /// The file.
     pub fn file(&self) -> &Path {
-        &self.csv.file
+        self.src.file()
     }
 
     /// The next row, `None` at the end.
     pub fn next_row(&mut self) -> Result<Option<EventRow>, LabError> {
-        let mut f = [(0, 0); 4];
-        if !self.csv.next_fields(&mut f)? {
-            return Ok(None);
+        let (base, levels) = (&self.base, &self.levels_rad[..]);
+        match &mut self.src {
+            Source::Csv(csv) => {
+                let mut f = [(0, 0); 4];
+                if !csv.next_fields(&mut f)? {
+                    return Ok(None);
+                }
+                let row = CsvRow { csv, f: &f };
+                event_row(&row, base, levels, &mut self.last).map(Some)
+            }
+            Source::Parquet(pq) => match pq.next_row()? {
+                Some(row) => event_row(&row, base, levels, &mut self.last).map(Some),
+                None => Ok(None),
+            },
         }
-        let csv = &self.csv;
-        let (s, l, d) = (csv.field(f[1]), csv.field(f[2]), csv.field(f[3]));
-        let tick = tick(csv, csv.field(f[0]), &self.base)?;
-        let sensor: u64 = parse_u64(s)
-            .ok_or_else(|| csv.value_error(2, s, "must be a non-negative integer sensor id"))?;
-        let level = float(csv, 3, l)?;
-        let direction: i8 = match d {
-            b"1" | b"+1" => 1,
-            b"-1" => -1,
-            _ => return Err(csv.value_error(4, d, "must be 1 (rising) or -1 (falling)")),
-        };
-        let Some(&model_level) = usize::try_from(sensor)
-            .ok()
-            .and_then(|i| self.levels_rad.get(i))
-        else {
-            return Err(LabError::UnknownSensor {
-                file: self.csv.file.clone(),
-                line: self.csv.line,
-                sensor,
-                known: self.levels_rad.len(),
-            });
-        };
-        if (level - model_level).abs() > LEVEL_TOLERANCE_RAD {
-            return Err(csv.value_error(
-                3,
-                l,
-                format!(
-                    "must equal the model's level {model_level} rad of sensor {sensor} (to {LEVEL_TOLERANCE_RAD} rad)"
-                ),
-            ));
-        }
-        if let Some(previous) = self.last
-            && tick < previous
-        {
-            return Err(self.csv.non_monotonic("non-decreasing", tick, previous));
-        }
-        self.last = Some(tick);
-        Ok(Some(EventRow {
-            line: self.csv.line,
-            tick,
-            sensor: sensor as u32,
-            level_rad: model_level,
-            direction,
-        }))
     }
 }
 

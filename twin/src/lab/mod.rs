@@ -21,9 +21,10 @@ pub mod formats;
 pub mod identify;
 mod nodelog;
 pub mod numfmt;
+mod parquet;
 mod prefetch;
 pub mod sink;
 pub mod summary;
 pub mod synth;
 
-pub use formats::LabError;
+pub use formats::{LabError, is_parquet};

@@ -155,3 +155,17 @@ impl Sink {
         }
     }
 }
+
+/// For writers that take a [`std::io::Write`] (the Parquet tables): every
+/// write is taken whole, as [`Sink::write_all`] does; flushing is
+/// [`Sink::finish`]'s (a partial block cannot be written direct).
+impl std::io::Write for Sink {
+    fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
+        Sink::write_all(self, data)?;
+        Ok(data.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}

@@ -83,6 +83,9 @@ pub struct Recording {
     pub max_abs_rate_rad_s: MaxRate,
     /// Whether `trace.csv` was written.
     pub trace_csv: bool,
+    /// The tables written besides `summary.json` (`trace.csv`, `rates.csv`
+    /// or `trace.parquet`, `rates.parquet`; no trace with `--no-trace`).
+    pub outputs: Vec<String>,
     /// How to read the files.
     pub notes: &'static str,
 }

@@ -58,6 +58,90 @@ pub fn synth_model() -> LabModel {
 
 /// Write `dir/{analog.csv, events.csv, model.toml}` with `rows` analog rows.
 pub fn write_recording(dir: &Path, rows: u64, seed: u64) -> std::io::Result<SynthReport> {
+    write_recording_as(dir, rows, seed, false)
+}
+
+/// One of the recording's two tables being written, as CSV or Parquet
+/// (the same values: CSV floats in shortest round-trip form).
+enum Table {
+    Csv(std::io::BufWriter<std::fs::File>, String),
+    Parquet(
+        crate::io::parquet::TableWriter<std::io::BufWriter<std::fs::File>>,
+        super::parquet::InputColumns,
+    ),
+}
+
+impl Table {
+    fn create(dir: &Path, name: &str, columns: &[&str], parquet: bool) -> std::io::Result<Self> {
+        let ext = if parquet { "parquet" } else { "csv" };
+        let f = std::io::BufWriter::with_capacity(
+            1 << 20,
+            std::fs::File::create(dir.join(format!("{name}.{ext}")))?,
+        );
+        if parquet {
+            let cols = super::parquet::InputColumns::new(columns);
+            let w = crate::io::parquet::TableWriter::new(
+                f,
+                cols.schema(),
+                crate::io::parquet::Compression::Snappy,
+            )
+            .map_err(std::io::Error::other)?;
+            Ok(Self::Parquet(w, cols))
+        } else {
+            let mut f = f;
+            writeln!(f, "{}", columns.join(","))?;
+            Ok(Self::Csv(f, String::with_capacity(1 << 16)))
+        }
+    }
+
+    /// Append a row: the tick, then the other columns (integers as f64).
+    fn push(&mut self, tick: u64, rest: &[f64]) -> std::io::Result<()> {
+        match self {
+            Self::Csv(f, line) => {
+                let _ = write!(line, "{tick}");
+                for v in rest {
+                    let _ = write!(line, ",{v}");
+                }
+                line.push('\n');
+                if line.len() > (1 << 16) - 256 {
+                    f.write_all(line.as_bytes())?;
+                    line.clear();
+                }
+            }
+            Self::Parquet(w, cols) => {
+                cols.push(tick, rest);
+                if cols.len() >= crate::io::parquet::ROW_GROUP_ROWS {
+                    let b = cols.take_batch().map_err(std::io::Error::other)?;
+                    w.write(&b).map_err(std::io::Error::other)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn finish(self) -> std::io::Result<()> {
+        match self {
+            Self::Csv(mut f, line) => {
+                f.write_all(line.as_bytes())?;
+                f.flush()
+            }
+            Self::Parquet(mut w, mut cols) => {
+                let b = cols.take_batch().map_err(std::io::Error::other)?;
+                w.write(&b).map_err(std::io::Error::other)?;
+                w.finish().map_err(std::io::Error::other)?.flush()
+            }
+        }
+    }
+}
+
+/// [`write_recording`], the tables as `analog.parquet` and `events.parquet`
+/// if `parquet` (`twin lab-recording --format parquet`).
+pub fn write_recording_as(
+    dir: &Path,
+    rows: u64,
+    seed: u64,
+    parquet: bool,
+) -> std::io::Result<SynthReport> {
     let m = synth_model();
     let cont =
         ContinuousModel::second_order(m.natural_freq_hz, m.damping_ratio, m.gain_rad_per_v, 0.0)
@@ -70,24 +154,17 @@ pub fn write_recording(dir: &Path, rows: u64, seed: u64) -> std::io::Result<Synt
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     std::fs::create_dir_all(dir)?;
     crate::io::output::write_atomic(&dir.join("model.toml"), model_toml(&m).as_bytes())?;
-    let create = |name: &str| -> std::io::Result<std::io::BufWriter<std::fs::File>> {
-        Ok(std::io::BufWriter::with_capacity(
-            1 << 20,
-            std::fs::File::create(dir.join(name))?,
-        ))
-    };
-    let mut analog = create("analog.csv")?;
-    let mut events = create("events.csv")?;
-    analog.write_all(b"tick,y_rad,u_v\n")?;
-    events.write_all(b"tick,sensor,level_rad,direction\n")?;
+    let mut analog = Table::create(dir, "analog", &["tick", "y_rad", "u_v"], parquet)?;
+    let mut events = Table::create(
+        dir,
+        "events",
+        &["tick", "sensor", "level_rad", "direction"],
+        parquet,
+    )?;
     let drive = |tick: u64| 0.5 * (2.0 * std::f64::consts::PI * 100.0 * tick as f64 * tick_s).sin();
     let (mut x, mut tick) = (Vector2::new(0.0, 0.0), 0u64);
     let mut u = drive(0);
-    let (mut a_line, mut e_line) = (
-        String::with_capacity(1 << 16),
-        String::with_capacity(1 << 12),
-    );
-    let _ = writeln!(a_line, "0,0,{u}");
+    analog.push(0, &[0.0, u])?;
     let mut event_rows = 0u64;
     for k in 1..rows {
         let (d, len) = if k % 1000 == 0 {
@@ -107,27 +184,17 @@ pub fn write_recording(dir: &Path, rows: u64, seed: u64) -> std::io::Result<Synt
         }
         crossed.sort_by_key(|c| c.0);
         for (at, sensor, level, dir) in crossed {
-            let _ = writeln!(e_line, "{at},{sensor},{level},{dir}");
+            events.push(at, &[sensor as f64, level, f64::from(dir)])?;
             event_rows += 1;
-        }
-        if e_line.len() > (1 << 12) - 256 {
-            events.write_all(e_line.as_bytes())?;
-            e_line.clear();
         }
         tick += len;
         x = next;
         u = drive(tick);
         let y = x[0] + noise.sample(&mut rng);
-        let _ = writeln!(a_line, "{tick},{y},{u}");
-        if a_line.len() > (1 << 16) - 256 {
-            analog.write_all(a_line.as_bytes())?;
-            a_line.clear();
-        }
+        analog.push(tick, &[y, u])?;
     }
-    analog.write_all(a_line.as_bytes())?;
-    events.write_all(e_line.as_bytes())?;
-    analog.flush()?;
-    events.flush()?;
+    analog.finish()?;
+    events.finish()?;
     Ok(SynthReport {
         analog_rows: rows,
         event_rows,

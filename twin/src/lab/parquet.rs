@@ -1,0 +1,391 @@
+//! Parquet inputs of `twin estimate`: `--analog` and `--events` files whose
+//! extension is `.parquet` hold the columns of the CSV formats
+//! ([`super::formats`]), in the same order, one row per CSV line. They are
+//! read batch by batch (bounded memory) and checked by the same rules,
+//! with the same errors ([`super::formats::RowFields`]); the number after
+//! the file name in an error is the 1-based row (the first row is 1, pandas'
+//! index + 1).
+//!
+//! Column types: `tick`, `sensor`, `direction`: any integer type; `time_s`,
+//! `y_rad`, `u_v`, `level_rad`: Float64 or Float32 (widened exactly), or an
+//! integer type whose values are exact in f64 (|v| ≤ 2⁵³). Another type is
+//! [`LabError::ColumnType`]; a null, like an empty CSV field, is "not a
+//! number".
+
+use std::path::{Path, PathBuf};
+
+use arrow_array::cast::AsArray;
+use arrow_array::types::{
+    Float32Type, Float64Type, Int8Type, Int16Type, Int32Type, Int64Type, UInt8Type, UInt16Type,
+    UInt32Type, UInt64Type,
+};
+use arrow_array::{Array, ArrayRef, RecordBatch};
+use arrow_schema::DataType;
+use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
+
+use super::formats::{
+    LabError, NOT_A_DIRECTION, NOT_A_NUMBER, NOT_A_TICK, NOT_FINITE, RowFields, TimeBase,
+    seconds_to_tick,
+};
+
+/// Rows per batch read.
+const BATCH_ROWS: usize = 8192;
+
+/// Largest integer magnitude that f64 holds exactly.
+const EXACT_INT: i128 = 1 << 53;
+
+/// A Parquet table read row by row.
+pub(super) struct ParquetRows {
+    file: PathBuf,
+    reader: ParquetRecordBatchReader,
+    names: Vec<String>,
+    time_in_ticks: bool,
+    batch: Option<RecordBatch>,
+    /// Index of the current row in `batch`.
+    pos: usize,
+    /// 1-based row of the current row in the file.
+    row: u64,
+}
+
+impl std::fmt::Debug for ParquetRows {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ParquetRows")
+            .field("file", &self.file)
+            .field("row", &self.row)
+            .finish_non_exhaustive()
+    }
+}
+
+fn is_int(t: &DataType) -> bool {
+    t.is_integer()
+}
+
+fn is_float(t: &DataType) -> bool {
+    matches!(t, DataType::Float32 | DataType::Float64) || t.is_integer()
+}
+
+impl ParquetRows {
+    /// Open `path`; its columns must be `tick` or `time_s`, then `rest`, of
+    /// the allowed types.
+    pub(super) fn open(path: &Path, rest: &[&str]) -> Result<Self, LabError> {
+        let pq = |source| LabError::Parquet {
+            file: path.to_owned(),
+            source: Box::new(source),
+        };
+        let f = std::fs::File::open(path).map_err(|source| LabError::Io {
+            file: path.to_owned(),
+            source,
+        })?;
+        let builder = ParquetRecordBatchReaderBuilder::try_new(f).map_err(pq)?;
+        let schema = builder.schema().clone();
+        let names: Vec<String> = schema.fields().iter().map(|f| f.name().clone()).collect();
+        let tail = rest.join(",");
+        let found = names.join(",");
+        let time_in_ticks = if found == format!("tick,{tail}") {
+            true
+        } else if found == format!("time_s,{tail}") {
+            false
+        } else {
+            return Err(LabError::Header {
+                file: path.to_owned(),
+                found,
+                expected: format!(
+                    "the columns `tick,{tail}` or `time_s,{tail}`, in this order (Parquet)"
+                ),
+            });
+        };
+        for (i, field) in schema.fields().iter().enumerate() {
+            let t = field.data_type();
+            let (ok, expected) = match (i, field.name().as_str()) {
+                (0, "tick") | (_, "sensor" | "direction") => (is_int(t), "an integer type"),
+                _ => (
+                    is_float(t),
+                    "Float64, Float32 or an integer type (values exact in f64)",
+                ),
+            };
+            if !ok {
+                return Err(LabError::ColumnType {
+                    file: path.to_owned(),
+                    column: i + 1,
+                    name: field.name().clone(),
+                    found: t.to_string(),
+                    expected,
+                });
+            }
+        }
+        let reader = builder.with_batch_size(BATCH_ROWS).build().map_err(pq)?;
+        Ok(Self {
+            file: path.to_owned(),
+            reader,
+            names,
+            time_in_ticks,
+            batch: None,
+            pos: 0,
+            row: 0,
+        })
+    }
+
+    /// The file.
+    pub(super) fn file(&self) -> &Path {
+        &self.file
+    }
+
+    /// Advance to the next row; `None` at the end.
+    pub(super) fn next_row(&mut self) -> Result<Option<PqRow<'_>>, LabError> {
+        loop {
+            if let Some(b) = &self.batch {
+                if self.pos + 1 < b.num_rows() {
+                    self.pos += 1;
+                    break;
+                }
+            }
+            match self.reader.next() {
+                None => {
+                    self.batch = None;
+                    return Ok(None);
+                }
+                Some(Err(e)) => {
+                    return Err(LabError::Parquet {
+                        file: self.file.clone(),
+                        source: Box::new(e.into()),
+                    });
+                }
+                Some(Ok(b)) => {
+                    let empty = b.num_rows() == 0;
+                    self.batch = Some(b);
+                    if !empty {
+                        self.pos = 0;
+                        break;
+                    }
+                }
+            }
+        }
+        self.row += 1;
+        let this: &Self = self;
+        match &this.batch {
+            Some(batch) => Ok(Some(PqRow {
+                rows: this,
+                batch,
+                i: this.pos,
+            })),
+            None => Ok(None),
+        }
+    }
+}
+
+/// A value of a numeric cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Cell {
+    Null,
+    Int(i128),
+    Float(f64),
+}
+
+impl std::fmt::Display for Cell {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Null => f.write_str("null"),
+            Self::Int(v) => write!(f, "{v}"),
+            Self::Float(v) => write!(f, "{v}"),
+        }
+    }
+}
+
+/// The value at `i` of a column of one of the allowed types.
+fn cell(a: &ArrayRef, i: usize) -> Cell {
+    if a.is_null(i) {
+        return Cell::Null;
+    }
+    macro_rules! int {
+        ($t:ty) => {
+            Cell::Int(i128::from(a.as_primitive::<$t>().value(i)))
+        };
+    }
+    match a.data_type() {
+        DataType::Float64 => Cell::Float(a.as_primitive::<Float64Type>().value(i)),
+        DataType::Float32 => Cell::Float(f64::from(a.as_primitive::<Float32Type>().value(i))),
+        DataType::Int8 => int!(Int8Type),
+        DataType::Int16 => int!(Int16Type),
+        DataType::Int32 => int!(Int32Type),
+        DataType::Int64 => int!(Int64Type),
+        DataType::UInt8 => int!(UInt8Type),
+        DataType::UInt16 => int!(UInt16Type),
+        DataType::UInt32 => int!(UInt32Type),
+        DataType::UInt64 => int!(UInt64Type),
+        // Refused at open.
+        _ => Cell::Null,
+    }
+}
+
+/// The current row of a [`ParquetRows`].
+pub(super) struct PqRow<'a> {
+    rows: &'a ParquetRows,
+    batch: &'a RecordBatch,
+    i: usize,
+}
+
+impl PqRow<'_> {
+    fn cell(&self, column: usize) -> Cell {
+        cell(self.batch.column(column - 1), self.i)
+    }
+
+    fn error(&self, column: usize, value: Cell, message: impl Into<String>) -> LabError {
+        LabError::Value {
+            file: self.rows.file.clone(),
+            line: self.rows.row,
+            column,
+            name: self.rows.names.get(column - 1).cloned().unwrap_or_default(),
+            text: value.to_string(),
+            message: message.into(),
+        }
+    }
+}
+
+impl RowFields for PqRow<'_> {
+    fn line(&self) -> u64 {
+        self.rows.row
+    }
+
+    fn file(&self) -> &Path {
+        &self.rows.file
+    }
+
+    fn tick(&self, base: &TimeBase) -> Result<u64, LabError> {
+        if self.rows.time_in_ticks {
+            return self.uint(1, NOT_A_TICK);
+        }
+        let t = self.float(1)?;
+        seconds_to_tick(t, base).map_err(|m| self.error(1, self.cell(1), m))
+    }
+
+    fn float(&self, column: usize) -> Result<f64, LabError> {
+        match self.cell(column) {
+            Cell::Float(v) if v.is_finite() => Ok(v),
+            c @ Cell::Float(_) => Err(self.error(column, c, NOT_FINITE)),
+            Cell::Int(v) if v.abs() <= EXACT_INT => Ok(v as f64),
+            c @ Cell::Int(_) => Err(self.error(
+                column,
+                c,
+                "must be exact as a float: an integer of magnitude at most 2^53",
+            )),
+            Cell::Null => Err(self.error(column, Cell::Null, NOT_A_NUMBER)),
+        }
+    }
+
+    fn uint(&self, column: usize, message: &str) -> Result<u64, LabError> {
+        match self.cell(column) {
+            Cell::Int(v) => u64::try_from(v).map_err(|_| self.error(column, Cell::Int(v), message)),
+            c => Err(self.error(column, c, message)),
+        }
+    }
+
+    fn direction(&self, column: usize) -> Result<i8, LabError> {
+        match self.cell(column) {
+            Cell::Int(1) => Ok(1),
+            Cell::Int(-1) => Ok(-1),
+            c => Err(self.error(column, c, NOT_A_DIRECTION)),
+        }
+    }
+
+    fn bad(&self, column: usize, message: String) -> LabError {
+        self.error(column, self.cell(column), message)
+    }
+
+    fn non_monotonic(&self, rule: &'static str, tick: u64, previous: u64) -> LabError {
+        LabError::NonMonotonic {
+            file: self.rows.file.clone(),
+            line: self.rows.row,
+            name: self.rows.names.first().cloned().unwrap_or_default(),
+            rule,
+            tick,
+            previous,
+        }
+    }
+}
+
+/// The columns of an input table being written (`twin lab-recording
+/// --format parquet`): `tick` UInt64, `sensor` UInt32, `direction` Int8,
+/// the others Float64.
+#[derive(Debug, Clone)]
+pub(super) struct InputColumns {
+    names: Vec<String>,
+    tick: Vec<u64>,
+    /// The columns after `tick`, as f64 (`sensor`, `direction`: integers).
+    rest: Vec<Vec<f64>>,
+}
+
+impl InputColumns {
+    /// `names`: `tick` first.
+    pub(super) fn new(names: &[&str]) -> Self {
+        Self {
+            names: names.iter().map(|&n| n.to_owned()).collect(),
+            tick: Vec::new(),
+            rest: vec![Vec::new(); names.len().saturating_sub(1)],
+        }
+    }
+
+    fn data_type(name: &str) -> DataType {
+        match name {
+            "tick" => DataType::UInt64,
+            "sensor" => DataType::UInt32,
+            "direction" => DataType::Int8,
+            _ => DataType::Float64,
+        }
+    }
+
+    /// The table's schema.
+    pub(super) fn schema(&self) -> arrow_schema::SchemaRef {
+        let fields: Vec<arrow_schema::Field> = self
+            .names
+            .iter()
+            .map(|n| {
+                let f = arrow_schema::Field::new(n, Self::data_type(n), false);
+                let unit = match n.as_str() {
+                    "tick" => "tick",
+                    "time_s" => "s",
+                    "y_rad" | "level_rad" => "rad",
+                    "u_v" => "V",
+                    _ => return f,
+                };
+                let meta = [("unit".to_owned(), unit.to_owned())];
+                f.with_metadata(meta.into_iter().collect())
+            })
+            .collect();
+        std::sync::Arc::new(arrow_schema::Schema::new(fields))
+    }
+
+    /// Rows held.
+    pub(super) fn len(&self) -> usize {
+        self.tick.len()
+    }
+
+    /// Append a row.
+    pub(super) fn push(&mut self, tick: u64, rest: &[f64]) {
+        self.tick.push(tick);
+        for (c, &v) in self.rest.iter_mut().zip(rest) {
+            c.push(v);
+        }
+    }
+
+    /// The rows held as a batch; leaves `self` empty.
+    pub(super) fn take_batch(&mut self) -> Result<RecordBatch, parquet::errors::ParquetError> {
+        use arrow_array::{Float64Array, Int8Array, UInt32Array, UInt64Array};
+        let mut columns: Vec<ArrayRef> = vec![std::sync::Arc::new(UInt64Array::from(
+            std::mem::take(&mut self.tick),
+        ))];
+        for (name, c) in self.names[1..].iter().zip(&mut self.rest) {
+            let c = std::mem::take(c);
+            let a: ArrayRef = match name.as_str() {
+                "sensor" => {
+                    std::sync::Arc::new(UInt32Array::from_iter_values(c.iter().map(|&v| v as u32)))
+                }
+                "direction" => {
+                    std::sync::Arc::new(Int8Array::from_iter_values(c.iter().map(|&v| v as i8)))
+                }
+                _ => std::sync::Arc::new(Float64Array::from(c)),
+            };
+            columns.push(a);
+        }
+        Ok(RecordBatch::try_new(self.schema(), columns)?)
+    }
+}
