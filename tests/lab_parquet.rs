@@ -161,7 +161,7 @@ fn recording_stats(out: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(out.join("summary.json")).unwrap();
     let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
     let r = v["recording"].as_object_mut().unwrap();
-    for k in ["analog", "events", "outputs", "trace_csv"] {
+    for k in ["analog", "events", "model", "outputs", "trace_csv"] {
         r.remove(k);
     }
     v["recording"].take()

@@ -179,11 +179,26 @@ pub fn rates_schema() -> SchemaRef {
 pub struct TraceColumns {
     tick: Vec<u64>,
     time_s: Vec<f64>,
-    /// `(sensor, direction)` of an event, `None` for a sample.
-    event: Vec<Option<(u32, i8)>>,
+    /// Whether the node is an event (else a sample: `sensor`, `direction` null).
+    is_event: Vec<bool>,
+    sensor: Vec<u32>,
+    direction: Vec<i8>,
     y: Vec<f64>,
-    truth: Vec<Option<[f64; 2]>>,
+    /// Whether the row has a truth (else `x_true`, `v_true` null).
+    has_truth: Vec<bool>,
+    x_true: Vec<f64>,
+    v_true: Vec<f64>,
     floats: [Vec<f64>; 15],
+}
+
+/// `values` with the nulls where `valid` is false (none if all are valid;
+/// an all-null array takes no value buffer).
+fn nullable<T: arrow_array::ArrowPrimitiveType>(
+    values: Vec<T::Native>,
+    valid: Vec<bool>,
+) -> Result<arrow_array::PrimitiveArray<T>, ParquetError> {
+    let nulls = (!valid.iter().all(|&v| v)).then(|| arrow_buffer::NullBuffer::from(valid));
+    Ok(arrow_array::PrimitiveArray::try_new(values.into(), nulls)?)
 }
 
 impl TraceColumns {
@@ -201,9 +216,13 @@ impl TraceColumns {
     pub fn reserve(&mut self, n: usize) {
         self.tick.reserve(n);
         self.time_s.reserve(n);
-        self.event.reserve(n);
+        self.is_event.reserve(n);
+        self.sensor.reserve(n);
+        self.direction.reserve(n);
         self.y.reserve(n);
-        self.truth.reserve(n);
+        self.has_truth.reserve(n);
+        self.x_true.reserve(n);
+        self.v_true.reserve(n);
         for c in &mut self.floats {
             c.reserve(n);
         }
@@ -215,12 +234,18 @@ impl TraceColumns {
         let s = row.smoothed;
         self.tick.push(n.tick);
         self.time_s.push(n.tick as f64 * tick_s);
-        self.event.push(match n.kind {
-            twin_estimation::NodeKind::Sample => None,
-            twin_estimation::NodeKind::Event { sensor, direction } => Some((sensor, direction)),
-        });
+        let (is_event, sensor, direction) = match n.kind {
+            twin_estimation::NodeKind::Sample => (false, 0, 0),
+            twin_estimation::NodeKind::Event { sensor, direction } => (true, sensor, direction),
+        };
+        self.is_event.push(is_event);
+        self.sensor.push(sensor);
+        self.direction.push(direction);
         self.y.push(n.y);
-        self.truth.push(row.truth);
+        let [x, v] = row.truth.unwrap_or([0.0; 2]);
+        self.has_truth.push(row.truth.is_some());
+        self.x_true.push(x);
+        self.v_true.push(v);
         let values = [
             n.prior.x[0],
             n.prior.x[1],
@@ -245,17 +270,15 @@ impl TraceColumns {
 
     /// The rows held as a batch of [`trace_schema`]; leaves `self` empty.
     pub fn take_batch(&mut self) -> Result<RecordBatch, ParquetError> {
-        let event = std::mem::take(&mut self.event);
-        let truth = std::mem::take(&mut self.truth);
+        let is_event = std::mem::take(&mut self.is_event);
+        let has_truth = std::mem::take(&mut self.has_truth);
         let kind = StringArray::from_iter_values(
-            event
-                .iter()
-                .map(|e| if e.is_some() { "event" } else { "sample" }),
+            is_event.iter().map(|&e| if e { "event" } else { "sample" }),
         );
-        let sensor: UInt32Array = event.iter().map(|e| e.map(|(s, _)| s)).collect();
-        let direction: Int8Array = event.iter().map(|e| e.map(|(_, d)| d)).collect();
-        let x_true: Float64Array = truth.iter().map(|t| t.map(|[x, _]| x)).collect();
-        let v_true: Float64Array = truth.iter().map(|t| t.map(|[_, v]| v)).collect();
+        let sensor: UInt32Array = nullable(std::mem::take(&mut self.sensor), is_event.clone())?;
+        let direction: Int8Array = nullable(std::mem::take(&mut self.direction), is_event)?;
+        let x_true: Float64Array = nullable(std::mem::take(&mut self.x_true), has_truth.clone())?;
+        let v_true: Float64Array = nullable(std::mem::take(&mut self.v_true), has_truth)?;
         let mut columns: Vec<ArrayRef> = vec![
             Arc::new(UInt64Array::from(std::mem::take(&mut self.tick))),
             Arc::new(Float64Array::from(std::mem::take(&mut self.time_s))),

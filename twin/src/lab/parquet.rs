@@ -40,8 +40,9 @@ pub(super) struct ParquetRows {
     reader: ParquetRecordBatchReader,
     names: Vec<String>,
     time_in_ticks: bool,
-    batch: Option<RecordBatch>,
-    /// Index of the current row in `batch`.
+    /// The current batch, column by column.
+    cells: Vec<Vec<Cell>>,
+    /// Index of the current row in `cells`.
     pos: usize,
     /// 1-based row of the current row in the file.
     row: u64,
@@ -119,7 +120,7 @@ impl ParquetRows {
             reader,
             names,
             time_in_ticks,
-            batch: None,
+            cells: Vec::new(),
             pos: 0,
             row: 0,
         })
@@ -133,15 +134,14 @@ impl ParquetRows {
     /// Advance to the next row; `None` at the end.
     pub(super) fn next_row(&mut self) -> Result<Option<PqRow<'_>>, LabError> {
         loop {
-            if let Some(b) = &self.batch {
-                if self.pos + 1 < b.num_rows() {
-                    self.pos += 1;
-                    break;
-                }
+            let rows = self.cells.first().map_or(0, Vec::len);
+            if self.row > 0 && self.pos + 1 < rows {
+                self.pos += 1;
+                break;
             }
             match self.reader.next() {
                 None => {
-                    self.batch = None;
+                    self.cells.clear();
                     return Ok(None);
                 }
                 Some(Err(e)) => {
@@ -151,9 +151,12 @@ impl ParquetRows {
                     });
                 }
                 Some(Ok(b)) => {
-                    let empty = b.num_rows() == 0;
-                    self.batch = Some(b);
-                    if !empty {
+                    self.cells.resize_with(b.num_columns(), Vec::new);
+                    for (c, a) in self.cells.iter_mut().zip(b.columns()) {
+                        c.clear();
+                        c.extend((0..a.len()).map(|i| cell(a, i)));
+                    }
+                    if b.num_rows() > 0 {
                         self.pos = 0;
                         break;
                     }
@@ -161,15 +164,10 @@ impl ParquetRows {
             }
         }
         self.row += 1;
-        let this: &Self = self;
-        match &this.batch {
-            Some(batch) => Ok(Some(PqRow {
-                rows: this,
-                batch,
-                i: this.pos,
-            })),
-            None => Ok(None),
-        }
+        Ok(Some(PqRow {
+            rows: self,
+            i: self.pos,
+        }))
     }
 }
 
@@ -220,13 +218,18 @@ fn cell(a: &ArrayRef, i: usize) -> Cell {
 /// The current row of a [`ParquetRows`].
 pub(super) struct PqRow<'a> {
     rows: &'a ParquetRows,
-    batch: &'a RecordBatch,
     i: usize,
 }
 
 impl PqRow<'_> {
     fn cell(&self, column: usize) -> Cell {
-        cell(self.batch.column(column - 1), self.i)
+        // Columns 1..=K exist: the schema was checked at open.
+        self.rows
+            .cells
+            .get(column - 1)
+            .and_then(|c| c.get(self.i))
+            .copied()
+            .unwrap_or(Cell::Null)
     }
 
     fn error(&self, column: usize, value: Cell, message: impl Into<String>) -> LabError {
