@@ -505,9 +505,14 @@ fn as_parquet_error(csv: &str) -> String {
     format!("DIR/analog.parquet:{row}:{tail}")
 }
 
+/// A change to the good analog rows.
+type Change = Box<dyn Fn(&mut Analog)>;
+/// Named columns of a Parquet file.
+type Columns = Vec<(&'static str, ArrayRef)>;
+
 #[test]
 fn bad_parquet_inputs_get_the_csv_errors_naming_file_row_and_column() {
-    let cases: Vec<(&str, Box<dyn Fn(&mut Analog)>, &str)> = vec![
+    let cases: Vec<(&str, Change, &str)> = vec![
         (
             "nan",
             Box::new(|a| a.y[2] = Some(f64::NAN)),
@@ -565,7 +570,7 @@ fn bad_parquet_inputs_get_the_csv_errors_naming_file_row_and_column() {
     std::fs::write(p.join("events.csv"), "tick,sensor,level_rad,direction\n").unwrap();
     let ticks: ArrayRef = Arc::new(UInt64Array::from(vec![0u64, 50]));
     let ys: ArrayRef = Arc::new(Float64Array::from(vec![0.0, 1e-3]));
-    let bad: Vec<(&str, Vec<(&str, ArrayRef)>, &str)> = vec![
+    let bad: Vec<(&str, Columns, &str)> = vec![
         (
             "missing",
             vec![("tick", ticks.clone()), ("y_rad", ys.clone())],

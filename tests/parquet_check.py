@@ -27,8 +27,14 @@ def sh(*args):
 def same_table(csv_path: Path, parquet_path: Path) -> int:
     """Compare a CSV and a Parquet table column by column, floats by their bits."""
     table = pq.read_table(parquet_path)
-    csv = pd.read_csv(csv_path, float_precision="round_trip", keep_default_na=False,
-                      na_values=[""], dtype={"kind": str})
+    # Every CSV field as text, each float parsed by Python's correctly
+    # rounded float() (no reliance on a CSV parser's float precision).
+    text = pd.read_csv(csv_path, dtype=str, keep_default_na=False)
+    csv = pd.DataFrame({
+        c: text[c] if c == "kind" else
+        pd.Series([float(v) if v != "" else np.nan for v in text[c]], dtype=np.float64)
+        for c in text.columns
+    })
     names = table.schema.names
     assert names == list(csv.columns), (parquet_path, names, list(csv.columns))
     assert table.num_rows == len(csv), (parquet_path, table.num_rows, len(csv))
@@ -48,7 +54,8 @@ def same_table(csv_path: Path, parquet_path: Path) -> int:
             y = b.to_numpy(dtype=np.float64, na_value=np.nan)
             if name == "tick":
                 assert a.dtype == np.uint64 and not a.isna().any(), (parquet_path, a.dtype)
-                assert np.array_equal(a.to_numpy(), b.to_numpy().astype(np.uint64)), parquet_path
+                ticks = np.array([int(v) for v in text[name]], dtype=np.uint64)
+                assert np.array_equal(a.to_numpy(), ticks), parquet_path
             assert np.array_equal(x, y, equal_nan=True), (parquet_path, name)
         else:
             assert list(a) == list(b), (parquet_path, name)

@@ -11,7 +11,7 @@
 //! metadata `unit` (as in docs/outputs.md). Rows are grouped by
 //! [`ROW_GROUP_ROWS`]; floats are written PLAIN (they are noise-like: a
 //! dictionary would not pay), `tick` delta-encoded, the small columns with a
-//! dictionary.
+//! dictionary; min/max statistics per row group for `tick` and `time_s`.
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -333,18 +333,24 @@ impl RatesColumns {
 }
 
 /// The writer properties of the tables: `compression`, statistics per
-/// column chunk, row groups of [`ROW_GROUP_ROWS`], dictionaries only for the
+/// column chunk of `tick` and `time_s`, row groups of [`ROW_GROUP_ROWS`], dictionaries only for the
 /// small columns, `tick` delta-encoded.
 fn properties(compression: Compression) -> Result<WriterProperties, ParquetError> {
     let mut b = WriterProperties::builder()
         .set_compression(compression.codec()?)
-        .set_statistics_enabled(EnabledStatistics::Chunk)
+        .set_statistics_enabled(EnabledStatistics::None)
         .set_max_row_group_row_count(Some(ROW_GROUP_ROWS))
         .set_dictionary_enabled(false)
         .set_created_by(format!("twin {}", env!("CARGO_PKG_VERSION")))
         .set_column_encoding(ColumnPath::from("tick"), Encoding::DELTA_BINARY_PACKED);
     for c in ["kind", "sensor", "direction"] {
         b = b.set_column_dictionary_enabled(ColumnPath::from(c), true);
+    }
+    // Statistics (min, max per column chunk) for the time columns only, by
+    // which readers skip row groups; on the other columns they would cost
+    // a comparison per value and serve no query.
+    for c in ["tick", "time_s"] {
+        b = b.set_column_statistics_enabled(ColumnPath::from(c), EnabledStatistics::Chunk);
     }
     Ok(b.build())
 }

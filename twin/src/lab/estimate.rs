@@ -497,7 +497,8 @@ struct ChunkText {
 /// One output file being written.
 enum Out {
     Csv(Sink),
-    Parquet(TableWriter<Sink>),
+    /// Boxed: the writer is large, the CSV sink small.
+    Parquet(Box<TableWriter<Sink>>),
 }
 
 /// `LabError::Parquet` on `file`, for `map_err`.
@@ -522,9 +523,9 @@ impl Out {
                 sink.write_all(header.as_bytes()).map_err(io_at(path))?;
                 Self::Csv(sink)
             }
-            TableFormat::Parquet(c) => {
-                Self::Parquet(TableWriter::new(sink, schema(), c).map_err(pq_at(path))?)
-            }
+            TableFormat::Parquet(c) => Self::Parquet(Box::new(
+                TableWriter::new(sink, schema(), c).map_err(pq_at(path))?,
+            )),
         })
     }
 

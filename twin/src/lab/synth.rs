@@ -66,7 +66,7 @@ pub fn write_recording(dir: &Path, rows: u64, seed: u64) -> std::io::Result<Synt
 enum Table {
     Csv(std::io::BufWriter<std::fs::File>, String),
     Parquet(
-        crate::io::parquet::TableWriter<std::io::BufWriter<std::fs::File>>,
+        Box<crate::io::parquet::TableWriter<std::io::BufWriter<std::fs::File>>>,
         super::parquet::InputColumns,
     ),
 }
@@ -86,7 +86,7 @@ impl Table {
                 crate::io::parquet::Compression::Snappy,
             )
             .map_err(std::io::Error::other)?;
-            Ok(Self::Parquet(w, cols))
+            Ok(Self::Parquet(Box::new(w), cols))
         } else {
             let mut f = f;
             writeln!(f, "{}", columns.join(","))?;
