@@ -42,7 +42,7 @@ use twin_estimation::threshold::AxisFilterConfig;
 use twin_estimation::{ContinuousModel, EstimationError, ThresholdUpdate};
 
 use super::numfmt::{parse_f64, parse_u64};
-use super::parquet::ParquetRows;
+use super::parquet::{Cell, ParquetRows, PqError, PqRow};
 
 /// An event's level may differ from the model's by this much [rad]
 /// (≈ 0.06 µdeg: a level printed with 9 significant digits passes).
@@ -575,7 +575,8 @@ impl Source {
     /// Open `path` (by its extension) with the columns `tick` or `time_s`, then `rest`.
     fn open(path: &Path, rest: &[&str]) -> Result<Self, LabError> {
         if is_parquet(path) {
-            Ok(Self::Parquet(Box::new(ParquetRows::open(path, rest)?)))
+            let rows = ParquetRows::open(path, rest).map_err(|e| pq_error(path, e))?;
+            Ok(Self::Parquet(Box::new(rows)))
         } else {
             Ok(Self::Csv(Csv::open(path, &rest.join(","))?))
         }
@@ -585,6 +586,115 @@ impl Source {
         match self {
             Self::Csv(c) => &c.file,
             Self::Parquet(p) => p.file(),
+        }
+    }
+}
+
+/// The `LabError` of a Parquet table's error in `file`.
+fn pq_error(file: &Path, e: PqError) -> LabError {
+    let file = file.to_owned();
+    match e {
+        PqError::Io(source) => LabError::Io { file, source },
+        PqError::Parquet(source) => LabError::Parquet {
+            file,
+            source: Box::new(source),
+        },
+        PqError::Header { found, expected } => LabError::Header {
+            file,
+            found,
+            expected,
+        },
+        PqError::ColumnType {
+            column,
+            name,
+            found,
+            expected,
+        } => LabError::ColumnType {
+            file,
+            column,
+            name,
+            found,
+            expected,
+        },
+    }
+}
+
+impl PqRow<'_> {
+    fn error(&self, column: usize, value: Cell, message: impl Into<String>) -> LabError {
+        LabError::Value {
+            file: self.file().to_owned(),
+            line: self.row(),
+            column,
+            name: self.name(column),
+            text: value.to_string(),
+            message: message.into(),
+        }
+    }
+}
+
+/// Largest integer magnitude that f64 holds exactly.
+const EXACT_INT: i128 = 1 << 53;
+
+/// A Parquet row (`super::parquet`): the cells' values checked as the CSV
+/// fields' texts are.
+impl RowFields for PqRow<'_> {
+    fn line(&self) -> u64 {
+        self.row()
+    }
+
+    fn file(&self) -> &Path {
+        PqRow::file(self)
+    }
+
+    fn tick(&self, base: &TimeBase) -> Result<u64, LabError> {
+        if self.time_in_ticks() {
+            return self.uint(1, NOT_A_TICK);
+        }
+        let t = self.float(1)?;
+        seconds_to_tick(t, base).map_err(|m| self.error(1, self.cell(1), m))
+    }
+
+    fn float(&self, column: usize) -> Result<f64, LabError> {
+        match self.cell(column) {
+            Cell::Float(v) if v.is_finite() => Ok(v),
+            c @ Cell::Float(_) => Err(self.error(column, c, NOT_FINITE)),
+            Cell::Int(v) if v.abs() <= EXACT_INT => Ok(v as f64),
+            c @ Cell::Int(_) => Err(self.error(
+                column,
+                c,
+                "must be exact as a float: an integer of magnitude at most 2^53",
+            )),
+            Cell::Null => Err(self.error(column, Cell::Null, NOT_A_NUMBER)),
+        }
+    }
+
+    fn uint(&self, column: usize, message: &str) -> Result<u64, LabError> {
+        match self.cell(column) {
+            Cell::Int(v) => u64::try_from(v).map_err(|_| self.error(column, Cell::Int(v), message)),
+            c => Err(self.error(column, c, message)),
+        }
+    }
+
+    fn direction(&self, column: usize) -> Result<i8, LabError> {
+        match self.cell(column) {
+            Cell::Int(1) => Ok(1),
+            Cell::Int(-1) => Ok(-1),
+            c => Err(self.error(column, c, NOT_A_DIRECTION)),
+        }
+    }
+
+    fn bad(&self, column: usize, message: String) -> LabError {
+        self.error(column, self.cell(column), message)
+    }
+
+    fn non_monotonic(&self, rule: &'static str, tick: u64, previous: u64) -> LabError {
+        LabError::NonMonotonic {
+            file: PqRow::file(self).to_owned(),
+            line: self.row(),
+            name: self.name(1),
+            rule,
+            tick,
+            previous,
         }
     }
 }
@@ -701,9 +811,10 @@ impl AnalogReader {
                 let row = CsvRow { csv, f: &f };
                 analog_row(&row, &self.base, &mut self.last).map(Some)
             }
-            Source::Parquet(pq) => match pq.next_row()? {
-                Some(row) => analog_row(&row, &self.base, &mut self.last).map(Some),
-                None => Ok(None),
+            Source::Parquet(pq) => match pq.next_row() {
+                Ok(Some(row)) => analog_row(&row, &self.base, &mut self.last).map(Some),
+                Ok(None) => Ok(None),
+                Err(e) => Err(pq_error(pq.file(), e)),
             },
         }
     }
@@ -762,9 +873,10 @@ impl EventReader {
                 let row = CsvRow { csv, f: &f };
                 event_row(&row, base, levels, &mut self.last).map(Some)
             }
-            Source::Parquet(pq) => match pq.next_row()? {
-                Some(row) => event_row(&row, base, levels, &mut self.last).map(Some),
-                None => Ok(None),
+            Source::Parquet(pq) => match pq.next_row() {
+                Ok(Some(row)) => event_row(&row, base, levels, &mut self.last).map(Some),
+                Ok(None) => Ok(None),
+                Err(e) => Err(pq_error(pq.file(), e)),
             },
         }
     }

@@ -2,14 +2,15 @@
 //! extension is `.parquet` hold the columns of the CSV formats
 //! ([`super::formats`]), in the same order, one row per CSV line. They are
 //! read batch by batch (bounded memory) and checked by the same rules,
-//! with the same errors ([`super::formats::RowFields`]); the number after
+//! with the same errors (`formats::RowFields`, implemented there for
+//! [`PqRow`]: this module knows tables, not the lab's rules); the number after
 //! the file name in an error is the 1-based row (the first row is 1, pandas'
 //! index + 1).
 //!
 //! Column types: `tick`, `sensor`, `direction`: any integer type; `time_s`,
 //! `y_rad`, `u_v`, `level_rad`: Float64 or Float32 (widened exactly), or an
 //! integer type whose values are exact in f64 (|v| ≤ 2⁵³). Another type is
-//! [`LabError::ColumnType`]; a null, like an empty CSV field, is "not a
+//! [`PqError::ColumnType`]; a null, like an empty CSV field, is "not a
 //! number".
 
 use std::path::{Path, PathBuf};
@@ -23,16 +24,36 @@ use arrow_array::{Array, ArrayRef, RecordBatch};
 use arrow_schema::DataType;
 use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
 
-use super::formats::{
-    LabError, NOT_A_DIRECTION, NOT_A_NUMBER, NOT_A_TICK, NOT_FINITE, RowFields, TimeBase,
-    seconds_to_tick,
-};
+/// Why a Parquet table cannot be read (turned into a `LabError` naming the
+/// file by `formats`).
+#[derive(Debug)]
+pub(super) enum PqError {
+    /// The file cannot be opened.
+    Io(std::io::Error),
+    /// The parquet crate's error.
+    Parquet(parquet::errors::ParquetError),
+    /// The columns are not the allowed ones.
+    Header {
+        /// The column names found.
+        found: String,
+        /// What is allowed.
+        expected: String,
+    },
+    /// A column has a type that cannot hold its values.
+    ColumnType {
+        /// 1-based column.
+        column: usize,
+        /// Column name.
+        name: String,
+        /// The column's Arrow type.
+        found: String,
+        /// What is allowed.
+        expected: &'static str,
+    },
+}
 
 /// Rows per batch read.
 const BATCH_ROWS: usize = 8192;
-
-/// Largest integer magnitude that f64 holds exactly.
-const EXACT_INT: i128 = 1 << 53;
 
 /// A Parquet table read row by row.
 pub(super) struct ParquetRows {
@@ -68,15 +89,9 @@ fn is_float(t: &DataType) -> bool {
 impl ParquetRows {
     /// Open `path`; its columns must be `tick` or `time_s`, then `rest`, of
     /// the allowed types.
-    pub(super) fn open(path: &Path, rest: &[&str]) -> Result<Self, LabError> {
-        let pq = |source| LabError::Parquet {
-            file: path.to_owned(),
-            source: Box::new(source),
-        };
-        let f = std::fs::File::open(path).map_err(|source| LabError::Io {
-            file: path.to_owned(),
-            source,
-        })?;
+    pub(super) fn open(path: &Path, rest: &[&str]) -> Result<Self, PqError> {
+        let pq = PqError::Parquet;
+        let f = std::fs::File::open(path).map_err(PqError::Io)?;
         let builder = ParquetRecordBatchReaderBuilder::try_new(f).map_err(pq)?;
         let schema = builder.schema().clone();
         let names: Vec<String> = schema.fields().iter().map(|f| f.name().clone()).collect();
@@ -87,8 +102,7 @@ impl ParquetRows {
         } else if found == format!("time_s,{tail}") {
             false
         } else {
-            return Err(LabError::Header {
-                file: path.to_owned(),
+            return Err(PqError::Header {
                 found,
                 expected: format!(
                     "the columns `tick,{tail}` or `time_s,{tail}`, in this order (Parquet)"
@@ -105,8 +119,7 @@ impl ParquetRows {
                 ),
             };
             if !ok {
-                return Err(LabError::ColumnType {
-                    file: path.to_owned(),
+                return Err(PqError::ColumnType {
                     column: i + 1,
                     name: field.name().clone(),
                     found: t.to_string(),
@@ -132,7 +145,7 @@ impl ParquetRows {
     }
 
     /// Advance to the next row; `None` at the end.
-    pub(super) fn next_row(&mut self) -> Result<Option<PqRow<'_>>, LabError> {
+    pub(super) fn next_row(&mut self) -> Result<Option<PqRow<'_>>, PqError> {
         loop {
             let rows = self.cells.first().map_or(0, Vec::len);
             if self.row > 0 && self.pos + 1 < rows {
@@ -144,12 +157,7 @@ impl ParquetRows {
                     self.cells.clear();
                     return Ok(None);
                 }
-                Some(Err(e)) => {
-                    return Err(LabError::Parquet {
-                        file: self.file.clone(),
-                        source: Box::new(e.into()),
-                    });
-                }
+                Some(Err(e)) => return Err(PqError::Parquet(e.into())),
                 Some(Ok(b)) => {
                     self.cells.resize_with(b.num_columns(), Vec::new);
                     for (c, a) in self.cells.iter_mut().zip(b.columns()) {
@@ -173,7 +181,7 @@ impl ParquetRows {
 
 /// A value of a numeric cell.
 #[derive(Debug, Clone, Copy, PartialEq)]
-enum Cell {
+pub(super) enum Cell {
     Null,
     Int(i128),
     Float(f64),
@@ -222,7 +230,8 @@ pub(super) struct PqRow<'a> {
 }
 
 impl PqRow<'_> {
-    fn cell(&self, column: usize) -> Cell {
+    /// The cell at `column` (1-based) of the row.
+    pub(super) fn cell(&self, column: usize) -> Cell {
         // Columns 1..=K exist: the schema was checked at open.
         self.rows
             .cells
@@ -232,77 +241,24 @@ impl PqRow<'_> {
             .unwrap_or(Cell::Null)
     }
 
-    fn error(&self, column: usize, value: Cell, message: impl Into<String>) -> LabError {
-        LabError::Value {
-            file: self.rows.file.clone(),
-            line: self.rows.row,
-            column,
-            name: self.rows.names.get(column - 1).cloned().unwrap_or_default(),
-            text: value.to_string(),
-            message: message.into(),
-        }
-    }
-}
-
-impl RowFields for PqRow<'_> {
-    fn line(&self) -> u64 {
+    /// 1-based row in the file.
+    pub(super) fn row(&self) -> u64 {
         self.rows.row
     }
 
-    fn file(&self) -> &Path {
+    /// The file.
+    pub(super) fn file(&self) -> &Path {
         &self.rows.file
     }
 
-    fn tick(&self, base: &TimeBase) -> Result<u64, LabError> {
-        if self.rows.time_in_ticks {
-            return self.uint(1, NOT_A_TICK);
-        }
-        let t = self.float(1)?;
-        seconds_to_tick(t, base).map_err(|m| self.error(1, self.cell(1), m))
+    /// The name of `column` (1-based).
+    pub(super) fn name(&self, column: usize) -> String {
+        self.rows.names.get(column - 1).cloned().unwrap_or_default()
     }
 
-    fn float(&self, column: usize) -> Result<f64, LabError> {
-        match self.cell(column) {
-            Cell::Float(v) if v.is_finite() => Ok(v),
-            c @ Cell::Float(_) => Err(self.error(column, c, NOT_FINITE)),
-            Cell::Int(v) if v.abs() <= EXACT_INT => Ok(v as f64),
-            c @ Cell::Int(_) => Err(self.error(
-                column,
-                c,
-                "must be exact as a float: an integer of magnitude at most 2^53",
-            )),
-            Cell::Null => Err(self.error(column, Cell::Null, NOT_A_NUMBER)),
-        }
-    }
-
-    fn uint(&self, column: usize, message: &str) -> Result<u64, LabError> {
-        match self.cell(column) {
-            Cell::Int(v) => u64::try_from(v).map_err(|_| self.error(column, Cell::Int(v), message)),
-            c => Err(self.error(column, c, message)),
-        }
-    }
-
-    fn direction(&self, column: usize) -> Result<i8, LabError> {
-        match self.cell(column) {
-            Cell::Int(1) => Ok(1),
-            Cell::Int(-1) => Ok(-1),
-            c => Err(self.error(column, c, NOT_A_DIRECTION)),
-        }
-    }
-
-    fn bad(&self, column: usize, message: String) -> LabError {
-        self.error(column, self.cell(column), message)
-    }
-
-    fn non_monotonic(&self, rule: &'static str, tick: u64, previous: u64) -> LabError {
-        LabError::NonMonotonic {
-            file: self.rows.file.clone(),
-            line: self.rows.row,
-            name: self.rows.names.first().cloned().unwrap_or_default(),
-            rule,
-            tick,
-            previous,
-        }
+    /// Whether the time column is `tick` (else `time_s`).
+    pub(super) fn time_in_ticks(&self) -> bool {
+        self.rows.time_in_ticks
     }
 }
 
