@@ -3,6 +3,7 @@
 
 pub mod calibration_record;
 pub mod output;
+pub mod parquet;
 pub mod record;
 pub mod sixaxis_tables;
 pub mod tables;
