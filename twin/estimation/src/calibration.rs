@@ -1,5 +1,18 @@
 //! Gyroscope calibration from stage rate estimates (paper section IV-D).
 
+use crate::{EstimationError, Result};
+
+fn non_finite(what: &'static str) -> EstimationError {
+    EstimationError::NonFinite { what }
+}
+
+fn singular(what: &'static str, reason: &str) -> EstimationError {
+    EstimationError::SingularDesign {
+        what,
+        reason: reason.to_owned(),
+    }
+}
+
 /// The linear gyroscope of eq. 21: `V_out = K ω + V_b`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinearGyro {
@@ -24,20 +37,33 @@ impl LinearGyro {
 
 /// Two-point calibration (eq. 22): from outputs `v1, v2` read at true rates
 /// whose estimates are `w1_est, w2_est`, `K̂ = (V₁ − V₂)/(ω̂₁ − ω̂₂)` and
-/// `V̂_b = V₁ − K̂ ω̂₁`. `None` when the two rate estimates coincide or an
-/// input is not finite.
-pub fn two_point(v1: f64, v2: f64, w1_est: f64, w2_est: f64) -> Option<LinearGyro> {
+/// `V̂_b = V₁ − K̂ ω̂₁`.
+///
+/// # Errors
+/// [`EstimationError::NonFinite`] for a non-finite input or a result that
+/// overflowed; [`EstimationError::SingularDesign`] when the two rate
+/// estimates coincide.
+pub fn two_point(v1: f64, v2: f64, w1_est: f64, w2_est: f64) -> Result<LinearGyro> {
+    if ![v1, v2, w1_est, w2_est].iter().all(|v| v.is_finite()) {
+        return Err(non_finite("two-point calibration input"));
+    }
     let dw = w1_est - w2_est;
-    if dw == 0.0 || !dw.is_finite() {
-        return None;
+    if dw == 0.0 {
+        return Err(singular(
+            "two-point calibration",
+            "the two rate estimates coincide",
+        ));
     }
     let k = (v1 - v2) / dw;
     let gyro = LinearGyro {
         gain_v_per_rad_s: k,
         bias_v: v1 - k * w1_est,
     };
-    // A non-finite output or a quotient that overflowed: no calibration.
-    (gyro.gain_v_per_rad_s.is_finite() && gyro.bias_v.is_finite()).then_some(gyro)
+    if gyro.gain_v_per_rad_s.is_finite() && gyro.bias_v.is_finite() {
+        Ok(gyro)
+    } else {
+        Err(non_finite("two-point calibration result"))
+    }
 }
 
 /// Implied relative gain error of a two-point calibration (eq. 23 corrected):
@@ -62,11 +88,27 @@ pub struct LineFit {
 /// Weighted least squares over `(ω̂ᵢ, Vᵢ, wᵢ)`: minimises `Σ wᵢ (Vᵢ − K ω̂ᵢ − V_b)²`
 /// (normal equations of a straight line, in closed form:
 /// `Δ = S·Sωω − Sω²`, `K = (S·SωV − Sω·SV)/Δ`, `V_b = (Sωω·SV − Sω·SωV)/Δ`,
-/// var(K) = `S/Δ`). `None` with fewer than two distinct rates, a
-/// non-positive weight or a non-finite value.
-pub fn weighted_line_fit(points: &[(f64, f64, f64)]) -> Option<LineFit> {
-    if points.len() < 2 || points.iter().any(|p| !(p.2 > 0.0 && p.2.is_finite())) {
-        return None;
+/// var(K) = `S/Δ`).
+///
+/// # Errors
+/// [`EstimationError::NonFinite`] for a non-finite value,
+/// [`EstimationError::InvalidParameter`] for a non-positive weight,
+/// [`EstimationError::SingularDesign`] with fewer than two distinct rates.
+pub fn weighted_line_fit(points: &[(f64, f64, f64)]) -> Result<LineFit> {
+    if points
+        .iter()
+        .any(|p| !(p.0.is_finite() && p.1.is_finite() && p.2.is_finite()))
+    {
+        return Err(non_finite("weighted line fit input"));
+    }
+    if points.iter().any(|p| p.2 <= 0.0) {
+        return Err(EstimationError::InvalidParameter {
+            name: "weight",
+            reason: "every weight must be > 0".to_owned(),
+        });
+    }
+    if points.len() < 2 {
+        return Err(singular("weighted line fit", "fewer than two points"));
     }
     let (mut s, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for &(x, y, w) in points {
@@ -77,8 +119,14 @@ pub fn weighted_line_fit(points: &[(f64, f64, f64)]) -> Option<LineFit> {
         sxy += w * x * y;
     }
     let delta = s * sxx - sx * sx;
-    if !(delta > 0.0 && delta.is_finite()) {
-        return None;
+    if !delta.is_finite() {
+        return Err(non_finite("weighted line fit sums"));
+    }
+    if delta <= 0.0 {
+        return Err(singular(
+            "weighted line fit",
+            "fewer than two distinct rates",
+        ));
     }
     let fit = LineFit {
         gyro: LinearGyro {
@@ -88,8 +136,11 @@ pub fn weighted_line_fit(points: &[(f64, f64, f64)]) -> Option<LineFit> {
         gain_variance: s / delta,
         points: points.len(),
     };
-    // A non-finite output (a NaN or infinite voltage): no fit.
-    (fit.gyro.gain_v_per_rad_s.is_finite() && fit.gyro.bias_v.is_finite()).then_some(fit)
+    if fit.gyro.gain_v_per_rad_s.is_finite() && fit.gyro.bias_v.is_finite() {
+        Ok(fit)
+    } else {
+        Err(non_finite("weighted line fit result"))
+    }
 }
 
 /// An ordinary least-squares fit `y = X β + e` with heteroscedasticity- and
@@ -112,24 +163,42 @@ pub struct MultiFit {
 /// `S = Σ_{|l| ≤ L} (1 − |l|/(L+1)) Σ_t (x_t e_t)(x_{t−l} e_{t−l})ᵀ`, so
 /// residuals correlated over up to `lag = L` rows (a smoother's errors, a
 /// band-limited gyro noise) do not make the errors look smaller than they
-/// are. `None` with fewer rows than columns plus one, mismatched lengths, a
-/// non-finite value, or a singular (collinear) design.
-pub fn least_squares_hac(columns: &[&[f64]], y: &[f64], lag: usize) -> Option<MultiFit> {
+/// are.
+///
+/// # Errors
+/// [`EstimationError::NonFinite`] for a non-finite value or result,
+/// [`EstimationError::InvalidParameter`] for no columns or mismatched lengths,
+/// [`EstimationError::SingularDesign`] with fewer rows than columns plus one or
+/// a singular (collinear) design.
+pub fn least_squares_hac(columns: &[&[f64]], y: &[f64], lag: usize) -> Result<MultiFit> {
     use nalgebra::{DMatrix, DVector};
     let p = columns.len();
     let n = y.len();
-    if p == 0 || n <= p || columns.iter().any(|c| c.len() != n) {
-        return None;
+    if p == 0 || columns.iter().any(|c| c.len() != n) {
+        return Err(EstimationError::InvalidParameter {
+            name: "columns",
+            reason: format!("need at least one design column, each of {n} rows like y"),
+        });
+    }
+    if n <= p {
+        return Err(singular(
+            "least squares",
+            "fewer rows than columns plus one",
+        ));
     }
     if y.iter()
         .chain(columns.iter().flat_map(|c| c.iter()))
         .any(|v| !v.is_finite())
     {
-        return None;
+        return Err(non_finite("least squares input"));
     }
     let x = DMatrix::from_fn(n, p, |t, k| columns[k][t]);
     let xtx = x.transpose() * &x;
-    let inv = xtx.clone().cholesky()?.inverse();
+    let inv = xtx
+        .clone()
+        .cholesky()
+        .ok_or_else(|| singular("least squares", "collinear design columns"))?
+        .inverse();
     let beta = &inv * (x.transpose() * DVector::from_column_slice(y));
     let e = DVector::from_column_slice(y) - &x * &beta;
     // Scores g_t = x_t e_t.
@@ -146,9 +215,9 @@ pub fn least_squares_hac(columns: &[&[f64]], y: &[f64], lag: usize) -> Option<Mu
     let std: Vec<f64> = (0..p).map(|k| cov[(k, k)].max(0.0).sqrt()).collect();
     let coef: Vec<f64> = beta.iter().copied().collect();
     if coef.iter().chain(&std).any(|v| !v.is_finite()) {
-        return None;
+        return Err(non_finite("least squares result"));
     }
-    Some(MultiFit {
+    Ok(MultiFit {
         coef,
         std,
         residual_rms: (e.norm_squared() / n as f64).sqrt(),
@@ -168,12 +237,15 @@ mod tests {
         let one = vec![1.0; n];
         let y: Vec<f64> = (0..n).map(|t| 1.35 + 0.091 * a[t] - 0.002 * b[t]).collect();
         let f = least_squares_hac(&[&one, &a, &b], &y, 5);
-        let Some(f) = f else { panic!("fit failed") };
+        let Ok(f) = f else { panic!("fit failed") };
         for (c, t) in f.coef.iter().zip([1.35, 0.091, -0.002]) {
             assert!((c - t).abs() < 1e-12, "{c} vs {t}");
         }
         assert!(f.std.iter().all(|s| *s < 1e-12));
         let twice: Vec<f64> = a.iter().map(|v| 2.0 * v).collect();
-        assert!(least_squares_hac(&[&one, &a, &twice], &y, 5).is_none());
+        assert!(matches!(
+            least_squares_hac(&[&one, &a, &twice], &y, 5),
+            Err(EstimationError::SingularDesign { .. })
+        ));
     }
 }

@@ -6,6 +6,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use twin_estimation::EstimationError;
 use twin_estimation::calibration::{LinearGyro, implied_scale_error, two_point};
 use twin_estimation::metrics::{
     PhaseAccumulator, PhaseClock, PhaseKey, PhaseStat, Selection, best_two, evaluate, select_phases,
@@ -42,14 +43,18 @@ fn two_point_recovers_gain_and_bias_from_exact_rates() {
             g.bias_v
         );
     }
-    assert_eq!(
-        two_point(1.0, 2.0, 3.0, 3.0),
-        None,
+    assert!(
+        matches!(
+            two_point(1.0, 2.0, 3.0, 3.0),
+            Err(EstimationError::SingularDesign { .. })
+        ),
         "coincident rates give no calibration"
     );
-    assert_eq!(
-        two_point(1.0, 2.0, f64::NAN, 3.0),
-        None,
+    assert!(
+        matches!(
+            two_point(1.0, 2.0, f64::NAN, 3.0),
+            Err(EstimationError::NonFinite { .. })
+        ),
         "a NaN rate gives no calibration"
     );
 }
@@ -341,9 +346,19 @@ fn weighted_line_fit_recovers_a_line_and_its_variance() {
         (mc / var - 1.0).abs() < 0.1,
         "Monte-Carlo var(K) {mc:e} vs formal {var:e}"
     );
-    assert!(weighted_line_fit(&exact[..1]).is_none());
+    assert!(matches!(
+        weighted_line_fit(&exact[..1]),
+        Err(EstimationError::SingularDesign { .. })
+    ));
     assert!(
-        weighted_line_fit(&[(1.0, 1.0, 1.0), (1.0, 2.0, 1.0)]).is_none(),
+        matches!(
+            weighted_line_fit(&[(1.0, 1.0, 1.0), (1.0, 2.0, 1.0)]),
+            Err(EstimationError::SingularDesign { .. })
+        ),
         "one distinct rate"
     );
+    assert!(matches!(
+        weighted_line_fit(&[(1.0, 1.0, 1.0), (2.0, 2.0, 0.0)]),
+        Err(EstimationError::InvalidParameter { name: "weight", .. })
+    ));
 }

@@ -447,26 +447,26 @@ fn discretisation_rejects_non_finite_models_and_intervals() {
 }
 
 #[test]
-fn calibration_helpers_give_no_fit_for_non_finite_values() {
-    assert!(two_point(1.5, 1.2, 2.0, -1.0).is_some());
+fn calibration_helpers_give_a_typed_error_for_non_finite_values() {
+    let nf = |r: Result<()>| matches!(r, Err(EstimationError::NonFinite { .. }));
+    assert!(two_point(1.5, 1.2, 2.0, -1.0).is_ok());
     let good: Vec<(f64, f64, f64)> = (0..8)
         .map(|i| {
             let w = f64::from(i) - 3.5;
             (w, 1.35 + 0.091 * w, 1.0)
         })
         .collect();
-    assert!(weighted_line_fit(&good).is_some());
+    assert!(weighted_line_fit(&good).is_ok());
     let one = vec![1.0; 8];
     let xs: Vec<f64> = good.iter().map(|p| p.0).collect();
     let ys: Vec<f64> = good.iter().map(|p| p.1 + 1e-3 * p.0 * p.0).collect();
-    assert!(least_squares_hac(&[&one, &xs], &ys, 2).is_some());
+    assert!(least_squares_hac(&[&one, &xs], &ys, 2).is_ok());
     for bad in BAD {
         for i in 0..4 {
             let mut a = [1.5, 1.2, 2.0, -1.0];
             a[i] = bad;
-            assert_eq!(
-                two_point(a[0], a[1], a[2], a[3]),
-                None,
+            assert!(
+                nf(two_point(a[0], a[1], a[2], a[3]).map(drop)),
                 "argument {i} = {bad}"
             );
         }
@@ -477,14 +477,17 @@ fn calibration_helpers_give_no_fit_for_non_finite_values() {
                 1 => pts[3].1 = bad,
                 _ => pts[3].2 = bad,
             }
-            assert!(weighted_line_fit(&pts).is_none(), "field {field} = {bad}");
+            assert!(
+                nf(weighted_line_fit(&pts).map(drop)),
+                "field {field} = {bad}"
+            );
         }
         let mut y_bad = ys.clone();
         y_bad[2] = bad;
-        assert!(least_squares_hac(&[&one, &xs], &y_bad, 2).is_none());
+        assert!(nf(least_squares_hac(&[&one, &xs], &y_bad, 2).map(drop)));
         let mut x_bad = xs.clone();
         x_bad[5] = bad;
-        assert!(least_squares_hac(&[&one, &x_bad], &ys, 2).is_none());
+        assert!(nf(least_squares_hac(&[&one, &x_bad], &ys, 2).map(drop)));
     }
 }
 

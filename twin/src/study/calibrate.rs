@@ -292,7 +292,8 @@ fn phase_rows(
             point(r, estimator, k1, source)?,
             point(r, estimator, k2, source)?,
         );
-        let g = two_point(p1.1, p2.1, p1.0, p2.0)?;
+        // A degenerate pair (equal rates) gives no calibration for this seed.
+        let g = two_point(p1.1, p2.1, p1.0, p2.0).ok()?;
         Some((g.gain_v_per_rad_s, g.bias_v, implied))
     };
     let per_seed: Vec<_> = main
@@ -332,7 +333,7 @@ fn phase_rows(
                 // Residual variance of the cycle-averaged V: K² var(ω̂)/L.
                 .map(|(w, v, var)| (w, v, averaged / (k * k * var.max(f64::MIN_POSITIVE))))
                 .collect();
-            let fit = weighted_line_fit(&pts)?;
+            let fit = weighted_line_fit(&pts).ok()?;
             let rel = fit.gain_variance.sqrt() / fit.gyro.gain_v_per_rad_s.abs() * 1e6;
             Some((fit.gyro.gain_v_per_rad_s, fit.gyro.bias_v, rel))
         })

@@ -144,9 +144,9 @@ impl CalInput {
             lag: self.lag,
         };
         for i in 0..3 {
-            let f = least_squares_hac(&cols, &self.gyro_v[i], self.lag).ok_or_else(|| {
+            let f = least_squares_hac(&cols, &self.gyro_v[i], self.lag).map_err(|e| {
                 SixAxisError::Setup(format!(
-                    "gyro calibration ({filter}): output {i}: singular or non-finite regression (are two driven rotation axes at one frequency?)"
+                    "gyro calibration ({filter}): output {i}: {e} (are two driven rotation axes at one frequency?)"
                 ))
             })?;
             row.b[i] = f.coef[0];
@@ -174,8 +174,8 @@ impl CalInput {
         let mut dk = [[0.0; 3]; 3];
         let mut db = [0.0; 3];
         for u in (3..6).filter(|u| !self.excited.contains(u)) {
-            let f = least_squares_hac(&cols, &rates[u - 3], 0).ok_or_else(|| {
-                SixAxisError::Setup("gyro calibration: singular design of the true rates".into())
+            let f = least_squares_hac(&cols, &rates[u - 3], 0).map_err(|e| {
+                SixAxisError::Setup(format!("gyro calibration: the true rates: {e}"))
             })?;
             for i in 0..3 {
                 db[i] += k_true[(i, u - 3)] * f.coef[0];
