@@ -19,6 +19,11 @@ pub struct Pd {
 
 impl Pd {
     /// The input \[V\].
+    ///
+    /// # Errors
+    /// [`EstimationError::NonFinite`] when an argument or a gain is not
+    /// finite (one check on the result: a NaN or infinite input would drive
+    /// the stage).
     #[inline]
     pub fn input_v(
         &self,
@@ -27,10 +32,15 @@ impl Pd {
         reference_rate_rad_s: f64,
         angle_est_rad: f64,
         rate_est_rad_s: f64,
-    ) -> f64 {
-        feedforward_v
+    ) -> Result<f64, EstimationError> {
+        let u = feedforward_v
             + self.kp_v_per_rad * (reference_rad - angle_est_rad)
-            + self.kd_v_s_per_rad * (reference_rate_rad_s - rate_est_rad_s)
+            + self.kd_v_s_per_rad * (reference_rate_rad_s - rate_est_rad_s);
+        if u.is_finite() {
+            Ok(u)
+        } else {
+            Err(EstimationError::NonFinite { what: "PD input" })
+        }
     }
 }
 

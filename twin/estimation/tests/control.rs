@@ -133,11 +133,24 @@ fn pd_is_the_textbook_law() {
         kd_v_s_per_rad: 0.15,
     };
     // 0.1 + 1200 (0.010 − 0.009) + 0.15 (5 − 4) = 1.45 V.
-    let u = pd.input_v(0.1, 0.010, 5.0, 0.009, 4.0);
+    let u = pd.input_v(0.1, 0.010, 5.0, 0.009, 4.0).unwrap();
     assert!(
         (u - 1.45).abs() <= 1e-12,
         "PD input must be 1.45 V (by hand): {u}"
     );
+    for bad in [f64::NAN, f64::INFINITY] {
+        for i in 0..5 {
+            let mut a = [0.1, 0.010, 5.0, 0.009, 4.0];
+            a[i] = bad;
+            assert!(
+                matches!(
+                    pd.input_v(a[0], a[1], a[2], a[3], a[4]),
+                    Err(twin_estimation::EstimationError::NonFinite { .. })
+                ),
+                "argument {i} = {bad}"
+            );
+        }
+    }
 }
 
 /// Table I's axis (1.2 kHz, ζ = 0.05, 79 mdeg/V) over one 50 µs slow sample,

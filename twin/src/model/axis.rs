@@ -62,6 +62,9 @@ impl PdLaw {
 
     /// The input [V] from the feedforward, the reference and its rate, and
     /// the estimate `(θ̂, θ̂̇)`.
+    ///
+    /// # Errors
+    /// A non-finite input (see [`Pd::input_v`]).
     #[inline]
     pub fn input_v(
         &self,
@@ -70,7 +73,7 @@ impl PdLaw {
         reference_rate_rad_s: f64,
         angle_est_rad: f64,
         rate_est_rad_s: f64,
-    ) -> f64 {
+    ) -> Result<f64, EstimationError> {
         self.pd.input_v(
             self.feedforward_weight * feedforward_v,
             reference_rad,

@@ -271,14 +271,14 @@ impl<'a, P: MultiAxisPlant> SixAxisSim<'a, P> {
 
     /// Axis `j`'s nominal input over slow period `m` [V]: its feedforward,
     /// or in closed loop the PD law on its filter's posterior now.
-    fn input_v(&self, j: usize, m: u64) -> f64 {
+    fn input_v(&self, j: usize, m: u64) -> Result<f64, SixAxisError> {
         let ap = &self.plan.axes[j];
         if !ap.driven {
-            return 0.0;
+            return Ok(0.0);
         }
         let k = (m % ap.samples_per_cycle as u64) as usize;
         match &self.axes[j].closed {
-            None => ap.feedforward_v[k],
+            None => Ok(ap.feedforward_v[k]),
             Some((kf, pd)) => {
                 let x = kf.posterior().0.x;
                 pd.input_v(
@@ -288,6 +288,10 @@ impl<'a, P: MultiAxisPlant> SixAxisSim<'a, P> {
                     x[0],
                     x[1],
                 )
+                .map_err(|source| SixAxisError::Estimation {
+                    seed: self.seed,
+                    source,
+                })
             }
         }
     }
@@ -296,7 +300,10 @@ impl<'a, P: MultiAxisPlant> SixAxisSim<'a, P> {
     /// at its end, the closed-loop filters' step, the tracking error.
     fn step_period(&mut self, m: u64) -> Result<(), SixAxisError> {
         let plan = self.plan;
-        let u_nom: [f64; 6] = std::array::from_fn(|j| self.input_v(j, m));
+        let mut u_nom = [0.0; 6];
+        for (j, u) in u_nom.iter_mut().enumerate() {
+            *u = self.input_v(j, m)?;
+        }
         self.rec.inputs.push(u_nom);
         let ev_start: [usize; 6] = std::array::from_fn(|j| self.rec.events[j].len());
         for _ in 0..plan.ticks_per_sample {

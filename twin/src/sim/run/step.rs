@@ -20,13 +20,16 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
         let (x_hat, v_hat, start_tick) = self.filter.estimate();
         let u_nom = match self.ask.case.control {
             ControlKind::None => d.feedforward_v[k],
-            ControlKind::Pd => self.pd.input_v(
-                d.feedforward_v[k],
-                d.reference_rad[k],
-                d.reference_rate_rad_s[k],
-                x_hat,
-                v_hat,
-            ),
+            ControlKind::Pd => self
+                .pd
+                .input_v(
+                    d.feedforward_v[k],
+                    d.reference_rad[k],
+                    d.reference_rate_rad_s[k],
+                    x_hat,
+                    v_hat,
+                )
+                .map_err(|e| self.ask.estimation(e))?,
             ControlKind::Ilc => self.ilc.as_ref().map_or(0.0, |c| c.input_v(k)),
         };
         let u_act = self.plant.apply_hysteresis(u_nom);
