@@ -26,6 +26,7 @@ pub mod calibration;
 pub mod control;
 pub mod discretise;
 pub mod error;
+pub mod hypothesis;
 pub mod identify;
 pub mod interval;
 pub mod kalman;
