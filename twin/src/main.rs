@@ -33,6 +33,11 @@ enum Command {
     Electrodes(cli::inspect::ElectrodesArgs),
     /// Identify one axis's second-order model (f_n, zeta, gain) from a sweep or a free decay.
     Identify(cli::lab::IdentifyArgs),
+    /// Run a scene and write its per-seed metrics as a baseline for `twin check`.
+    Baseline(cli::check::BaselineArgs),
+    /// Run a scene and test every row's metrics against a baseline (exit 0
+    /// pass, 1 regression, 2 error); see docs/regression.md.
+    Check(cli::check::CheckArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -48,5 +53,7 @@ fn main() -> anyhow::Result<()> {
         Command::Modes(args) => cli::inspect::modes(&args),
         Command::Electrodes(args) => cli::inspect::electrodes(&args),
         Command::Identify(args) => cli::lab::identify(&args),
+        Command::Baseline(args) => cli::check::baseline(&args),
+        Command::Check(args) => cli::check::check(&args),
     }
 }

@@ -106,7 +106,12 @@ pub fn paired_t(d: &[f64], delta0: f64) -> Result<TTest> {
     finite(d, "paired t test differences")?;
     let n = d.len();
     let (m, var) = mean_var(d);
-    Ok(one_sided(n, m - delta0, (var / n as f64).sqrt(), (n - 1) as f64))
+    Ok(one_sided(
+        n,
+        m - delta0,
+        (var / n as f64).sqrt(),
+        (n - 1) as f64,
+    ))
 }
 
 /// Welch's one-sided two-sample t test of `H₀: E[y] − E[x] ≤ δ₀` (Welch
@@ -137,7 +142,12 @@ pub fn welch_t(x: &[f64], y: &[f64], delta0: f64) -> Result<TTest> {
     } else {
         nx + ny - 2.0
     };
-    Ok(one_sided(x.len() + y.len(), my - mx - delta0, se2.sqrt(), df))
+    Ok(one_sided(
+        x.len() + y.len(),
+        my - mx - delta0,
+        se2.sqrt(),
+        df,
+    ))
 }
 
 /// Holm's step-down procedure (Holm 1979): which of the hypotheses with p

@@ -3,8 +3,7 @@
 
 use statrs::distribution::{ContinuousCDF, Normal, StudentsT};
 use twin_estimation::hypothesis::{
-    holm, incomplete_beta, ln_gamma, normal_quantile, paired_t, seeds_needed, student_t_sf,
-    welch_t,
+    holm, incomplete_beta, ln_gamma, normal_quantile, paired_t, seeds_needed, student_t_sf, welch_t,
 };
 
 #[test]
@@ -12,7 +11,10 @@ fn ln_gamma_matches_factorials_and_half_integers() {
     // Γ(n) = (n − 1)!, Γ(½) = √π, Γ(3/2) = √π/2.
     let mut f = 1.0_f64;
     for n in 1..25 {
-        assert!((ln_gamma(f64::from(n)) - f.ln()).abs() < 1e-12 * f.ln().abs().max(1.0), "{n}");
+        assert!(
+            (ln_gamma(f64::from(n)) - f.ln()).abs() < 1e-12 * f.ln().abs().max(1.0),
+            "{n}"
+        );
         f *= f64::from(n);
     }
     let pi = std::f64::consts::PI;
@@ -27,8 +29,14 @@ fn incomplete_beta_closed_forms() {
     for &x in &[0.01_f64, 0.2, 0.5, 0.77, 0.999] {
         for &b in &[0.5, 1.0, 3.0, 10.0] {
             let want = 1.0 - (1.0 - x).powf(b);
-            assert!((incomplete_beta(1.0, b, x) - want).abs() < 1e-13, "x {x} b {b}");
-            assert!((incomplete_beta(b, 1.0, x) - x.powf(b)).abs() < 1e-13, "x {x} a {b}");
+            assert!(
+                (incomplete_beta(1.0, b, x) - want).abs() < 1e-13,
+                "x {x} b {b}"
+            );
+            assert!(
+                (incomplete_beta(b, 1.0, x) - x.powf(b)).abs() < 1e-13,
+                "x {x} a {b}"
+            );
         }
     }
     for &a in &[0.5, 2.0, 7.5, 40.0] {
@@ -79,7 +87,19 @@ fn student_t_matches_statrs() {
 #[test]
 fn normal_quantile_matches_statrs_and_tables() {
     let n = Normal::new(0.0, 1.0).expect("valid");
-    for &p in &[1e-9, 1e-6, 1e-3, 0.01, 0.024, 0.3, 0.5, 0.8, 0.99, 0.999, 1.0 - 1e-7] {
+    for &p in &[
+        1e-9,
+        1e-6,
+        1e-3,
+        0.01,
+        0.024,
+        0.3,
+        0.5,
+        0.8,
+        0.99,
+        0.999,
+        1.0 - 1e-7,
+    ] {
         let want = n.inverse_cdf(p);
         assert!(
             (normal_quantile(p) - want).abs() < 2e-9 * want.abs().max(1.0),

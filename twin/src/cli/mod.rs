@@ -3,6 +3,7 @@
 //! that runs it. The top layer: it uses the library's layers and nothing
 //! uses it (`main.rs` only parses and dispatches).
 
+pub(crate) mod check;
 pub(crate) mod inspect;
 pub(crate) mod lab;
 pub(crate) mod run;

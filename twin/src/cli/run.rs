@@ -125,8 +125,13 @@ pub(crate) fn run(args: &RunArgs, sink: Sink) -> anyhow::Result<()> {
 /// every six-axis drive is on an axis the stage can drive (an error on the
 /// scene file's key).
 fn load(args: &RunArgs) -> anyhow::Result<(Scene, Derived)> {
-    let scene = &args.scene;
-    let s = twin::scene::load_with_overrides(scene, &args.overrides)?;
+    load_scene(&args.scene, &args.overrides)
+}
+
+/// [`load`] of a scene file and its `--set` overrides (also `twin baseline`
+/// and `twin check`).
+pub(crate) fn load_scene(scene: &Path, overrides: &[String]) -> anyhow::Result<(Scene, Derived)> {
+    let s = twin::scene::load_with_overrides(scene, overrides)?;
     let d = Derived::new(&s).with_context(|| format!("{}: deriving the model", scene.display()))?;
     if let Some(m) = &d.stage {
         twin::model::six_axis::drive::check_drivable(&s, m).map_err(

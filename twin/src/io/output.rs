@@ -1,4 +1,5 @@
-//! Files a run writes (`summary.json`, `<case>/trace*.csv`, `<case>/model.json`,
+//! Files a run writes (`summary.json`, `seeds.json` (per-seed values,
+//! [`crate::study::seeds`]), `<case>/trace*.csv`, `<case>/model.json`,
 //! `<case>/profile.csv`), each written atomically (temporary file, then
 //! rename).
 
@@ -171,5 +172,8 @@ pub fn write_all(dir: &Path, s: &Scene, d: &Derived, r: &SceneResult) -> std::io
             write_atomic(&dir.join(&case.id).join("profile.csv"), csv.as_bytes())?;
         }
     }
+    let seeds = serde_json::to_string_pretty(&r.summary.seeds(s.base_seed))
+        .map_err(std::io::Error::other)?;
+    write_atomic(&dir.join("seeds.json"), seeds.as_bytes())?;
     write_atomic(&dir.join("summary.json"), json.as_bytes())
 }

@@ -25,6 +25,7 @@ pub fn threshold_event(c: &Crossing) -> ThresholdEvent {
 
 /// The filter configuration of a scene.
 pub fn filter_config(s: &Scene, d: &Derived, update: UpdateModel) -> AxisFilterConfig<2, 1> {
+    let update = faulty_update(s, update);
     axis_filter_config(
         d.filter_model,
         d.tick_s,
@@ -32,6 +33,16 @@ pub fn filter_config(s: &Scene, d: &Derived, update: UpdateModel) -> AxisFilterC
         d.analog_noise_std_rad,
         update.threshold_update(),
     )
+}
+
+/// The update the filter runs: `update`, unless `[fault]` replaces the
+/// timing-aware one by the perfect one (testing `twin check` only).
+fn faulty_update(s: &Scene, update: UpdateModel) -> UpdateModel {
+    if s.fault.timing_aware_as_perfect && update == UpdateModel::TimingAware {
+        UpdateModel::Perfect
+    } else {
+        update
+    }
 }
 
 /// The filter's initial state: at the reference's start, at rest.
@@ -44,6 +55,7 @@ pub fn initial_estimate(d: &Derived) -> Gaussian<2> {
 
 /// The gain-augmented filter's configuration of a scene.
 pub fn augmented_config(s: &Scene, d: &Derived, update: UpdateModel) -> AugmentedConfig {
+    let update = faulty_update(s, update);
     AugmentedConfig {
         axis: d.filter_model,
         gain_walk_psd_per_s: s.filter.gain_walk_psd_per_s,

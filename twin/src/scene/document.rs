@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::scene::six_axis::SixAxisSection;
 use crate::scene::{
-    Analog, Case, Control, CouplingSection, Disturbance, FilterParams, GyroParams, Metrics,
+    Analog, Case, Control, CouplingSection, Disturbance, Fault, FilterParams, GyroParams, Metrics,
     PlantParams, RecordParams, Reference, StageSection, Thresholds, Timing, UpdateModel,
 };
 
@@ -75,6 +75,9 @@ pub struct Scene {
     /// The six-axis estimation study (`crate::study::sixaxis`). Default: off.
     #[serde(default)]
     pub six_axis: SixAxisSection,
+    /// Deliberate defects for testing `twin check` (`[fault]`, hidden).
+    #[serde(default, skip_serializing_if = "Fault::is_off")]
+    pub fault: Fault,
 }
 
 impl Scene {

@@ -504,3 +504,62 @@ pub struct CouplingSection {
     /// Its values (at least one).
     pub values: Vec<f64>,
 }
+
+/// `[fault]`: deliberate defects for testing `twin check` (docs/regression.md,
+/// "Injected faults"); hidden from the scene documentation on purpose: a
+/// science scene never sets it. Every key defaults to "no fault", and a scene
+/// without the section serialises without it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Fault {
+    /// The timing-aware threshold update silently runs the perfect one.
+    pub timing_aware_as_perfect: bool,
+    /// Every RTS smoother gain `J` multiplied by this (1: no fault).
+    pub smoother_gain_scale: f64,
+    /// Threshold crossings of this direction never reach the filter.
+    pub ignored_direction: IgnoredDirection,
+    /// The gyro is read between its samples by linear interpolation
+    /// instead of the cubic.
+    pub gyro_linear_interpolation: bool,
+}
+
+impl Default for Fault {
+    fn default() -> Self {
+        Self {
+            timing_aware_as_perfect: false,
+            smoother_gain_scale: 1.0,
+            ignored_direction: IgnoredDirection::None,
+            gyro_linear_interpolation: false,
+        }
+    }
+}
+
+impl Fault {
+    /// No fault at all (the section is then not serialised).
+    pub fn is_off(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
+/// `fault.ignored_direction`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IgnoredDirection {
+    /// Both directions reach the filter.
+    None,
+    /// Rising crossings are dropped.
+    Rising,
+    /// Falling crossings are dropped.
+    Falling,
+}
+
+impl IgnoredDirection {
+    /// Whether an event of direction `code` (+1 rising, −1 falling) is kept.
+    pub fn keeps(self, code: i8) -> bool {
+        match self {
+            Self::None => true,
+            Self::Rising => code <= 0,
+            Self::Falling => code >= 0,
+        }
+    }
+}

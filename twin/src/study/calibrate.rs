@@ -86,6 +86,9 @@ pub struct CalibrationRow {
     pub implied_scale_ppm: f64,
     /// Seeds calibrated.
     pub seeds: usize,
+    /// The per-fit values (`seeds.json`, not in `summary.json`).
+    #[serde(skip)]
+    pub per_seed: Vec<crate::study::seeds::Series>,
 }
 
 fn stats(r: &RunOutput, estimator: Estimator) -> &[PhaseStat] {
@@ -132,6 +135,7 @@ fn summarise(
         bias_error_v: mean(&|f| (f.1 - b).powi(2)).sqrt(),
         implied_scale_ppm: mean(&|f| f.2),
         seeds: fits.len(),
+        per_seed: crate::study::seeds::fit_series(fits, (k, b)),
     }
 }
 

@@ -8,6 +8,7 @@
 //! variants of a scene); [`experiment`] (a whole scene).
 
 pub mod calibrate;
+pub mod compare;
 pub mod coupling;
 pub mod electrodes;
 pub mod error;
@@ -17,6 +18,7 @@ pub mod jobs;
 pub mod modes;
 pub mod reduce;
 pub mod runner;
+pub mod seeds;
 pub mod sixaxis;
 pub mod stats;
 pub mod summary;

@@ -7,6 +7,7 @@ use twin_estimation::metrics::{PhaseKey, PhaseStat, Selection};
 use crate::scene::{Case, UpdateModel};
 use crate::sim::run::{AnalogGainEstimate, RunOutput};
 use crate::study::estimator::Estimator;
+use crate::study::seeds::{SeedSet, Series, all, best_two_series};
 use crate::study::stats::{SeedReduction, mean};
 use crate::study::summary::{GainRow, PhaseError, Profile, Row};
 
@@ -162,7 +163,24 @@ pub fn reduce(input: &RowInput<'_>, sel: &Selection) -> Row {
         capacitive_rejected_per_run: mean(main_runs.iter().map(|r| r.capacitive_rejected as f64)),
         cross_axis_amplitude_rad: mean_cross_axis(main_runs),
         analog_gain: None,
+        per_seed: row_series(main, held, main_runs, sel),
     }
+}
+
+/// The per-seed values of a row's metrics (`seeds.json`).
+fn row_series(
+    main: &[Vec<PhaseStat>],
+    held: &[Vec<PhaseStat>],
+    main_runs: &[RunOutput],
+    sel: &Selection,
+) -> Vec<Series> {
+    let mut v = best_two_series(main, held, sel);
+    v.push(Series::new(
+        "tracking_rms_rad",
+        SeedSet::Main,
+        all(main_runs.iter().map(|r| r.tracking_rms_rad)),
+    ));
+    v
 }
 
 /// The per-phase mean profile of a row's main seeds (angles from the first

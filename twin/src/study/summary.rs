@@ -64,6 +64,10 @@ pub struct Row {
     /// estimate of the analog sensor's gain and offset.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub analog_gain: Option<GainRow>,
+    /// The per-seed values of this row's metrics (`seeds.json`, not in
+    /// `summary.json`).
+    #[serde(skip)]
+    pub per_seed: Vec<crate::study::seeds::Series>,
 }
 
 /// The augmented filter's final gain and offset estimates of one (case,
@@ -149,6 +153,54 @@ pub struct Summary {
     /// `[six_axis]` scenes: the six-axis estimation study.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub six_axis: Option<SixAxisSummary>,
+}
+
+impl Summary {
+    /// The per-seed values of every row (`seeds.json`), keyed
+    /// `rows/<case>/<update>/<estimator>`, `calibration/<case>/<update>/<estimator>/<method>`
+    /// and `six_axis/<axis>/<filter>/<update>/<estimator>`.
+    pub fn seeds(&self, base_seed: u64) -> crate::study::seeds::SceneSeeds {
+        use crate::study::seeds::{RowSeeds, SceneSeeds};
+        let mut rows: Vec<RowSeeds> = self
+            .rows
+            .iter()
+            .map(|r| RowSeeds {
+                row: format!("rows/{}/{}/{}", r.case, r.update.name(), r.estimator.name()),
+                series: r.per_seed.clone(),
+            })
+            .collect();
+        rows.extend(self.calibration.iter().map(|c| RowSeeds {
+            row: format!(
+                "calibration/{}/{}/{}/{}",
+                c.case,
+                c.update.name(),
+                c.estimator.name(),
+                c.method.name()
+            ),
+            series: c.per_seed.clone(),
+        }));
+        if let Some(x) = &self.six_axis {
+            for a in &x.axes {
+                rows.extend(a.results.iter().map(|r| RowSeeds {
+                    row: format!(
+                        "six_axis/{}/{}/{}/{}",
+                        a.axis,
+                        r.filter.name(),
+                        r.update.name(),
+                        r.estimator.name()
+                    ),
+                    series: r.per_seed.clone(),
+                }));
+            }
+        }
+        SceneSeeds {
+            format: SceneSeeds::FORMAT.to_owned(),
+            scene: self.scene.clone(),
+            base_seed,
+            seeds: self.seeds,
+            rows,
+        }
+    }
 }
 
 /// One stage variant of a `[coupling]` sweep: the driven axis's accuracy

@@ -58,3 +58,13 @@ pub(super) fn check_filter(s: &Scene) -> Result<(), Invalid> {
         },
     )
 }
+
+/// `[fault]` (testing `twin check` only): the smoother gain scale in (0, 10].
+pub(super) fn check_fault(s: &Scene) -> Result<(), Invalid> {
+    let g = s.fault.smoother_gain_scale;
+    check(
+        g.is_finite() && g > 0.0 && g <= 10.0,
+        "fault.smoother_gain_scale",
+        || format!("must be in (0, 10] (got {g})"),
+    )
+}

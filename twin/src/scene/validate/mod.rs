@@ -37,7 +37,8 @@ pub fn validate(s: &Scene) -> Result<(), Invalid> {
     stage::check_stage(s)?;
     stage::check_coupling(s)?;
     control::check_cases(s)?;
-    six_axis::check_six_axis(s)
+    six_axis::check_six_axis(s)?;
+    filter::check_fault(s)
 }
 
 /// The 1-based line of a dotted key such as `plant.damping_ratio` or

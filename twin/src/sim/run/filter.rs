@@ -6,7 +6,6 @@ use nalgebra::SVector;
 use twin_estimation::augmented::{AugmentedKalman, NA};
 use twin_estimation::kalman::Gaussian;
 use twin_estimation::late::LateEventFilter;
-use twin_estimation::smoother::rts_smooth;
 use twin_estimation::{EstimationError, Node, ThresholdEvent};
 
 use crate::sim::run::output::AnalogGainEstimate;
@@ -40,7 +39,9 @@ pub(super) trait RunFilter {
     /// The a priori angle of the last node (the ILC's measurement).
     fn last_prior_angle(&self) -> Option<f64>;
     /// Smooth the run (RTS over all nodes, eqs. 17–18).
-    fn finish(self, true_gain: f64) -> Result<Smoothed, EstimationError>;
+    /// `gain_scale` multiplies every smoother gain (1 but for the `[fault]`
+    /// `smoother_gain_scale`, testing `twin check`).
+    fn finish(self, true_gain: f64, gain_scale: f64) -> Result<Smoothed, EstimationError>;
 }
 
 impl RunFilter for LateEventFilter<2, 1> {
@@ -59,10 +60,10 @@ impl RunFilter for LateEventFilter<2, 1> {
     fn last_prior_angle(&self) -> Option<f64> {
         self.nodes().last().map(|n| n.prior.x[0])
     }
-    fn finish(self, _true_gain: f64) -> Result<Smoothed, EstimationError> {
+    fn finish(self, _true_gain: f64, gain_scale: f64) -> Result<Smoothed, EstimationError> {
         let cache = self.filter().cache().clone();
         let nodes = self.into_nodes();
-        let smoothed = rts_smooth(&nodes, &cache)?;
+        let smoothed = crate::sim::fault::smooth(&nodes, &cache, gain_scale)?;
         Ok(Smoothed {
             nodes,
             smoothed,
@@ -89,11 +90,11 @@ impl RunFilter for LateEventFilter<NA, 1, AugmentedKalman> {
     }
     /// Also the final estimate of the analog gain and offset (= the
     /// smoothed value: the end of the run has seen all the data).
-    fn finish(self, true_gain: f64) -> Result<Smoothed, EstimationError> {
+    fn finish(self, true_gain: f64, gain_scale: f64) -> Result<Smoothed, EstimationError> {
         let cache = self.filter().cache().clone();
         let end = *self.filter().posterior().0;
         let nodes = self.into_nodes();
-        let smoothed = rts_smooth(&nodes, &cache)?;
+        let smoothed = crate::sim::fault::smooth(&nodes, &cache, gain_scale)?;
         let gain = AnalogGainEstimate {
             true_gain,
             gain: end.x[2],

@@ -28,7 +28,7 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
             analog_gain,
         } = self
             .filter
-            .finish(1.0 + case.analog_gain_error)
+            .finish(1.0 + case.analog_gain_error, s.fault.smoother_gain_scale)
             .map_err(|e| ask.estimation(e))?;
         let (rate_f, rate_s) = smoothed_rates(&nodes, &smoothed, s.filter.lowpass_hz, d.tick_s);
         let logged = Logged {
@@ -42,6 +42,7 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
             smoothed: &smoothed,
             rate_f: &rate_f,
             rate_s: &rate_s,
+            linear_gyro: s.fault.gyro_linear_interpolation,
         };
         let (acc_f, acc_s, phase_extra) = phases.reduce(&self.kept, &logged, gyro, d.tick_s);
         let trace = self.ask.spec.keep_trace.then(|| {
@@ -112,6 +113,8 @@ struct Phases<'r> {
     smoothed: &'r [Gaussian<2>],
     rate_f: &'r [f64],
     rate_s: &'r [f64],
+    /// `fault.gyro_linear_interpolation` (testing `twin check` only).
+    linear_gyro: bool,
 }
 
 impl Phases<'_> {
@@ -151,7 +154,7 @@ impl Phases<'_> {
             x.rate_var_filter_sum += node.posterior.p[(1, 1)];
             x.rate_var_smoother_sum += smoothed[i].p[(1, 1)];
             if let Some(g) = gyro {
-                x.gyro_v_sum += interpolate(g, node.tick as f64 * tick_s);
+                x.gyro_v_sum += interpolate(g, node.tick as f64 * tick_s, self.linear_gyro);
             }
             x.n += 1;
             acc_f.add(key, rate_f[i], t[1]);
@@ -203,10 +206,10 @@ fn smoothed_rates(
 /// samples on its own clock, not the stage's) by the cubic through the four
 /// nearest samples (error ~ (ωh)⁴/128 of the amplitude: ~1e-6 for a 1 kHz
 /// drive sampled at 40 kHz; linear would be ~3e-3); linear or constant at
-/// the ends.
-fn interpolate(samples: &[GyroSample], t_s: f64) -> f64 {
+/// the ends (and everywhere with `linear`, the `[fault]` of that name).
+fn interpolate(samples: &[GyroSample], t_s: f64, linear: bool) -> f64 {
     let j = samples.partition_point(|g| g.time_s <= t_s);
-    if j >= 2 && j + 1 < samples.len() {
+    if !linear && j >= 2 && j + 1 < samples.len() {
         let p = &samples[j - 2..j + 2];
         let mut v = 0.0;
         for (a, pa) in p.iter().enumerate() {

@@ -111,8 +111,13 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
         self.crossings.clear();
         self.detector
             .observe(tick, self.plant.angle_rad(), &mut self.crossings);
-        self.events
-            .extend(self.crossings.iter().map(threshold_event));
+        let keep = self.ask.s.fault.ignored_direction;
+        self.events.extend(
+            self.crossings
+                .iter()
+                .map(threshold_event)
+                .filter(|e| keep.keeps(e.direction)),
+        );
         if let Some(c) = self.cap.as_mut() {
             // The estimator's angle, extrapolated from the period's start.
             let aux = x_hat + v_hat * (tick - start_tick) as f64 * tick_s;
@@ -123,6 +128,7 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
                 &mut self.rng.readout,
                 &mut self.late,
             );
+            self.late.retain(|e| keep.keeps(e.direction));
         }
         if let Some(g) = self.gyro.as_mut() {
             g.observe_tick(

@@ -141,6 +141,7 @@ impl Seeds<'_> {
                         rms_error_rad_s: mean(main_runs.iter().map(|r| r.rms_error_rad_s)),
                         rms_rate_rad_s: mean(main_runs.iter().map(|r| r.rms_rate_rad_s)),
                         seeds_without_selection: (main.len() - red.per_seed.len()) as u32,
+                        per_seed: axis_series(main, held, main_runs, &self.sel),
                     });
                 }
             }
@@ -180,6 +181,27 @@ impl Seeds<'_> {
             }),
         }
     }
+}
+
+/// The per-seed values of one axis result (`seeds.json`): best and
+/// held-out best [ppm], RMS velocity error [axis units/s].
+fn axis_series(
+    main: &[Vec<PhaseStat>],
+    held: &[Vec<PhaseStat>],
+    main_runs: &[&AxisStats],
+    sel: &Selection,
+) -> Vec<crate::study::seeds::Series> {
+    use crate::study::seeds::{SeedSet, Series, all, best_two_series};
+    let mut v: Vec<Series> = best_two_series(main, held, sel)
+        .into_iter()
+        .filter(|s| s.metric == "best_ppm" || s.metric == "heldout_best_ppm")
+        .collect();
+    v.push(Series::new(
+        "rms_error_rad_s",
+        SeedSet::Main,
+        all(main_runs.iter().map(|r| r.rms_error_rad_s)),
+    ));
+    v
 }
 
 /// Runs the six-axis study of `s` on the stage `m` with `threads` workers

@@ -31,6 +31,9 @@ pub struct AxisResult {
     pub rms_rate_rad_s: f64,
     /// Main seeds without two eligible phases.
     pub seeds_without_selection: u32,
+    /// The per-seed values (`seeds.json`, not in `summary.json`).
+    #[serde(skip)]
+    pub per_seed: Vec<crate::study::seeds::Series>,
 }
 
 /// One axis of the summary.

@@ -1,0 +1,187 @@
+//! Per-seed values of the metrics `summary.json` reports as means or RMS
+//! over seeds, so that a check (`twin check`, a user's own CI) can test them
+//! against seed noise instead of comparing two means (docs/regression.md).
+//!
+//! Written next to `summary.json` as `seeds.json` ([`crate::io::output`]);
+//! `summary.json` itself is unchanged. A value is `None` (JSON `null`) for a
+//! seed where the metric does not exist (no two eligible phases).
+
+use serde::{Deserialize, Serialize};
+use twin_estimation::metrics::{BestTwo, PhaseStat, Selection, best_two, evaluate, select_phases};
+
+/// Which seeds a series is over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SeedSet {
+    /// The main seeds `0..S`.
+    Main,
+    /// The held-out seeds `S..2S`.
+    Heldout,
+    /// Per-seed fits whose seed indices are not kept (in seed order, seeds
+    /// without a fit skipped): only comparable by position when the counts
+    /// agree.
+    Fits,
+}
+
+/// The per-seed values of one metric of one row.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Series {
+    /// The metric's name in `summary.json` (e.g. `heldout_best_ppm`).
+    pub metric: String,
+    /// Which seeds the values are over.
+    pub set: SeedSet,
+    /// One value per seed (or per fit), `None` where the seed has none.
+    pub values: Vec<Option<f64>>,
+}
+
+impl Series {
+    /// A series of `metric` over `set`.
+    pub fn new(metric: &str, set: SeedSet, values: Vec<Option<f64>>) -> Self {
+        Self {
+            metric: metric.to_owned(),
+            set,
+            values,
+        }
+    }
+}
+
+/// The per-seed values of one row of `summary.json`, named by a stable key
+/// (e.g. `rows/3/timing_aware/smoother`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RowSeeds {
+    /// The row's key.
+    pub row: String,
+    /// Its metrics.
+    pub series: Vec<Series>,
+}
+
+/// The per-seed values of a whole scene (`seeds.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneSeeds {
+    /// Format tag, [`SceneSeeds::FORMAT`].
+    pub format: String,
+    /// Scene name.
+    pub scene: String,
+    /// The scene's `base_seed`: seeds coincide when it and `seeds` do.
+    pub base_seed: u64,
+    /// Main seeds `S` (as many held out).
+    pub seeds: u32,
+    /// Every row's values.
+    pub rows: Vec<RowSeeds>,
+}
+
+impl SceneSeeds {
+    /// The format tag of this layout.
+    pub const FORMAT: &'static str = "twin-seeds/1";
+}
+
+/// The per-seed best-two figures of a set of main and held-out seeds: what
+/// [`crate::study::stats::SeedReduction`] averages, seed by seed.
+pub fn best_two_series(
+    main: &[Vec<PhaseStat>],
+    held: &[Vec<PhaseStat>],
+    sel: &Selection,
+) -> Vec<Series> {
+    let per: Vec<Option<BestTwo>> = main.iter().map(|st| best_two(st, sel)).collect();
+    let heldout: Vec<Option<BestTwo>> = match select_phases(main, sel) {
+        Some((k1, k2)) => held.iter().map(|st| evaluate(st, k1, k2)).collect(),
+        None => vec![None; held.len()],
+    };
+    let ppm = |v: &[Option<BestTwo>], f: &dyn Fn(&BestTwo) -> f64| {
+        v.iter().map(|b| b.as_ref().map(|b| f(b) * 1e6)).collect()
+    };
+    let best = |b: &BestTwo| b.best.relative_error();
+    let second = |b: &BestTwo| b.second.relative_error();
+    let implied = |b: &BestTwo| b.implied_scale;
+    let quad = |b: &BestTwo| b.best.relative_error().hypot(b.second.relative_error());
+    vec![
+        Series::new("best_ppm", SeedSet::Main, ppm(&per, &best)),
+        Series::new("second_ppm", SeedSet::Main, ppm(&per, &second)),
+        Series::new("implied_scale_ppm", SeedSet::Main, ppm(&per, &implied)),
+        Series::new("quadrature_ppm", SeedSet::Main, ppm(&per, &quad)),
+        Series::new("heldout_best_ppm", SeedSet::Heldout, ppm(&heldout, &best)),
+        Series::new(
+            "heldout_second_ppm",
+            SeedSet::Heldout,
+            ppm(&heldout, &second),
+        ),
+        Series::new(
+            "heldout_implied_scale_ppm",
+            SeedSet::Heldout,
+            ppm(&heldout, &implied),
+        ),
+    ]
+}
+
+/// Every value of `v` as a present value.
+pub fn all(v: impl IntoIterator<Item = f64>) -> Vec<Option<f64>> {
+    v.into_iter().map(Some).collect()
+}
+
+/// The per-fit values of a calibration row from its fits `(K, V_b,
+/// implied)` against the true gain `k` and bias `b`: the signed relative
+/// gain error [ppm] and bias error [V] whose RMS the row reports.
+pub fn fit_series(fits: &[(f64, f64, f64)], (k, b): (f64, f64)) -> Vec<Series> {
+    vec![
+        Series::new(
+            "gain_error_ppm",
+            SeedSet::Fits,
+            all(fits.iter().map(|f| (f.0 - k) / k * 1e6)),
+        ),
+        Series::new(
+            "bias_error_v",
+            SeedSet::Fits,
+            all(fits.iter().map(|f| f.1 - b)),
+        ),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::study::stats::{SeedReduction, mean};
+    use twin_estimation::metrics::PhaseKey;
+
+    fn stat(index: u32, rate: f64, err: f64) -> PhaseStat {
+        PhaseStat {
+            key: PhaseKey::Sample { index },
+            cycles: 4,
+            mean_rate_rad_s: rate,
+            mean_error_rad_s: err,
+        }
+    }
+
+    /// The means of the per-seed series are the means `reduce` reports
+    /// (same seeds, same selection), seeds without a selection skipped.
+    #[test]
+    fn series_means_are_the_reduction_means() {
+        let sel = Selection {
+            min_speed_fraction: 0.1,
+            min_separation_fraction: 0.1,
+        };
+        let seed = |k: f64| {
+            vec![
+                stat(0, 10.0, 0.01 * k),
+                stat(1, 5.0, 0.02),
+                stat(2, 1.0, 0.3 * k),
+            ]
+        };
+        let main: Vec<_> = [1.0, 2.0, 3.0].map(seed).to_vec();
+        let held: Vec<_> = [0.5, 4.0].map(seed).to_vec();
+        let series = best_two_series(&main, &held, &sel);
+        let red = SeedReduction::new(&main, &held, &sel);
+        let get = |m: &str| {
+            let s = series
+                .iter()
+                .find(|s| s.metric == m)
+                .map(|s| s.values.clone());
+            mean(s.unwrap_or_default().into_iter().flatten())
+        };
+        let best = mean(red.per_seed.iter().map(|b| b.best.relative_error() * 1e6));
+        let held_best = mean(red.heldout.iter().map(|b| b.best.relative_error() * 1e6));
+        assert_eq!(get("best_ppm"), best);
+        assert_eq!(get("heldout_best_ppm"), held_best);
+        assert_eq!(series[0].values.len(), 3);
+        assert_eq!(series[4].values.len(), 2);
+    }
+}
