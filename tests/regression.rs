@@ -40,50 +40,66 @@ fn row<'a>(s: &'a Summary, case: &str, update: &str, estimator: Estimator) -> &'
         .unwrap_or_else(|| panic!("row {case}/{update}/{estimator:?} missing"))
 }
 
-/// A reduced Table I (6 seeds instead of 15, full 100 cycles so ILC
-/// converges): threshold sensing must lower the selection-free (held-out)
-/// smoothed velocity error in every case, by at least 2× where the analog gain
-/// is perturbed. Measured with 15 seeds: 3–6×; the 2× bound leaves room for
-/// the seed-to-seed spread of a 6-seed mean (about ±30 %).
+/// The per-seed values of `metric` of a row (`seeds.json`).
+fn per_seed(r: &Row, metric: &str) -> Vec<Option<f64>> {
+    r.per_seed
+        .iter()
+        .find(|s| s.metric == metric)
+        .map(|s| s.values.clone())
+        .unwrap_or_else(|| panic!("{metric} missing"))
+}
+
+/// Per-seed log ratios `ln(without_i / with_i)` over the seeds both have.
+fn log_ratios(without: &[Option<f64>], with: &[Option<f64>]) -> Vec<f64> {
+    without
+        .iter()
+        .zip(with)
+        .filter_map(|(a, b)| Some(a.as_ref()?.ln() - b.as_ref()?.ln()))
+        .collect()
+}
+
+/// Table I at 30 seeds (issue 13: the former 6-seed orderings held or failed
+/// by the draw): threshold sensing must lower the smoothed velocity error in
+/// every case, tested per seed. The runs with and without thresholds share
+/// each seed's plant, disturbance and analog noise, so the test is the
+/// paired one-sided t test of `ln(without/with)` over the seeds, each at
+/// p < 1e-3 / 16 (Bonferroni over the 4 cases × 2 updates × 2 metrics).
+/// Measured (30 seeds): geometric-mean ratios 2.2–4.4 (held-out), t ≥ 5.
 #[test]
 fn thresholds_lower_velocity_error_in_every_case() {
-    let s = reduced_table1(6);
+    use twin_estimation::hypothesis::paired_t;
+    let s = reduced_table1(30);
+    let alpha = 1e-3 / 16.0;
     for case in ["1", "2", "3", "5"] {
         let without = row(&s, case, "none", Estimator::Smoother);
         for update in ["perfect", "timing_aware"] {
             let with = row(&s, case, update, Estimator::Smoother);
-            assert!(
-                with.heldout_best_ppm < without.heldout_best_ppm,
-                "case {case} {update}: held-out best {} ppm with thresholds is not below {} ppm without",
-                with.heldout_best_ppm,
-                without.heldout_best_ppm
-            );
-            assert!(
-                with.best_ppm < without.best_ppm,
-                "case {case} {update}: best {} ppm with thresholds is not below {} ppm without",
-                with.best_ppm,
-                without.best_ppm
-            );
-            if case != "1" {
+            for metric in ["heldout_best_ppm", "best_ppm"] {
+                let d = log_ratios(&per_seed(without, metric), &per_seed(with, metric));
                 assert!(
-                    2.0 * with.heldout_best_ppm < without.heldout_best_ppm,
-                    "case {case} {update}: held-out best {} ppm is not 2x below {} ppm (perturbed gain)",
-                    with.heldout_best_ppm,
-                    without.heldout_best_ppm
+                    d.len() >= 28,
+                    "case {case} {update} {metric}: {} seeds",
+                    d.len()
+                );
+                let t = paired_t(&d, 0.0).unwrap();
+                assert!(
+                    t.p < alpha,
+                    "case {case} {update} {metric}: thresholds do not lower the error \
+                     significantly: geometric-mean ratio {:.2}, t = {:.2}, p = {:.2e} (n = {})",
+                    t.shift.exp(),
+                    t.t,
+                    t.p,
+                    t.n
                 );
             }
         }
     }
-    // The selection bias of "best": a minimum over ~24 noisy phase averages
-    // is on the whole below the same phases' error on independent seeds
-    // (measured: about 2x). Row by row this can flip with 6 seeds, so the
-    // check is on the sum over all rows.
-    let best: f64 = s.rows.iter().map(|r| r.best_ppm).sum();
-    let held: f64 = s.rows.iter().map(|r| r.heldout_best_ppm).sum();
-    assert!(
-        best < held,
-        "sum of best {best} ppm is not below the sum of held-out {held} ppm"
-    );
+    // The per-seed values are the ones the row's means are made of.
+    for r in &s.rows {
+        let best: Vec<f64> = per_seed(r, "best_ppm").into_iter().flatten().collect();
+        let mean = best.iter().sum::<f64>() / best.len() as f64;
+        assert!((mean / r.best_ppm - 1.0).abs() < 1e-12, "{}", r.case);
+    }
 }
 
 /// The filter's Van Loan discretisation (matrix exponential of a block

@@ -62,6 +62,10 @@ pub(crate) struct CheckArgs {
     /// Where the comparison is written as JSON [default: out/<scene>/check.json].
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Fail on a significant change in either direction (an improvement too:
+    /// the baseline then no longer describes the code).
+    #[arg(long)]
+    two_sided: bool,
     /// Print every comparison, not only failures and the closest passes.
     #[arg(long)]
     all: bool,
@@ -188,6 +192,7 @@ fn check_inner(args: &CheckArgs) -> anyhow::Result<bool> {
     let opts = CompareOptions {
         alpha: args.alpha,
         margin: args.margin,
+        two_sided: args.two_sided,
     };
     let report = compare(&base.seeds, &now, &opts);
     let hash = fnv1a64(&bytes);
@@ -224,10 +229,11 @@ fn check_inner(args: &CheckArgs) -> anyhow::Result<bool> {
     }
     let _ = writeln!(
         text,
-        "{}: {} tests ({:?}, {} + {} seeds vs {} + {}), alpha {} (Holm), margin {}: {} -> {}",
+        "{}: {} tests ({:?}{}, {} + {} seeds vs {} + {}), alpha {} (Holm), margin {}: {} -> {}",
         now.scene,
         report.tested,
         report.design,
+        if args.two_sided { ", two-sided" } else { "" },
         now.seeds,
         now.seeds,
         base.seeds.seeds,
@@ -265,14 +271,17 @@ fn table(r: &Report, all: bool) -> String {
         passes.sort_by(|a, b| a.p.total_cmp(&b.p));
         passes.truncate(5);
         shown.retain(|c| {
-            matches!(c.verdict, Verdict::Regression | Verdict::Missing)
-                || passes.iter().any(|p| std::ptr::eq(*p, *c))
+            matches!(
+                c.verdict,
+                Verdict::Regression | Verdict::Changed | Verdict::Missing
+            ) || passes.iter().any(|p| std::ptr::eq(*p, *c))
         });
     }
     for c in shown {
         let verdict = match c.verdict {
             Verdict::Pass => "ok",
             Verdict::Regression => "REGRESSION",
+            Verdict::Changed => "CHANGED",
             Verdict::Missing => "MISSING",
             Verdict::Skipped => "skipped",
         };

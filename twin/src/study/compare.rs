@@ -18,6 +18,7 @@ use crate::study::seeds::{SceneSeeds, SeedSet, Series};
 
 /// What `twin baseline` writes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Baseline {
     /// Format tag, [`Baseline::FORMAT`].
     pub format: String,
@@ -69,6 +70,9 @@ pub enum Verdict {
     Pass,
     /// Significant growth after Holm's correction.
     Regression,
+    /// `two_sided`: a significant fall after Holm's correction (the
+    /// baseline no longer describes the code: fails, to be regenerated).
+    Changed,
     /// The baseline had values (≥ 2) and the run has fewer than 2: fails.
     Missing,
     /// The baseline has fewer than 2 values: not tested.
@@ -104,6 +108,9 @@ pub struct Comparison {
     pub p: f64,
     /// The verdict.
     pub verdict: Verdict,
+    /// Why a comparison was skipped (empty otherwise).
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub note: String,
 }
 
 /// The options of a comparison.
@@ -113,6 +120,9 @@ pub struct CompareOptions {
     pub alpha: f64,
     /// The growth factor of the geometric mean tolerated (≥ 1).
     pub margin: f64,
+    /// Test "changed" (either direction; `margin` then applies both ways)
+    /// instead of "grew".
+    pub two_sided: bool,
 }
 
 /// A whole comparison.
@@ -124,6 +134,8 @@ pub struct Report {
     pub alpha: f64,
     /// Tolerated growth factor.
     pub margin: f64,
+    /// Whether falls fail too.
+    pub two_sided: bool,
     /// Comparisons tested (the Holm family size).
     pub tested: usize,
     /// Regressions and missing metrics.
@@ -142,6 +154,9 @@ impl Report {
         self.failures > 0 || !self.missing_rows.is_empty()
     }
 }
+
+/// Log ratios smaller than this are a number read back, not a change.
+const SAME_NUMBER: f64 = 1e-12;
 
 /// `ln|x|` of the usable values (finite, non-zero), with their seed positions.
 fn logs(s: &Series) -> Vec<(usize, f64)> {
@@ -171,9 +186,12 @@ fn test_one(b: &Series, n: &Series, paired: bool, margin: f64) -> (Comparison, O
     let test = if lb.len() < 2 || ln.len() < 2 {
         None
     } else if paired {
+        // serde_json's float parsing may be 1 ulp off the written value:
+        // a log ratio below 1e-12 is the same number read back.
         let d: Vec<f64> = lb
             .iter()
             .filter_map(|(i, x)| ln.iter().find(|(j, _)| j == i).map(|(_, y)| y - x))
+            .map(|d| if d.abs() < SAME_NUMBER { 0.0 } else { d })
             .collect();
         paired_t(&d, margin.ln()).ok()
     } else {
@@ -184,10 +202,17 @@ fn test_one(b: &Series, n: &Series, paired: bool, margin: f64) -> (Comparison, O
         )
         .ok()
     };
-    let verdict = match (lb.len() >= 2, test.is_some()) {
-        (false, _) => Verdict::Skipped,
-        (true, false) => Verdict::Missing,
-        (true, true) => Verdict::Pass,
+    // Held-out values are draws of one distribution only at one pair of
+    // phases: other seeds may choose other phases.
+    let other_phases = !paired && b.phases != n.phases;
+    let (verdict, note) = match (lb.len() >= 2, test.is_some()) {
+        (false, _) => (Verdict::Skipped, "fewer than 2 baseline values".to_owned()),
+        (true, _) if other_phases && ln.len() >= 2 => (
+            Verdict::Skipped,
+            format!("held-out phases differ: {:?} vs {:?}", b.phases, n.phases),
+        ),
+        (true, false) => (Verdict::Missing, String::new()),
+        (true, true) => (Verdict::Pass, String::new()),
     };
     let c = Comparison {
         row: String::new(),
@@ -207,8 +232,29 @@ fn test_one(b: &Series, n: &Series, paired: bool, margin: f64) -> (Comparison, O
         df: test.map_or(f64::NAN, |t| t.df),
         p: test.map_or(f64::NAN, |t| t.p),
         verdict,
+        note,
     };
     (c, test)
+}
+
+/// The two-sided p value of a one-sided test `c` of "grew by more than
+/// `margin`": a fall is tested against `1/margin` (no shift at all: 1).
+fn two_sided_p(c: &Comparison, margin: f64) -> f64 {
+    if c.ratio >= 1.0 {
+        (2.0 * c.p).min(1.0)
+    } else if c.t == 0.0 || c.df.is_nan() {
+        1.0
+    } else {
+        // The lower tail about ln(1/margin): t' = t + 2 ln(margin)/se, and
+        // se = shift/t where the shift is finite and t is not 0.
+        let t_low = if margin == 1.0 {
+            c.t
+        } else {
+            let se = (c.ratio.ln() - margin.ln()) / c.t;
+            (c.ratio.ln() + margin.ln()) / se
+        };
+        (2.0 * (1.0 - twin_estimation::hypothesis::student_t_sf(t_low, c.df))).min(1.0)
+    }
 }
 
 /// Compare the run `now` against the baseline `base`.
@@ -236,10 +282,20 @@ pub fn compare(base: &SceneSeeds, now: &SceneSeeds, opts: &CompareOptions) -> Re
     let tested: Vec<usize> = (0..rows.len())
         .filter(|&i| rows[i].verdict == Verdict::Pass)
         .collect();
+    if opts.two_sided {
+        for &i in &tested {
+            rows[i].p = two_sided_p(&rows[i], opts.margin);
+        }
+    }
     let p: Vec<f64> = tested.iter().map(|&i| rows[i].p).collect();
     for (k, reject) in holm(&p, opts.alpha).into_iter().enumerate() {
         if reject {
-            rows[tested[k]].verdict = Verdict::Regression;
+            let c = &mut rows[tested[k]];
+            c.verdict = if c.ratio >= 1.0 {
+                Verdict::Regression
+            } else {
+                Verdict::Changed
+            };
         }
     }
     let new_rows = now
@@ -256,10 +312,16 @@ pub fn compare(base: &SceneSeeds, now: &SceneSeeds, opts: &CompareOptions) -> Re
         },
         alpha: opts.alpha,
         margin: opts.margin,
+        two_sided: opts.two_sided,
         tested: tested.len(),
         failures: rows
             .iter()
-            .filter(|c| matches!(c.verdict, Verdict::Regression | Verdict::Missing))
+            .filter(|c| {
+                matches!(
+                    c.verdict,
+                    Verdict::Regression | Verdict::Changed | Verdict::Missing
+                )
+            })
             .count(),
         missing_rows,
         new_rows,
@@ -292,7 +354,24 @@ mod tests {
     const OPTS: CompareOptions = CompareOptions {
         alpha: 1e-3,
         margin: 1.0,
+        two_sided: false,
     };
+
+    #[test]
+    fn two_sided_flags_a_fall_too() {
+        let a = scene(1, &[10.5, 21.0, 31.4, 42.0], &[5.0, 6.0, 7.0, 8.0]);
+        let b = scene(1, &[10.0, 20.0, 30.0, 40.0], &[5.0, 6.0, 7.0, 8.0]);
+        assert!(!compare(&a, &b, &OPTS).failed());
+        let two = CompareOptions {
+            two_sided: true,
+            ..OPTS
+        };
+        let r = compare(&a, &b, &two);
+        assert_eq!(r.rows[0].verdict, Verdict::Changed);
+        assert_eq!(r.rows[1].verdict, Verdict::Pass);
+        assert!(r.failed());
+        assert!(!compare(&a, &a, &two).failed());
+    }
 
     #[test]
     fn identical_runs_pass_with_zero_differences() {
@@ -305,7 +384,7 @@ mod tests {
     #[test]
     fn a_uniform_growth_on_the_same_seeds_is_a_regression() {
         let a = scene(1, &[10.0, 20.0, 30.0, 40.0], &[5.0, 6.0, 7.0, 8.0]);
-        let b = scene(1, &[10.5, 21.0, 31.0, 42.0], &[5.0, 6.0, 7.0, 8.0]);
+        let b = scene(1, &[10.5, 21.0, 31.4, 42.0], &[5.0, 6.0, 7.0, 8.0]);
         let r = compare(&a, &b, &OPTS);
         assert_eq!(r.rows[0].verdict, Verdict::Regression);
         assert_eq!(r.rows[1].verdict, Verdict::Pass);
@@ -351,6 +430,28 @@ mod tests {
         assert_eq!(r.missing_rows, vec!["rows/1/none/filter".to_owned()]);
         assert_eq!(r.new_rows, vec!["rows/2/none/filter".to_owned()]);
         assert!(r.failed());
+    }
+
+    #[test]
+    fn heldout_values_at_other_phases_are_not_compared() {
+        let mut a = scene(1, &[10.0, 12.0, 9.0], &[1.0, 1.1, 0.9]);
+        let mut b = scene(2, &[10.0, 12.0, 9.0], &[9.0, 9.9, 8.1]);
+        a.rows[0].series[1].phases = vec!["sample 1".to_owned(), "sample 5".to_owned()];
+        b.rows[0].series[1].phases = vec!["sample 2".to_owned(), "sample 5".to_owned()];
+        let r = compare(&a, &b, &OPTS);
+        assert_eq!(r.rows[1].verdict, Verdict::Skipped);
+        b.rows[0].series[1]
+            .phases
+            .clone_from(&a.rows[0].series[1].phases);
+        assert_eq!(compare(&a, &b, &OPTS).rows[1].verdict, Verdict::Regression);
+    }
+
+    #[test]
+    fn a_number_read_back_one_ulp_off_is_no_change() {
+        let a = scene(1, &[10.0, 20.0, 30.0], &[5.0, 6.0, 7.0]);
+        let mut b = a.clone();
+        b.rows[0].series[0].values[1] = Some(f64::from_bits(20.0_f64.to_bits() + 1));
+        assert_eq!(compare(&a, &b, &OPTS).rows[0].p, 1.0);
     }
 
     #[test]

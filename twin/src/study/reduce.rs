@@ -174,7 +174,7 @@ fn row_series(
     main_runs: &[RunOutput],
     sel: &Selection,
 ) -> Vec<Series> {
-    let mut v = best_two_series(main, held, sel);
+    let mut v = best_two_series(main, held, sel, &phase_name);
     v.push(Series::new(
         "tracking_rms_rad",
         SeedSet::Main,

@@ -7,7 +7,9 @@
 //! seed where the metric does not exist (no two eligible phases).
 
 use serde::{Deserialize, Serialize};
-use twin_estimation::metrics::{BestTwo, PhaseStat, Selection, best_two, evaluate, select_phases};
+use twin_estimation::metrics::{
+    BestTwo, PhaseKey, PhaseStat, Selection, best_two, evaluate, select_phases,
+};
 
 /// Which seeds a series is over.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -32,6 +34,11 @@ pub struct Series {
     pub set: SeedSet,
     /// One value per seed (or per fit), `None` where the seed has none.
     pub values: Vec<Option<f64>>,
+    /// Held-out series: the two phases chosen on the main seeds at which
+    /// every value was measured (values of two runs are draws of one
+    /// distribution only when these agree). Empty otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub phases: Vec<String>,
 }
 
 impl Series {
@@ -41,7 +48,14 @@ impl Series {
             metric: metric.to_owned(),
             set,
             values,
+            phases: Vec::new(),
         }
+    }
+
+    /// The same series, measured at `phases`.
+    pub fn at(mut self, phases: &[String]) -> Self {
+        self.phases = phases.to_vec();
+        self
     }
 }
 
@@ -76,17 +90,23 @@ impl SceneSeeds {
 }
 
 /// The per-seed best-two figures of a set of main and held-out seeds: what
-/// [`crate::study::stats::SeedReduction`] averages, seed by seed.
+/// [`crate::study::stats::SeedReduction`] averages, seed by seed
+/// (`phase_name`: [`crate::study::reduce::phase_name`]).
 pub fn best_two_series(
     main: &[Vec<PhaseStat>],
     held: &[Vec<PhaseStat>],
     sel: &Selection,
+    phase_name: &dyn Fn(&PhaseKey) -> String,
 ) -> Vec<Series> {
     let per: Vec<Option<BestTwo>> = main.iter().map(|st| best_two(st, sel)).collect();
-    let heldout: Vec<Option<BestTwo>> = match select_phases(main, sel) {
+    let chosen = select_phases(main, sel);
+    let heldout: Vec<Option<BestTwo>> = match chosen {
         Some((k1, k2)) => held.iter().map(|st| evaluate(st, k1, k2)).collect(),
         None => vec![None; held.len()],
     };
+    let phases: Vec<String> = chosen
+        .map(|(a, b)| vec![phase_name(&a), phase_name(&b)])
+        .unwrap_or_default();
     let ppm = |v: &[Option<BestTwo>], f: &dyn Fn(&BestTwo) -> f64| {
         v.iter().map(|b| b.as_ref().map(|b| f(b) * 1e6)).collect()
     };
@@ -99,17 +119,19 @@ pub fn best_two_series(
         Series::new("second_ppm", SeedSet::Main, ppm(&per, &second)),
         Series::new("implied_scale_ppm", SeedSet::Main, ppm(&per, &implied)),
         Series::new("quadrature_ppm", SeedSet::Main, ppm(&per, &quad)),
-        Series::new("heldout_best_ppm", SeedSet::Heldout, ppm(&heldout, &best)),
+        Series::new("heldout_best_ppm", SeedSet::Heldout, ppm(&heldout, &best)).at(&phases),
         Series::new(
             "heldout_second_ppm",
             SeedSet::Heldout,
             ppm(&heldout, &second),
-        ),
+        )
+        .at(&phases),
         Series::new(
             "heldout_implied_scale_ppm",
             SeedSet::Heldout,
             ppm(&heldout, &implied),
-        ),
+        )
+        .at(&phases),
     ]
 }
 
@@ -140,7 +162,6 @@ pub fn fit_series(fits: &[(f64, f64, f64)], (k, b): (f64, f64)) -> Vec<Series> {
 mod tests {
     use super::*;
     use crate::study::stats::{SeedReduction, mean};
-    use twin_estimation::metrics::PhaseKey;
 
     fn stat(index: u32, rate: f64, err: f64) -> PhaseStat {
         PhaseStat {
@@ -168,7 +189,7 @@ mod tests {
         };
         let main: Vec<_> = [1.0, 2.0, 3.0].map(seed).to_vec();
         let held: Vec<_> = [0.5, 4.0].map(seed).to_vec();
-        let series = best_two_series(&main, &held, &sel);
+        let series = best_two_series(&main, &held, &sel, &|k| format!("{k:?}"));
         let red = SeedReduction::new(&main, &held, &sel);
         let get = |m: &str| {
             let s = series

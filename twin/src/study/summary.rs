@@ -179,6 +179,26 @@ impl Summary {
             ),
             series: c.per_seed.clone(),
         }));
+        // The held-out two-point calibration is measured at the phases its
+        // Table I row chose (the same selection on the same main seeds).
+        for c in &self.calibration {
+            if c.method != crate::study::calibrate::CalibrationMethod::TwoPointHeldout {
+                continue;
+            }
+            let tail = format!("{}/{}/{}", c.case, c.update.name(), c.estimator.name());
+            let at = rows
+                .iter()
+                .find(|r| r.row == format!("rows/{tail}"))
+                .and_then(|r| r.series.iter().find(|s| s.metric == "heldout_best_ppm"))
+                .map(|s| s.phases.clone())
+                .unwrap_or_default();
+            let own = format!("calibration/{tail}/{}", c.method.name());
+            if let Some(r) = rows.iter_mut().find(|r| r.row == own) {
+                for s in &mut r.series {
+                    s.phases.clone_from(&at);
+                }
+            }
+        }
         if let Some(x) = &self.six_axis {
             for a in &x.axes {
                 rows.extend(a.results.iter().map(|r| RowSeeds {

@@ -192,7 +192,7 @@ fn axis_series(
     sel: &Selection,
 ) -> Vec<crate::study::seeds::Series> {
     use crate::study::seeds::{SeedSet, Series, all, best_two_series};
-    let mut v: Vec<Series> = best_two_series(main, held, sel)
+    let mut v: Vec<Series> = best_two_series(main, held, sel, &crate::study::reduce::phase_name)
         .into_iter()
         .filter(|s| s.metric == "best_ppm" || s.metric == "heldout_best_ppm")
         .collect();
