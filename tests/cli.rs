@@ -57,8 +57,13 @@ fn lab_recording_then_estimate_exit_zero_and_write_their_files() {
         stdout.starts_with(&format!("4000 analog rows, {events} events, ")),
         "{stdout}"
     );
-    // One trace row per node: every analog sample and every event.
-    assert_eq!(rows(&out.join("trace.csv")), 4000 + events);
+    // One node per event and per analog sample after the first (which sets
+    // the initial state), one trace row per node.
+    assert!(
+        stdout.contains(&format!("{} nodes", 3999 + events)),
+        "{stdout}"
+    );
+    assert_eq!(rows(&out.join("trace.csv")), 3999 + events);
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("written"))
             .expect("JSON");
@@ -216,12 +221,12 @@ fn run_export_recording_writes_a_recording_estimate_accepts() {
         s(&est),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    // 30 cycles of 20 samples, plus the events.
+    // One node per event and per analog sample after the first.
     let events = rows(&d.join("events.csv"));
     assert!(events > 0);
     assert_eq!(
         rows(&est.join("trace.csv")),
-        rows(&d.join("analog.csv")) + events
+        rows(&d.join("analog.csv")) - 1 + events
     );
 }
 

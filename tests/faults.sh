@@ -19,6 +19,7 @@ faults=(
   "rising crossings ignored|table1|--set fault.ignored_direction=\"rising\""
   "Q 10x too large (input noise x sqrt 10)|table1|--set filter.input_noise_fraction=0.06324555320336758"
   "Q 10x too small (input noise / sqrt 10)|table1|--set filter.input_noise_fraction=0.006324555320336758"
+  "linear gyro interpolation, 10 kHz gyro|calibrate_gyro10k|--set fault.gyro_linear_interpolation=true"
   "linear gyro interpolation (two-sided)|calibrate|--set fault.gyro_linear_interpolation=true --two-sided"
   "analog noise 1.5x (0.17 -> 0.255)|table1|--set analog.noise_fraction=0.255"
 )

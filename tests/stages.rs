@@ -57,9 +57,25 @@ fn linearised_run_identifies_rx_within_one_percent() {
     assert!(r.summary.identified.is_some());
     let json = serde_json::to_value(&r.summary).unwrap();
     assert!(json["identified"]["natural_freq_hz"].is_f64());
+    // Independent of the estimator: the driven rx axis moves through the
+    // reference's range (0 to 0.1 degree, within the tracking error: up to
+    // 7.5 % measured for one seed, bound 10 %), and the symmetric
+    // linearised stage driven on rx moves no other axis (measured below
+    // 4e-17 of rx).
+    let range = s.reference.max_rad - s.reference.min_rad;
     for row in &r.summary.rows {
-        assert!(row.best_ppm.is_finite(), "{row:?}");
-        assert!(row.cross_axis_amplitude_rad.is_some());
+        let a = row.cross_axis_amplitude_rad.expect("a stage row");
+        assert!(
+            (a[3] / range - 1.0).abs() < 0.10,
+            "rx {} vs {range}: {row:?}",
+            a[3]
+        );
+        for (j, aj) in a.iter().enumerate().filter(|(j, _)| *j != 3) {
+            assert!(*aj < 1e-12 * a[3], "axis {j} moves {aj} rad: {row:?}");
+        }
+        // Every estimate's best phase error is a fraction of the rate (the
+        // largest is 9231 ppm for one seed).
+        assert!(row.best_ppm > 0.0 && row.best_ppm < 2e4, "{row:?}");
     }
 }
 
@@ -83,12 +99,24 @@ fn rapier_plant_runs_a_few_cycles() {
         "{id:?}"
     );
     let r = run_scene_with(&s, &d, &opts()).unwrap();
-    assert!(
-        r.summary
-            .rows
-            .iter()
-            .all(|row| row.tracking_rms_rad.is_finite())
-    );
+    // The rapier stage follows the reference's range (measured 1.9 % off,
+    // bound 5 %) with an RMS tracking error of 2.5 % of the half range
+    // (bound 5 %), and the symmetric stage driven on rx leaves the other
+    // axes at rest up to the solver's noise (measured 6e-7 of rx, bound 1e-4).
+    let half = 0.5 * (s.reference.max_rad - s.reference.min_rad);
+    assert!(!r.summary.rows.is_empty());
+    for row in &r.summary.rows {
+        let a = row.cross_axis_amplitude_rad.expect("a stage row");
+        assert!(
+            (a[3] / (2.0 * half) - 1.0).abs() < 0.05,
+            "rx {}: {row:?}",
+            a[3]
+        );
+        for (j, aj) in a.iter().enumerate().filter(|(j, _)| *j != 3) {
+            assert!(*aj < 1e-4 * a[3], "axis {j} moves {aj} rad: {row:?}");
+        }
+        assert!(row.tracking_rms_rad < 0.05 * half, "{row:?}");
+    }
 }
 
 #[test]

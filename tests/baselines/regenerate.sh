@@ -21,3 +21,7 @@ B=tests/baselines
 "$BIN" baseline scenes/twin/calibrate.toml --seeds 45 --out "$B/calibrate.json"
 "$BIN" baseline scenes/twin/stage.toml --seeds 30 --out "$B/stage.json"
 "$BIN" baseline scenes/twin/sixaxis.toml --seeds 16 --out "$B/sixaxis.json"
+# calibrate with a 10 kHz gyro clock: there linear interpolation of the gyro
+# (a [fault]) is a large degradation; at the scene's 40 kHz it shrinks the
+# readings by ~(ωh)²/12 = 2e-3 and partly cancels an opposite bias.
+"$BIN" baseline scenes/twin/calibrate.toml --seeds 15 --set gyro.sample_rate_hz=10000.0 --out "$B/calibrate_gyro10k.json"

@@ -236,9 +236,25 @@ fn config_validation_and_reset() {
     let sc = SweepScenario::default();
     let w = TAU * sc.frequency_hz;
     let angle = |n: u64| sc.centre_rad + sc.amplitude_rad * (w * n as f64 * 1e-6 - 0.5 * PI).sin();
+    let t_cross = sweep_crossings(&sc, array.peak_angle_rad, 1e-3)[0].0 / 1e-6;
+    // The control: the same sweep without the gap reports that crossing
+    // (so the check below cannot pass on a detector that reports nothing).
     let mut det = PeakDetector::new(0, array.peak_angle_rad, ok).expect("valid");
     let mut out = Vec::new();
-    let t_cross = sweep_crossings(&sc, array.peak_angle_rad, 1e-3)[0].0 / 1e-6;
+    for n in 0..1000_u64 {
+        let c = array
+            .capacitance_f(&array.nominal_pose(angle(n)))
+            .expect("valid");
+        det.observe(n, c, angle(n), &mut out);
+    }
+    assert!(
+        events(&out)
+            .iter()
+            .any(|e| (e.peak_time_ticks - t_cross).abs() < 1.0),
+        "without the gap the crossing at {t_cross} is reported: {out:?}"
+    );
+    let mut det = PeakDetector::new(0, array.peak_angle_rad, ok).expect("valid");
+    let mut out = Vec::new();
     for n in 0..1000_u64 {
         if (n as f64 - t_cross).abs() < 3.0 {
             continue;
