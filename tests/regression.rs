@@ -58,17 +58,20 @@ fn log_ratios(without: &[Option<f64>], with: &[Option<f64>]) -> Vec<f64> {
         .collect()
 }
 
-/// Table I at 30 seeds (issue 13: the former 6-seed orderings held or failed
+/// Table I at 100 seeds (issue 13: the former 6-seed orderings held or failed
 /// by the draw): threshold sensing must lower the smoothed velocity error in
 /// every case, tested per seed. The runs with and without thresholds share
 /// each seed's plant, disturbance and analog noise, so the test is the
 /// paired one-sided t test of `ln(without/with)` over the seeds, each at
 /// p < 1e-3 / 16 (Bonferroni over the 4 cases × 2 updates × 2 metrics).
-/// Measured (30 seeds): geometric-mean ratios 2.2–4.4 (held-out), t ≥ 5.
+/// The per-seed log ratios spread by 1.3–2.0 (seed-to-seed sd), so 100
+/// seeds are needed: measured on the 60 seeds of tests/baselines/table1.json,
+/// geometric-mean ratios 2.3–4.5 (held-out) and 4.2–9.7 (best), t 4.5–11
+/// (t ≈ 5.8–14 expected at 100 seeds; the critical t at df 99 is ≈ 4.0).
 #[test]
 fn thresholds_lower_velocity_error_in_every_case() {
     use twin_estimation::hypothesis::paired_t;
-    let s = reduced_table1(30);
+    let s = reduced_table1(100);
     let alpha = 1e-3 / 16.0;
     for case in ["1", "2", "3", "5"] {
         let without = row(&s, case, "none", Estimator::Smoother);
@@ -77,7 +80,7 @@ fn thresholds_lower_velocity_error_in_every_case() {
             for metric in ["heldout_best_ppm", "best_ppm"] {
                 let d = log_ratios(&per_seed(without, metric), &per_seed(with, metric));
                 assert!(
-                    d.len() >= 28,
+                    d.len() >= 95,
                     "case {case} {update} {metric}: {} seeds",
                     d.len()
                 );
