@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::scene::{
-    ControlKind, CouplingKnob, PlantKind, StagePreset, ThresholdSensor, UpdateModel,
+    ControlKind, CouplingKnob, InputScale, PlantKind, StagePreset, ThresholdSensor, UpdateModel,
 };
 
 /// The time base (eq. 4): `T_t = T_s / N`.
@@ -102,6 +102,11 @@ pub struct Disturbance {
     pub periodic_tones: u32,
     /// Band of the tones [Hz], log-uniform. Default [5, 5000] (paper).
     pub periodic_band_hz: [f64; 2],
+    /// What the fractions of the disturbance and of the hysteresis
+    /// (`plant.hysteresis_fraction`) are fractions of: `"peak_input"` (default,
+    /// `max |u_ff|`) or `"drive_amplitude"` (the AC half peak-to-peak of `u_ff`).
+    /// The filter's `Q` (`filter.input_noise_fraction`) stays on the peak input.
+    pub fraction_of: InputScale,
 }
 
 impl Default for Disturbance {
@@ -111,6 +116,7 @@ impl Default for Disturbance {
             periodic_fraction: 0.05,
             periodic_tones: 3,
             periodic_band_hz: [5.0, 5000.0],
+            fraction_of: InputScale::PeakInput,
         }
     }
 }
@@ -179,6 +185,22 @@ pub struct Capacitive {
     pub outer_radius_m: f64,
     /// Electrode gap [m]. Default 5 µm.
     pub gap_m: f64,
+    /// Fault injection (issue 16): the fraction of detected pulses lost.
+    /// Default 0 (a perfect detector). Drawn from a stream of its own, so
+    /// with every fault rate 0 the run is bit-identical to one without.
+    pub fault_drop_fraction: f64,
+    /// Fault injection: the fraction of detected pulses delivered twice (at
+    /// the same tick). Default 0.
+    pub fault_double_fraction: f64,
+    /// Fault injection: spurious pulses (a noise peak taken for a crossing)
+    /// per second, at uniformly random ticks, each on a random array with a
+    /// random direction. Default 0.
+    pub fault_spurious_per_s: f64,
+    /// The filter's event gate: an event whose normalised innovation squared
+    /// exceeds this is skipped (no update), as is one with no innovation
+    /// variance (a doubled pulse). Default 0: off (every event is taken, and a
+    /// doubled pulse is a singular-innovation error).
+    pub event_gate_nis: f64,
 }
 
 impl Default for Capacitive {
@@ -191,6 +213,10 @@ impl Default for Capacitive {
             inner_radius_m: 0.5e-3,
             outer_radius_m: 1.5e-3,
             gap_m: 5e-6,
+            fault_drop_fraction: 0.0,
+            fault_double_fraction: 0.0,
+            fault_spurious_per_s: 0.0,
+            event_gate_nis: 0.0,
         }
     }
 }
@@ -246,6 +272,23 @@ pub struct GyroParams {
     /// Misalignment of the gyro's sensing frame from the platform's [rad]
     /// (axis-angle vector). Default 0.
     pub misalignment_rad: [f64; 3],
+    /// How a sample relates to the output. Default `"integrating"`: each
+    /// sample is the mean over its window (an anti-aliasing integrating ADC,
+    /// noise `N √(f_s/2)`); `"point"`: the point value of the low-passed
+    /// output (noise band-limited by `bandwidth_hz` only; with a wide band
+    /// it aliases, and a phase-locked rate aliases the held input's kinks).
+    pub output: GyroOutput,
+}
+
+/// `gyro.output`: what a gyro sample is.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GyroOutput {
+    /// The mean over the sample's window (integrating ADC).
+    #[default]
+    Integrating,
+    /// The point value at the sample time.
+    Point,
 }
 
 impl Default for GyroParams {
@@ -260,6 +303,7 @@ impl Default for GyroParams {
             clock_ppm: 0.0,
             cross_axis: [[0.0; 3]; 3],
             misalignment_rad: [0.0; 3],
+            output: GyroOutput::default(),
         }
     }
 }
@@ -306,6 +350,27 @@ pub struct FilterParams {
     pub gain_walk_psd_per_s: f64,
     /// Augmented filter: random-walk PSD of `β` [rad²/s]. Default 0.
     pub offset_walk_psd_rad2_per_s: f64,
+    /// Error of the filter's initial angle, as a fraction of the amplitude
+    /// (the filter starts at `r(0) + this × amplitude`; the stage at `r(0)`).
+    /// Default 0: the filter starts at the true state.
+    pub initial_angle_error_fraction: f64,
+    /// Error of the filter's initial rate, as a fraction of the peak reference
+    /// rate. Default 0.
+    pub initial_rate_error_fraction: f64,
+    /// The analog noise σ the filter assumes over the true one (its `R` is
+    /// this squared times the true `R`). Default 1: the true `R`.
+    pub analog_noise_scale: f64,
+    /// Beyond the paper: also run every case with the input-bias filter
+    /// (state `[θ, θ̇, b]`, an input-referred bias `b` that absorbs the slow
+    /// periodic tones; docs/design.md, "An input-bias state"), reported as the
+    /// estimators `bias_filter` / `bias_smoother` next to the 2-state rows on
+    /// the same seeds. Default false.
+    pub estimate_input_bias: bool,
+    /// Input-bias filter: random-walk PSD of `b` [V²/s]. Default 100.
+    pub input_bias_walk_psd_v2_per_s: f64,
+    /// Input-bias filter: initial standard deviation of `b` as a fraction of
+    /// the peak input. Default 0.1.
+    pub initial_input_bias_std_fraction: f64,
 }
 
 impl Default for FilterParams {
@@ -323,6 +388,12 @@ impl Default for FilterParams {
             initial_offset_std_fraction: 0.1,
             gain_walk_psd_per_s: 0.0,
             offset_walk_psd_rad2_per_s: 0.0,
+            initial_angle_error_fraction: 0.0,
+            initial_rate_error_fraction: 0.0,
+            analog_noise_scale: 1.0,
+            estimate_input_bias: false,
+            input_bias_walk_psd_v2_per_s: 100.0,
+            initial_input_bias_std_fraction: 0.1,
         }
     }
 }
@@ -373,6 +444,11 @@ pub struct IlcParams {
     /// Start ILC from the nominal feedforward instead of zero. Default false
     /// (the paper starts at zero).
     pub start_from_feedforward: bool,
+    /// Learn only harmonics `0..=H` of the reference period (a zero-phase
+    /// Q-filter on the learning step). Absent (the default): every harmonic
+    /// is learned, eq. 20 as printed, which is unstable at every gain on an
+    /// axis driven below its resonance (docs/design.md, "ILC stability").
+    pub learned_harmonics: Option<u32>,
 }
 
 impl Default for IlcParams {
@@ -382,6 +458,7 @@ impl Default for IlcParams {
             search_coarse: vec![1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0],
             search_fine: (1..=20).map(|i| 10.0 * f64::from(i)).collect(),
             start_from_feedforward: false,
+            learned_harmonics: None,
         }
     }
 }
@@ -503,6 +580,67 @@ pub struct CouplingSection {
     pub knob: CouplingKnob,
     /// Its values (at least one).
     pub values: Vec<f64>,
+}
+
+/// `[calibration]`: the one-axis gyro calibration's options beyond
+/// `[metrics]` (docs/calibration.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibrationParams {
+    /// Add the threshold-interval rows (`method = "intervals"` and
+    /// `"recursive"`, twin-estimation's `interval`) to every threshold
+    /// update model's calibration. Default true.
+    pub intervals: bool,
+    /// Fit the gyro lag `τ` with `K` and `b` instead of taking it as known
+    /// (`1/(2π gyro.bandwidth_hz)`, 0 for `inf`). Default false.
+    pub fit_lag: bool,
+    /// The recursive method's bias random walk [V/√s]. Default 0 (constant
+    /// bias: the recursive form of the batch fit).
+    pub bias_walk_v_per_sqrt_s: f64,
+    /// Extra record lengths [s]: the interval methods are also fitted on the
+    /// crossings of the first `record_s` seconds from the first crossing
+    /// (each `> 0` and at most the run's `metrics.cycles` drive periods).
+    /// With any, `twin run` writes `calibration_record.csv` and
+    /// `calibration_record.png` (error against record length). Default none.
+    pub record_s: Vec<f64>,
+    /// How the gyro is read at the filter's nodes for `two_point` and `wls`.
+    /// Default `"sampling_model"`: the derivative of the cubic antiderivative
+    /// of an integrating output, or the 4-point cubic of a point output;
+    /// `"lagrange4"`: the 4-point cubic through the point values whatever
+    /// `gyro.output` (the behaviour before `gyro.output` existed).
+    pub node_interpolation: NodeInterpolation,
+    /// Ideal thresholds only: the interval rows read their crossings on a
+    /// threshold clock running this many ppm fast against the stage's
+    /// (period `T_t / (1 + 10⁻⁶ ppm)`, in phase at t = 0), so the drive
+    /// period is not a whole number of its ticks and the crossings dither in
+    /// sub-tick phase from cycle to cycle; 0: the stage's ticks (the events
+    /// the filter sees). Default 0. The filter still takes the stage-tick
+    /// events.
+    pub threshold_clock_ppm: f64,
+}
+
+impl Default for CalibrationParams {
+    fn default() -> Self {
+        Self {
+            intervals: true,
+            fit_lag: false,
+            bias_walk_v_per_sqrt_s: 0.0,
+            record_s: Vec::new(),
+            node_interpolation: NodeInterpolation::default(),
+            threshold_clock_ppm: 0.0,
+        }
+    }
+}
+
+/// `calibration.node_interpolation`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NodeInterpolation {
+    /// As the gyro's sampling model says.
+    #[default]
+    SamplingModel,
+    /// The 4-point Lagrange cubic through the samples as point values.
+    Lagrange4,
 }
 
 /// `[fault]`: deliberate defects for testing `twin check` (docs/regression.md,

@@ -4,7 +4,7 @@
 use std::collections::BTreeSet;
 
 use crate::scene::invalid::{Invalid, check, non_negative, positive};
-use crate::scene::{Scene, UpdateModel};
+use crate::scene::{GyroOutput, Scene, ThresholdSensor, UpdateModel};
 
 /// `[thresholds]`: levels inside the reference's range (checked before),
 /// the update models, and `[thresholds.capacitive]`.
@@ -44,8 +44,50 @@ pub(super) fn check_thresholds(s: &Scene) -> Result<(), Invalid> {
     check_capacitive(s)
 }
 
+/// The fault-injection keys of `[thresholds.capacitive]` and its event gate.
+fn check_faults(s: &Scene) -> Result<(), Invalid> {
+    let c = &s.thresholds.capacitive;
+    for (v, key) in [
+        (
+            c.fault_drop_fraction,
+            "thresholds.capacitive.fault_drop_fraction",
+        ),
+        (
+            c.fault_double_fraction,
+            "thresholds.capacitive.fault_double_fraction",
+        ),
+    ] {
+        check((0.0..=1.0).contains(&v), key, || {
+            format!("must be in [0, 1] (got {v})")
+        })?;
+    }
+    check(
+        c.fault_drop_fraction + c.fault_double_fraction <= 1.0,
+        "thresholds.capacitive.fault_double_fraction",
+        || "fault_drop_fraction + fault_double_fraction must be <= 1".into(),
+    )?;
+    let per_tick = c.fault_spurious_per_s * s.timing.tick_s();
+    check(
+        (0.0..=1.0).contains(&per_tick),
+        "thresholds.capacitive.fault_spurious_per_s",
+        || {
+            format!(
+                "must be >= 0 and at most one per tick, 1/T_t = {} /s (got {})",
+                1.0 / s.timing.tick_s(),
+                c.fault_spurious_per_s
+            )
+        },
+    )?;
+    check(
+        c.event_gate_nis.is_finite() && c.event_gate_nis >= 0.0,
+        "thresholds.capacitive.event_gate_nis",
+        || format!("must be finite and >= 0 (0: off; got {})", c.event_gate_nis),
+    )
+}
+
 /// `[thresholds.capacitive]`.
 fn check_capacitive(s: &Scene) -> Result<(), Invalid> {
+    check_faults(s)?;
     let c = &s.thresholds.capacitive;
     positive(c.readout_snr, "thresholds.capacitive.readout_snr")?;
     check(
@@ -128,5 +170,57 @@ pub(super) fn check_gyro(s: &Scene) -> Result<(), Invalid> {
                 g.misalignment_rad
             )
         },
+    )
+}
+
+/// `[calibration]`.
+pub(super) fn check_calibration(s: &Scene) -> Result<(), Invalid> {
+    let c = &s.calibration;
+    non_negative(
+        c.bias_walk_v_per_sqrt_s,
+        "calibration.bias_walk_v_per_sqrt_s",
+    )?;
+    let period_s = s.timing.sample_period_s * f64::from(s.reference.samples_per_cycle);
+    let run_s = f64::from(s.metrics.cycles) * period_s;
+    for (i, &r) in c.record_s.iter().enumerate() {
+        check(
+            r.is_finite() && r > 0.0 && r <= run_s,
+            "calibration.record_s",
+            || {
+                format!(
+                    "entry {i} = {r}: must be > 0 and at most the run's {run_s} s (metrics.cycles = {} drive periods of {period_s} s); raise metrics.cycles for longer records",
+                    s.metrics.cycles
+                )
+            },
+        )?;
+    }
+    check(
+        !(s.six_axis.enabled && s.gyro.enabled && s.gyro.output == GyroOutput::Integrating),
+        "gyro.output",
+        || {
+            "the six-axis study's three-axis calibration regresses point samples at their own times: set gyro.output = \"point\" (\"integrating\" is for the one-axis calibration)".into()
+        },
+    )?;
+    check(
+        c.threshold_clock_ppm.is_finite() && c.threshold_clock_ppm.abs() < 1e5,
+        "calibration.threshold_clock_ppm",
+        || {
+            format!(
+                "must be finite with |ppm| < 100000 (got {})",
+                c.threshold_clock_ppm
+            )
+        },
+    )?;
+    check(
+        c.threshold_clock_ppm == 0.0 || s.thresholds.sensor == ThresholdSensor::Ideal,
+        "calibration.threshold_clock_ppm",
+        || {
+            "needs thresholds.sensor = \"ideal\" (a capacitive event's time comes from its own peak detector)".into()
+        },
+    )?;
+    check(
+        c.record_s.windows(2).all(|w| w[0] < w[1]),
+        "calibration.record_s",
+        || format!("must increase strictly (got {:?})", c.record_s),
     )
 }

@@ -69,7 +69,7 @@ pub enum RunError {
         case: String,
     },
     /// An ILC case with an empty period.
-    #[error("case {case}: setup: empty ILC period")]
+    #[error("case {case}: setup: the ILC period is empty or its learned harmonics exceed Nyquist")]
     EmptyIlcPeriod {
         /// Case id.
         case: String,
@@ -152,6 +152,10 @@ pub struct RunOutput {
     pub analog_gain: Option<AnalogGainEstimate>,
     /// The sensor streams for recording (runs with `keep_trace` only).
     pub sensor_log: Option<SensorLog>,
+    /// The threshold-interval calibrations of the gyro (`[gyro] enabled`,
+    /// thresholds on, `calibration.intervals`): the whole run, then each
+    /// `calibration.record_s`.
+    pub interval: Vec<crate::model::gyro::IntervalRecord>,
 }
 
 /// Most capacitance readouts kept per array and run for recording (8 MiB).
@@ -185,6 +189,9 @@ pub enum FilterKind {
     /// The 4-state `[θ, θ̇, γ, β]` filter that estimates the analog sensor's
     /// gain and offset online (`twin_estimation::augmented`).
     AugmentedGain,
+    /// The 3-state `[θ, θ̇, b]` filter with an input bias
+    /// (`filter.estimate_input_bias`).
+    InputBias,
 }
 
 /// The augmented filter's final posterior of the analog sensor's gain and
