@@ -20,7 +20,7 @@ faults=(
   "Q 10x too large (input noise x sqrt 10)|table1|--set filter.input_noise_fraction=0.06324555320336758"
   "Q 10x too small (input noise / sqrt 10)|table1|--set filter.input_noise_fraction=0.006324555320336758"
   "linear gyro interpolation, 10 kHz gyro|calibrate_gyro10k|--set fault.gyro_linear_interpolation=true"
-  "linear gyro interpolation (two-sided)|calibrate|--set fault.gyro_linear_interpolation=true --two-sided"
+  "linear gyro interpolation|calibrate|--set fault.gyro_linear_interpolation=true"
   "analog noise 1.5x (0.17 -> 0.255)|table1|--set analog.noise_fraction=0.255"
 )
 printf '%-44s %-14s %3s %8s %10s\n' fault baseline rc failing min_p
