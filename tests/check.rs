@@ -81,6 +81,23 @@ fn the_code_passes_its_own_baselines_with_zero_differences() {
         );
     }
     for b in &all {
+        // Row keys are unique (a repeated key would pair different rows).
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(b).expect("readable")).expect("JSON");
+        let keys: Vec<&str> = v["seeds"]["rows"]
+            .as_array()
+            .expect("rows")
+            .iter()
+            .filter_map(|r| r["row"].as_str())
+            .collect();
+        let unique: std::collections::BTreeSet<&str> = keys.iter().copied().collect();
+        assert_eq!(
+            unique.len(),
+            keys.len(),
+            "{}: repeated row keys",
+            b.display()
+        );
+        assert!(keys.iter().all(|k| !k.contains('#')), "{}", b.display());
         let (o, r) = check(b, &dir.path().join("c.json"), &[]);
         assert_eq!(o.status.code(), Some(0), "{}: {}", b.display(), text(&o));
         assert_eq!(r["report"]["design"], "paired", "{}", b.display());

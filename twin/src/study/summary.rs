@@ -157,7 +157,8 @@ pub struct Summary {
 
 impl Summary {
     /// The per-seed values of every row (`seeds.json`), keyed
-    /// `rows/<case>/<update>/<estimator>`, `calibration/<case>/<update>/<estimator>/<method>`
+    /// `rows/<case>/<update>/<estimator>`,
+    /// `calibration/<case>/<update>/<estimator>/<method>/<source>[/record_<s>]`
     /// and `six_axis/<axis>/<filter>/<update>/<estimator>`.
     pub fn seeds(&self, base_seed: u64) -> crate::study::seeds::SceneSeeds {
         use crate::study::seeds::{RowSeeds, SceneSeeds};
@@ -169,35 +170,28 @@ impl Summary {
                 series: r.per_seed.clone(),
             })
             .collect();
-        rows.extend(self.calibration.iter().map(|c| RowSeeds {
-            row: format!(
-                "calibration/{}/{}/{}/{}",
-                c.case,
-                c.update.name(),
-                c.estimator.name(),
-                c.method.name()
-            ),
-            series: c.per_seed.clone(),
-        }));
-        // The held-out two-point calibration is measured at the phases its
-        // Table I row chose (the same selection on the same main seeds).
+        // Calibration rows: `.../<method>/<source>[/record_<s>]`. The held-out
+        // two-point calibration is measured at the phases its Table I row
+        // chose (the same selection on the same main seeds).
         for c in &self.calibration {
-            if c.method != crate::study::calibrate::CalibrationMethod::TwoPointHeldout {
-                continue;
-            }
             let tail = format!("{}/{}/{}", c.case, c.update.name(), c.estimator.name());
-            let at = rows
-                .iter()
-                .find(|r| r.row == format!("rows/{tail}"))
-                .and_then(|r| r.series.iter().find(|s| s.metric == "heldout_best_ppm"))
-                .map(|s| s.phases.clone())
-                .unwrap_or_default();
-            let own = format!("calibration/{tail}/{}", c.method.name());
-            if let Some(r) = rows.iter_mut().find(|r| r.row == own) {
-                for s in &mut r.series {
+            let mut row = format!("calibration/{tail}/{}/{}", c.method.name(), c.source.name());
+            if let Some(r) = c.requested_record_s {
+                row.push_str(&format!("/record_{r}"));
+            }
+            let mut series = c.per_seed.clone();
+            if c.method == crate::study::calibrate::CalibrationMethod::TwoPointHeldout {
+                let at = rows
+                    .iter()
+                    .find(|r| r.row == format!("rows/{tail}"))
+                    .and_then(|r| r.series.iter().find(|s| s.metric == "heldout_best_ppm"))
+                    .map(|s| s.phases.clone())
+                    .unwrap_or_default();
+                for s in &mut series {
                     s.phases.clone_from(&at);
                 }
             }
+            rows.push(RowSeeds { row, series });
         }
         if let Some(x) = &self.six_axis {
             for a in &x.axes {
@@ -211,6 +205,15 @@ impl Summary {
                     ),
                     series: r.per_seed.clone(),
                 }));
+            }
+        }
+        // Keys are unique: a repeated key (none is expected) gets `#2`, `#3`, …
+        let mut seen = std::collections::BTreeMap::<String, usize>::new();
+        for r in &mut rows {
+            let n = seen.entry(r.row.clone()).or_insert(0);
+            *n += 1;
+            if *n > 1 {
+                r.row = format!("{}#{n}", r.row);
             }
         }
         SceneSeeds {
