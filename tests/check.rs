@@ -134,10 +134,10 @@ fn an_injected_fault_is_a_regression() {
         .filter(|c| c["verdict"] == "regression")
         .collect();
     assert!(!bad.is_empty());
-    // Only smoother rows can be hurt by the smoother's gain.
+    // Only smoother rows (2-state, bias, augmented) can be hurt by the smoother's gain.
     for c in bad {
         assert!(
-            c["row"].as_str().is_some_and(|r| r.ends_with("/smoother")),
+            c["row"].as_str().is_some_and(|r| r.ends_with("smoother")),
             "{c}"
         );
     }
