@@ -26,6 +26,7 @@ pub fn threshold_event(c: &Crossing) -> ThresholdEvent {
 
 /// The filter configuration of a scene.
 pub fn filter_config(s: &Scene, d: &Derived, update: UpdateModel) -> AxisFilterConfig<2, 1> {
+    let update = faulty_update(s, update);
     axis_filter_config(
         d.filter_model,
         d.tick_s,
@@ -33,6 +34,16 @@ pub fn filter_config(s: &Scene, d: &Derived, update: UpdateModel) -> AxisFilterC
         d.filter_analog_noise_std_rad,
         update.threshold_update(),
     )
+}
+
+/// The update the filter runs: `update`, unless `[fault]` replaces the
+/// timing-aware one by the perfect one (testing `twin check` only).
+fn faulty_update(s: &Scene, update: UpdateModel) -> UpdateModel {
+    if s.fault.timing_aware_as_perfect && update == UpdateModel::TimingAware {
+        UpdateModel::Perfect
+    } else {
+        update
+    }
 }
 
 /// The filter's initial state: at the reference's start, at rest (where the
@@ -82,6 +93,7 @@ pub fn initial_input_bias(s: &Scene, d: &Derived) -> Gaussian<3> {
 
 /// The gain-augmented filter's configuration of a scene.
 pub fn augmented_config(s: &Scene, d: &Derived, update: UpdateModel) -> AugmentedConfig {
+    let update = faulty_update(s, update);
     AugmentedConfig {
         axis: d.filter_model,
         gain_walk_psd_per_s: s.filter.gain_walk_psd_per_s,

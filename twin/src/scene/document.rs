@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::scene::six_axis::SixAxisSection;
 use crate::scene::{
-    Analog, Case, Control, CouplingSection, Disturbance, FilterParams, GyroParams, Metrics,
+    Analog, Case, Control, CouplingSection, Disturbance, Fault, FilterParams, GyroParams, Metrics,
     PlantParams, RecordParams, Reference, StageSection, Thresholds, Timing, UpdateModel,
 };
 
@@ -78,6 +78,9 @@ pub struct Scene {
     /// The one-axis gyro calibration's options.
     #[serde(default)]
     pub calibration: crate::scene::CalibrationParams,
+    /// Deliberate defects for testing `twin check` (`[fault]`, hidden).
+    #[serde(default, skip_serializing_if = "Fault::is_off")]
+    pub fault: Fault,
 }
 
 impl Scene {

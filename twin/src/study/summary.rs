@@ -64,6 +64,10 @@ pub struct Row {
     /// estimate of the analog sensor's gain and offset.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub analog_gain: Option<GainRow>,
+    /// The per-seed values of this row's metrics (`seeds.json`, not in
+    /// `summary.json`).
+    #[serde(skip)]
+    pub per_seed: Vec<crate::study::seeds::Series>,
 }
 
 /// The augmented filter's final gain and offset estimates of one (case,
@@ -149,6 +153,77 @@ pub struct Summary {
     /// `[six_axis]` scenes: the six-axis estimation study.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub six_axis: Option<SixAxisSummary>,
+}
+
+impl Summary {
+    /// The per-seed values of every row (`seeds.json`), keyed
+    /// `rows/<case>/<update>/<estimator>`,
+    /// `calibration/<case>/<update>/<estimator>/<method>/<source>[/record_<s>]`
+    /// and `six_axis/<axis>/<filter>/<update>/<estimator>`.
+    pub fn seeds(&self, base_seed: u64) -> crate::study::seeds::SceneSeeds {
+        use crate::study::seeds::{RowSeeds, SceneSeeds};
+        let mut rows: Vec<RowSeeds> = self
+            .rows
+            .iter()
+            .map(|r| RowSeeds {
+                row: format!("rows/{}/{}/{}", r.case, r.update.name(), r.estimator.name()),
+                series: r.per_seed.clone(),
+            })
+            .collect();
+        // Calibration rows: `.../<method>/<source>[/record_<s>]`. The held-out
+        // two-point calibration is measured at the phases its Table I row
+        // chose (the same selection on the same main seeds).
+        for c in &self.calibration {
+            let tail = format!("{}/{}/{}", c.case, c.update.name(), c.estimator.name());
+            let mut row = format!("calibration/{tail}/{}/{}", c.method.name(), c.source.name());
+            if let Some(r) = c.requested_record_s {
+                row.push_str(&format!("/record_{r}"));
+            }
+            let mut series = c.per_seed.clone();
+            if c.method == crate::study::calibrate::CalibrationMethod::TwoPointHeldout {
+                let at = rows
+                    .iter()
+                    .find(|r| r.row == format!("rows/{tail}"))
+                    .and_then(|r| r.series.iter().find(|s| s.metric == "heldout_best_ppm"))
+                    .map(|s| s.phases.clone())
+                    .unwrap_or_default();
+                for s in &mut series {
+                    s.phases.clone_from(&at);
+                }
+            }
+            rows.push(RowSeeds { row, series });
+        }
+        if let Some(x) = &self.six_axis {
+            for a in &x.axes {
+                rows.extend(a.results.iter().map(|r| RowSeeds {
+                    row: format!(
+                        "six_axis/{}/{}/{}/{}",
+                        a.axis,
+                        r.filter.name(),
+                        r.update.name(),
+                        r.estimator.name()
+                    ),
+                    series: r.per_seed.clone(),
+                }));
+            }
+        }
+        // Keys are unique: a repeated key (none is expected) gets `#2`, `#3`, …
+        let mut seen = std::collections::BTreeMap::<String, usize>::new();
+        for r in &mut rows {
+            let n = seen.entry(r.row.clone()).or_insert(0);
+            *n += 1;
+            if *n > 1 {
+                r.row = format!("{}#{n}", r.row);
+            }
+        }
+        SceneSeeds {
+            format: SceneSeeds::FORMAT.to_owned(),
+            scene: self.scene.clone(),
+            base_seed,
+            seeds: self.seeds,
+            rows,
+        }
+    }
 }
 
 /// One stage variant of a `[coupling]` sweep: the driven axis's accuracy

@@ -30,7 +30,7 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
             analog_gain,
         } = self
             .filter
-            .finish(1.0 + case.analog_gain_error)
+            .finish(1.0 + case.analog_gain_error, s.fault.smoother_gain_scale)
             .map_err(|e| ask.estimation(e))?;
         let (rate_f, rate_s) = smoothed_rates(&nodes, &smoothed, s.filter.lowpass_hz, d.tick_s);
         let logged = Logged {
@@ -43,11 +43,15 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
             .as_ref()
             .and_then(|_| crate::model::gyro::gyro_record(s, &self.gyro_samples));
         let samples = &self.gyro_samples[..];
+        // `fault.gyro_linear_interpolation` (testing `twin check` only):
+        // linear interpolation of the point values instead of either model.
+        let linear = s.fault.gyro_linear_interpolation;
         let gyro_at = |t: f64| match (&record, s.calibration.node_interpolation) {
-            (Some(r), NodeInterpolation::SamplingModel) => {
-                r.value_v(t).unwrap_or_else(|_| interpolate(samples, t))
-            }
-            _ => interpolate(samples, t),
+            _ if linear => interpolate(samples, t, true),
+            (Some(r), NodeInterpolation::SamplingModel) => r
+                .value_v(t)
+                .unwrap_or_else(|_| interpolate(samples, t, false)),
+            _ => interpolate(samples, t, false),
         };
         let gyro = self
             .gyro
@@ -257,10 +261,10 @@ fn smoothed_rates(
 /// samples on its own clock, not the stage's) by the cubic through the four
 /// nearest samples (error ~ (ωh)⁴/128 of the amplitude: ~1e-6 for a 1 kHz
 /// drive sampled at 40 kHz; linear would be ~3e-3); linear or constant at
-/// the ends.
-fn interpolate(samples: &[GyroSample], t_s: f64) -> f64 {
+/// the ends (and everywhere with `linear`, the `[fault]` of that name).
+fn interpolate(samples: &[GyroSample], t_s: f64, linear: bool) -> f64 {
     let j = samples.partition_point(|g| g.time_s <= t_s);
-    if j >= 2 && j + 1 < samples.len() {
+    if !linear && j >= 2 && j + 1 < samples.len() {
         let p = &samples[j - 2..j + 2];
         let mut v = 0.0;
         for (a, pa) in p.iter().enumerate() {
