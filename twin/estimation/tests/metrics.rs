@@ -361,4 +361,9 @@ fn weighted_line_fit_recovers_a_line_and_its_variance() {
         weighted_line_fit(&[(1.0, 1.0, 1.0), (2.0, 2.0, 0.0)]),
         Err(EstimationError::InvalidParameter { name: "weight", .. })
     ));
+    // Exactly two distinct rates determine the line (kills `< 2` → `<= 2`).
+    let two = weighted_line_fit(&[(1.0, 1.441, 2.0), (-2.0, 1.168, 0.5)]).unwrap();
+    assert!((two.gyro.gain_v_per_rad_s - 0.091).abs() < 1e-14, "{two:?}");
+    assert!((two.gyro.bias_v - 1.35).abs() < 1e-14, "{two:?}");
+    assert_eq!(two.points, 2);
 }
