@@ -141,22 +141,11 @@ struct Job {
 /// every threshold variant.
 fn jobs(s: &Scene, vars: &[UpdateModel], seeds: u32) -> Vec<Job> {
     let mut jobs = Vec::new();
-    for case in 0..s.cases.len() {
-        for variant in 0..vars.len() {
-            for seed in 0..2 * u64::from(seeds) {
-                jobs.push(Job {
-                    case,
-                    variant,
-                    seed,
-                    kind: FilterKind::TwoState,
-                });
-            }
-        }
-    }
-    if s.filter.estimate_analog_gain {
+    // Every case × variant × seed of one filter kind, the variants `keep` admits.
+    let mut push = |kind: FilterKind, keep: &dyn Fn(UpdateModel) -> bool| {
         for case in 0..s.cases.len() {
             for (variant, u) in vars.iter().enumerate() {
-                if *u == UpdateModel::None {
+                if !keep(*u) {
                     continue;
                 }
                 for seed in 0..2 * u64::from(seeds) {
@@ -164,27 +153,20 @@ fn jobs(s: &Scene, vars: &[UpdateModel], seeds: u32) -> Vec<Job> {
                         case,
                         variant,
                         seed,
-                        kind: FilterKind::AugmentedGain,
+                        kind,
                     });
                 }
             }
         }
+    };
+    push(FilterKind::TwoState, &|_| true);
+    if s.filter.estimate_analog_gain {
+        push(FilterKind::AugmentedGain, &|u| u != UpdateModel::None);
     }
     // The input-bias filter: every update model, the analog-only one included
     // (its bias is observable from the analog samples alone).
     if s.filter.estimate_input_bias {
-        for case in 0..s.cases.len() {
-            for variant in 0..vars.len() {
-                for seed in 0..2 * u64::from(seeds) {
-                    jobs.push(Job {
-                        case,
-                        variant,
-                        seed,
-                        kind: FilterKind::InputBias,
-                    });
-                }
-            }
-        }
+        push(FilterKind::InputBias, &|_| true);
     }
     jobs
 }

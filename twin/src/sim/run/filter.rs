@@ -44,7 +44,9 @@ pub(super) trait RunFilter {
     fn finish(self, true_gain: f64, gain_scale: f64) -> Result<Smoothed, EstimationError>;
 }
 
-impl RunFilter for LateEventFilter<2, 1> {
+/// The paper's 2-state filter (`NX = 2`) and the input-bias filter
+/// (`NX = 3`): the run sees their `[θ, θ̇]` part.
+impl<const NX: usize> RunFilter for LateEventFilter<NX, 1> {
     #[inline]
     fn estimate(&self) -> (f64, f64, u64) {
         let (g, t) = self.filter().posterior();
@@ -64,11 +66,7 @@ impl RunFilter for LateEventFilter<2, 1> {
         let cache = self.filter().cache().clone();
         let nodes = self.into_nodes();
         let smoothed = crate::sim::fault::smooth(&nodes, &cache, gain_scale)?;
-        Ok(Smoothed {
-            nodes,
-            smoothed,
-            analog_gain: None,
-        })
+        Ok(project(&nodes, &smoothed))
     }
 }
 
@@ -126,29 +124,5 @@ fn project<const NX: usize>(nodes: &[Node<NX>], smoothed: &[Gaussian<NX>]) -> Sm
             .collect(),
         smoothed: smoothed.iter().map(head).collect(),
         analog_gain: None,
-    }
-}
-
-impl RunFilter for LateEventFilter<3, 1> {
-    #[inline]
-    fn estimate(&self) -> (f64, f64, u64) {
-        let (g, t) = self.filter().posterior();
-        (g.x[0], g.x[1], t)
-    }
-    #[inline]
-    fn step(&mut self, u: f64, events: &[ThresholdEvent], y: f64) -> Result<(), EstimationError> {
-        LateEventFilter::step(self, &SVector::<f64, 1>::new(u), events, y)
-    }
-    fn late_event(&mut self, e: ThresholdEvent) -> Result<(), EstimationError> {
-        LateEventFilter::late_event(self, e)
-    }
-    fn last_prior_angle(&self) -> Option<f64> {
-        self.nodes().last().map(|n| n.prior.x[0])
-    }
-    fn finish(self, _true_gain: f64, gain_scale: f64) -> Result<Smoothed, EstimationError> {
-        let cache = self.filter().cache().clone();
-        let nodes = self.into_nodes();
-        let smoothed = crate::sim::fault::smooth(&nodes, &cache, gain_scale)?;
-        Ok(project(&nodes, &smoothed))
     }
 }
