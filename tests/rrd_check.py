@@ -43,6 +43,7 @@ import re
 import subprocess
 import sys
 import tempfile
+import tomllib
 
 import rerun.experimental as rrx
 
@@ -67,12 +68,15 @@ def small_scene(d):
     return p
 
 
-def reduced(name, d, seeds, cycles, averaged):
+def reduced(name, d, seeds, cycles, averaged, subs=(), suffix=""):
     text = open(os.path.join(ROOT, "scenes", "twin", name)).read()
     for key, v in (("seeds", seeds), ("cycles", cycles), ("averaged_cycles", averaged)):
         text, n = re.subn(rf"^{key} = \d+", f"{key} = {v}", text, flags=re.M)
         assert n == 1, (name, key)
-    p = os.path.join(d, name)
+    for pattern, line in subs:
+        text, n = re.subn(pattern, line, text, flags=re.M)
+        assert n == 1, (name, pattern)
+    p = os.path.join(d, suffix + name)
     open(p, "w").write(text)
     return p
 
@@ -94,8 +98,37 @@ def timed_series(chunks, entity):
     return sorted(out)
 
 
+# The gyro of calibrate.toml as a point output behind a 1 MHz first-order
+# bandwidth, whose samples are the rate at their instant: the gain fit below
+# against the trace's true rates needs that (an integrating output is the
+# window mean, which lags by half a window).
+POINT_GYRO = ((r"^bandwidth_hz = .*$", "bandwidth_hz = 1.0e6"),
+              (r"^output = \"integrating\".*$", 'output = "point"'))
+
+
+def check_integrating_gyro_noise(d):
+    """The scene's own integrating gyro: mean and noise of the axes without rate."""
+    with open(os.path.join(ROOT, "scenes", "twin", "calibrate.toml"), "rb") as f:
+        gyro = tomllib.load(f)["gyro"]
+    check("calibrate.toml's gyro is integrating without low-pass",
+          gyro.get("output") == "integrating" and gyro["bandwidth_hz"] == float("inf"))
+    scene = reduced("calibrate.toml", d, seeds=2, cycles=20, averaged=5, suffix="int_")
+    out = os.path.join(d, "cal_int")
+    run(scene, "--out", out)
+    store = load_chunks(os.path.join(out, "run.rrd"))
+    # White noise of density N averaged over each 1/f_s window: N * sqrt(f_s / 2).
+    sigma = gyro["noise_density_v_per_sqrt_hz"] * (gyro["sample_rate_hz"] / 2) ** 0.5
+    for a in ("y", "z"):
+        v = [x for _, _, x in timed_series(store, f"cases/2/perfect/gyro/{a}/vout")]
+        m = sum(v) / len(v)
+        sd = (sum((x - m) ** 2 for x in v) / len(v)) ** 0.5
+        check(f"integrating gyro {a} (no rate): bias 1.35 V, window-mean noise "
+              f"(mean {m:.5f} V, std {1e3 * sd:.2f} mV vs {1e3 * sigma:.2f} mV closed form)",
+              abs(m - 1.35) < 4 * sigma / len(v) ** 0.5 and abs(sd / sigma - 1) < 0.12)
+
+
 def check_sensors(d):
-    scene = reduced("calibrate.toml", d, seeds=2, cycles=20, averaged=5)
+    scene = reduced("calibrate.toml", d, seeds=2, cycles=20, averaged=5, subs=POINT_GYRO)
     out = os.path.join(d, "cal")
     run(scene, "--out", out)
     store = load_chunks(os.path.join(out, "run.rrd"))
@@ -602,6 +635,7 @@ def main():
         run(scene, "--out", c, "--no-record")
         check("--no-record writes no .rrd", not any(f.endswith(".rrd") or ".rrd." in f for f in os.listdir(c)))
         check_sensors(d)
+        check_integrating_gyro_noise(d)
         check_stage_pose(d)
     print(f"{len(PASSED)} passed, {len(FAILED)} failed")
     sys.exit(1 if FAILED else 0)
