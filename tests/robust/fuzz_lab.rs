@@ -232,5 +232,6 @@ const _: () = assert!(
     crate::robust::fuzz_scene::TEXT_CASES
         + crate::robust::fuzz_scene::OVERRIDE_CASES
         + 2 * CSV_CASES_PER_READER
+        + 2 * crate::robust::fuzz_parquet::PARQUET_CASES_PER_READER
         >= 100_000
 );

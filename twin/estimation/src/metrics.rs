@@ -10,6 +10,7 @@
 use std::collections::BTreeMap;
 
 use crate::calibration::implied_scale_error;
+use crate::{EstimationError, Result};
 
 /// A phase of the excitation cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -66,11 +67,27 @@ pub struct PhaseAccumulator {
 
 impl PhaseAccumulator {
     /// Add one cycle's estimate and truth at a phase.
-    pub fn add(&mut self, key: PhaseKey, rate_est_rad_s: f64, rate_true_rad_s: f64) {
+    ///
+    /// # Errors
+    /// [`EstimationError::NonFinite`] if either rate is NaN or infinite; the
+    /// accumulator is then left as it was (a NaN would otherwise spread to
+    /// every figure of its phase).
+    pub fn add(&mut self, key: PhaseKey, rate_est_rad_s: f64, rate_true_rad_s: f64) -> Result<()> {
+        if !rate_est_rad_s.is_finite() {
+            return Err(EstimationError::NonFinite {
+                what: "phase accumulator: estimated rate",
+            });
+        }
+        if !rate_true_rad_s.is_finite() {
+            return Err(EstimationError::NonFinite {
+                what: "phase accumulator: true rate",
+            });
+        }
         let e = self.map.entry(key).or_insert((0.0, 0.0, 0));
         e.0 += rate_est_rad_s - rate_true_rad_s;
         e.1 += rate_true_rad_s;
         e.2 += 1;
+        Ok(())
     }
 
     /// Per-phase statistics, in phase order.

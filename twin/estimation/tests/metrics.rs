@@ -116,12 +116,12 @@ fn phase_accumulator_averages_per_phase() {
     };
     let mut acc = PhaseAccumulator::default();
     // Added out of order: the result comes in phase order (samples, then events).
-    acc.add(ev, 5.02, 5.0);
-    acc.add(sample(3), -2.97, -3.0);
-    acc.add(sample(0), 10.1, 10.0);
-    acc.add(sample(3), -3.03, -3.1);
-    acc.add(sample(0), 9.8, 10.0);
-    acc.add(sample(3), -2.9, -2.9);
+    acc.add(ev, 5.02, 5.0).unwrap();
+    acc.add(sample(3), -2.97, -3.0).unwrap();
+    acc.add(sample(0), 10.1, 10.0).unwrap();
+    acc.add(sample(3), -3.03, -3.1).unwrap();
+    acc.add(sample(0), 9.8, 10.0).unwrap();
+    acc.add(sample(3), -2.9, -2.9).unwrap();
     let st = acc.finish();
     let keys: Vec<PhaseKey> = st.iter().map(|s| s.key).collect();
     assert_eq!(keys, vec![sample(0), sample(3), ev], "phase order");

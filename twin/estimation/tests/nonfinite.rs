@@ -633,3 +633,27 @@ fn interval_calibration_rejects_non_finite_crossings_records_and_options() {
         assert!(g.integral_v_s(0.0, bad).is_err(), "integral to {bad}");
     }
 }
+
+#[test]
+fn phase_accumulator_rejects_non_finite_rates_and_stays_unchanged() {
+    use twin_estimation::metrics::{PhaseAccumulator, PhaseKey};
+    let key = PhaseKey::Sample { index: 2 };
+    let mut acc = PhaseAccumulator::default();
+    acc.add(key, 1.01, 1.0).unwrap();
+    let before = acc.finish();
+    for bad in BAD {
+        non_finite(acc.add(key, bad, 1.0), "estimated rate");
+        non_finite(acc.add(key, 1.0, bad), "true rate");
+        // A bad truth must not count even when the estimate is good.
+        non_finite(
+            acc.add(PhaseKey::Sample { index: 3 }, 1.0, bad),
+            "true rate",
+        );
+    }
+    assert_eq!(acc.finish(), before);
+    acc.add(key, 0.99, 1.0).unwrap();
+    let st = acc.finish();
+    assert_eq!(st.len(), 1);
+    assert_eq!(st[0].cycles, 2);
+    assert_eq!(st[0].mean_error_rad_s, ((1.01 - 1.0) + (0.99 - 1.0)) / 2.0);
+}

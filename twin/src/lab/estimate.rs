@@ -505,6 +505,7 @@ enum Out {
 fn pq_at(file: &Path) -> impl FnOnce(parquet::errors::ParquetError) -> LabError + '_ {
     move |source| LabError::Parquet {
         file: file.to_owned(),
+        row: String::new(),
         source: Box::new(source),
     }
 }

@@ -207,12 +207,25 @@ pub enum LabError {
         source: serde_json::Error,
     },
     /// A Parquet file cannot be read or written (the parquet crate's error).
-    #[error("{}: parquet: {source}", file.display())]
+    #[error("{}{row}: parquet: {source}", file.display())]
     Parquet {
         /// The file.
         file: PathBuf,
+        /// `:N`, the 1-based row being read when it failed; empty when the
+        /// file failed as a whole (opening, writing).
+        row: String,
         /// The cause (boxed, as in `ModelRejected`).
         source: Box<parquet::errors::ParquetError>,
+    },
+    /// The parquet decoder failed on damaged bytes (it panicked; caught).
+    #[error("{}{row}: damaged Parquet file: the decoder failed ({message}); re-export the file", file.display())]
+    ParquetDamaged {
+        /// The file.
+        file: PathBuf,
+        /// `:N`, the 1-based row being read, or empty while opening.
+        row: String,
+        /// The decoder's message.
+        message: String,
     },
     /// The filter or smoother failed numerically at a row.
     #[error("{}:{line}: estimation failed: {source}", file.display())]
@@ -587,14 +600,25 @@ impl Source {
     }
 }
 
+/// `:N` for a 1-based row, nothing without one.
+fn row_text(row: Option<u64>) -> String {
+    row.map(|r| format!(":{r}")).unwrap_or_default()
+}
+
 /// The `LabError` of a Parquet table's error in `file`.
 fn pq_error(file: &Path, e: PqError) -> LabError {
     let file = file.to_owned();
     match e {
         PqError::Io(source) => LabError::Io { file, source },
-        PqError::Parquet(source) => LabError::Parquet {
+        PqError::Parquet { row, source } => LabError::Parquet {
             file,
+            row: row_text(row),
             source: Box::new(source),
+        },
+        PqError::Damaged { row, message } => LabError::ParquetDamaged {
+            file,
+            row: row_text(row),
+            message,
         },
         PqError::Header { found, expected } => LabError::Header {
             file,

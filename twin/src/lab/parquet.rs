@@ -22,7 +22,9 @@ use arrow_array::types::{
 };
 use arrow_array::{Array, ArrayRef, RecordBatch};
 use arrow_schema::DataType;
-use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder};
+use parquet::arrow::arrow_reader::{
+    ArrowReaderOptions, ParquetRecordBatchReader, ParquetRecordBatchReaderBuilder,
+};
 
 /// Why a Parquet table cannot be read (turned into a `LabError` naming the
 /// file by `formats`).
@@ -30,8 +32,24 @@ use parquet::arrow::arrow_reader::{ParquetRecordBatchReader, ParquetRecordBatchR
 pub(super) enum PqError {
     /// The file cannot be opened.
     Io(std::io::Error),
-    /// The parquet crate's error.
-    Parquet(parquet::errors::ParquetError),
+    /// The parquet crate's error; `row`: the 1-based row being read when
+    /// it came, `None` while opening.
+    Parquet {
+        /// The row being read.
+        row: Option<u64>,
+        /// The cause.
+        source: parquet::errors::ParquetError,
+    },
+    /// The parquet decoder panicked on damaged bytes (upstream bugs such as
+    /// apache/arrow-rs#11121, an out-of-bounds index in the BYTE_STREAM_SPLIT
+    /// decoder, still open in parquet 60): caught here and reported as a
+    /// damaged file, never passed on as a panic.
+    Damaged {
+        /// The row being read, `None` while opening.
+        row: Option<u64>,
+        /// The panic's message.
+        message: String,
+    },
     /// The columns are not the allowed ones.
     Header {
         /// The column names found.
@@ -90,9 +108,18 @@ impl ParquetRows {
     /// Open `path`; its columns must be `tick` or `time_s`, then `rest`, of
     /// the allowed types.
     pub(super) fn open(path: &Path, rest: &[&str]) -> Result<Self, PqError> {
-        let pq = PqError::Parquet;
+        let pq = |source| PqError::Parquet { row: None, source };
         let f = std::fs::File::open(path).map_err(PqError::Io)?;
-        let builder = ParquetRecordBatchReaderBuilder::try_new(f).map_err(pq)?;
+        // The column types come from the Parquet schema alone: the Arrow
+        // schema that writers embed in the footer (`ARROW:schema`) is not
+        // decoded, because arrow-ipc 58 panics on a damaged one (found by
+        // tests/robust/fuzz_parquet.rs), and the readers need only the
+        // physical and logical types, which carry the same integer and float
+        // widths.
+        let options = ArrowReaderOptions::new().with_skip_arrow_metadata(true);
+        let builder = guarded(None, || {
+            ParquetRecordBatchReaderBuilder::try_new_with_options(f, options).map_err(pq)
+        })?;
         let schema = builder.schema().clone();
         let names: Vec<String> = schema.fields().iter().map(|f| f.name().clone()).collect();
         let tail = rest.join(",");
@@ -127,7 +154,9 @@ impl ParquetRows {
                 });
             }
         }
-        let reader = builder.with_batch_size(BATCH_ROWS).build().map_err(pq)?;
+        let reader = guarded(None, || {
+            builder.with_batch_size(BATCH_ROWS).build().map_err(pq)
+        })?;
         Ok(Self {
             file: path.to_owned(),
             reader,
@@ -152,12 +181,19 @@ impl ParquetRows {
                 self.pos += 1;
                 break;
             }
-            match self.reader.next() {
+            let row = Some(self.row + 1);
+            let reader = &mut self.reader;
+            match guarded(row, || Ok(reader.next()))? {
                 None => {
                     self.cells.clear();
                     return Ok(None);
                 }
-                Some(Err(e)) => return Err(PqError::Parquet(e.into())),
+                Some(Err(e)) => {
+                    return Err(PqError::Parquet {
+                        row,
+                        source: e.into(),
+                    });
+                }
                 Some(Ok(b)) => {
                     self.cells.resize_with(b.num_columns(), Vec::new);
                     for (c, a) in self.cells.iter_mut().zip(b.columns()) {
@@ -177,6 +213,20 @@ impl ParquetRows {
             i: self.pos,
         }))
     }
+}
+
+/// `f()`, with a panic inside the parquet crate turned into
+/// [`PqError::Damaged`] at `row`. The reader is not used again after one: the
+/// error ends the read.
+fn guarded<T>(row: Option<u64>, f: impl FnOnce() -> Result<T, PqError>) -> Result<T, PqError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|payload| {
+        let message = payload
+            .downcast_ref::<&str>()
+            .map(|m| (*m).to_owned())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "the decoder panicked".to_owned());
+        Err(PqError::Damaged { row, message })
+    })
 }
 
 /// A value of a numeric cell.

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use twin_estimation::kalman::Gaussian;
 use twin_estimation::metrics::{PhaseAccumulator, PhaseKey};
-use twin_estimation::{Node, NodeKind};
+use twin_estimation::{EstimationError, Node, NodeKind};
 use twin_sensors::GyroSample;
 
 use crate::scene::NodeInterpolation;
@@ -69,7 +69,9 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
             rate_f: &rate_f,
             rate_s: &rate_s,
         };
-        let (acc_f, acc_s, phase_extra) = phases.reduce(&self.kept, &logged, gyro, d.tick_s);
+        let (acc_f, acc_s, phase_extra) = phases
+            .reduce(&self.kept, &logged, gyro, d.tick_s)
+            .map_err(|e| ask.estimation(e))?;
         let trace = self.ask.spec.keep_trace.then(|| {
             nodes
                 .iter()
@@ -172,6 +174,14 @@ struct Phases<'r> {
     rate_s: &'r [f64],
 }
 
+/// The filter's and the smoother's per-phase accumulators, and the per-phase
+/// means of [`PhaseExtra`].
+type Reduced = (
+    PhaseAccumulator,
+    PhaseAccumulator,
+    Vec<(PhaseKey, PhaseExtra)>,
+);
+
 impl Phases<'_> {
     /// The per-phase rate errors of filter and smoother, and the per-phase
     /// means of [`PhaseExtra`], over the nodes of the kept cycles.
@@ -182,11 +192,7 @@ impl Phases<'_> {
         logged: &Logged<'_>,
         gyro: Option<&dyn Fn(f64) -> f64>,
         tick_s: f64,
-    ) -> (
-        PhaseAccumulator,
-        PhaseAccumulator,
-        Vec<(PhaseKey, PhaseExtra)>,
-    ) {
+    ) -> Result<Reduced, EstimationError> {
         let (nodes, smoothed) = (self.nodes, self.smoothed);
         let (rate_f, rate_s) = (self.rate_f, self.rate_s);
         let clock = kept.clock;
@@ -212,8 +218,8 @@ impl Phases<'_> {
                 x.gyro_v_sum += g(node.tick as f64 * tick_s);
             }
             x.n += 1;
-            acc_f.add(key, rate_f[i], t[1]);
-            acc_s.add(key, rate_s[i], t[1]);
+            acc_f.add(key, rate_f[i], t[1])?;
+            acc_s.add(key, rate_s[i], t[1])?;
         }
         let phase_extra = extra
             .into_iter()
@@ -231,7 +237,7 @@ impl Phases<'_> {
                 )
             })
             .collect();
-        (acc_f, acc_s, phase_extra)
+        Ok((acc_f, acc_s, phase_extra))
     }
 }
 

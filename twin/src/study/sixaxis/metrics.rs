@@ -1,6 +1,7 @@
 //! Per-axis phase statistics of the six-axis study's estimators.
 
 use serde::Serialize;
+use twin_estimation::EstimationError;
 use twin_estimation::metrics::{PhaseAccumulator, PhaseClock, PhaseStat};
 
 use crate::study::estimator::Estimator;
@@ -13,7 +14,7 @@ pub fn phase_stats(
     first: u64,
     cycles: u64,
     items: impl Iterator<Item = (u64, Option<(u32, i8)>, f64, f64)>,
-) -> AxisStats {
+) -> Result<AxisStats, EstimationError> {
     let mut acc = PhaseAccumulator::default();
     let mut occurrence = crate::sim::phases::EventPhases::default();
     let (mut se, mut sr, mut n) = (0.0, 0.0, 0u64);
@@ -31,14 +32,14 @@ pub fn phase_stats(
             }
             Some((sensor, direction)) => occurrence.key(cycle, sensor, direction),
         };
-        acc.add(key, est, truth);
+        acc.add(key, est, truth)?;
     }
     let nf = n.max(1) as f64;
-    AxisStats {
+    Ok(AxisStats {
         phases: acc.finish(),
         rms_error_rad_s: (se / nf).sqrt(),
         rms_rate_rad_s: (sr / nf).sqrt(),
-    }
+    })
 }
 
 /// A node as the metrics see it: tick, event `(sensor, direction)` or

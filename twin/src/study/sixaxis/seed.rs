@@ -86,6 +86,14 @@ struct VariantRun<'a> {
 }
 
 impl VariantRun<'_> {
+    /// A numerical failure of this seed's estimators.
+    fn estimation(&self, source: twin_estimation::EstimationError) -> SixAxisError {
+        SixAxisError::Estimation {
+            seed: self.seed,
+            source,
+        }
+    }
+
     /// The per-axis filters: their statistics, and their gyro calibration
     /// (with `[gyro] enabled`).
     fn per_axis(&self, per: &mut VariantStats) -> Result<Option<Cal3Seed>, SixAxisError> {
@@ -113,7 +121,8 @@ impl VariantRun<'_> {
                 nodes
                     .iter()
                     .map(|nd| (nd.tick, event_key(nd), nd.posterior.x[1], truth(nd))),
-            );
+            )
+            .map_err(|e| self.estimation(e))?;
             per.get_mut(SixAxisFilter::PerAxis, Estimator::Smoother)[j] = phase_stats(
                 clock,
                 first,
@@ -122,7 +131,8 @@ impl VariantRun<'_> {
                     .iter()
                     .zip(&smoothed)
                     .map(|(nd, sm)| (nd.tick, event_key(nd), sm.x[1], truth(nd))),
-            );
+            )
+            .map_err(|e| self.estimation(e))?;
         }
         let Some(c) = self.cal else {
             return Ok(None);
@@ -221,9 +231,11 @@ impl VariantRun<'_> {
         for j in 0..6 {
             let (clock, first, cycles) = self.ranges[j];
             per.get_mut(SixAxisFilter::Coupled, Estimator::Filter)[j] =
-                phase_stats(clock, first, cycles, self.coupled_items(&run, j, false));
+                phase_stats(clock, first, cycles, self.coupled_items(&run, j, false))
+                    .map_err(|e| self.estimation(e))?;
             per.get_mut(SixAxisFilter::Coupled, Estimator::Smoother)[j] =
-                phase_stats(clock, first, cycles, self.coupled_items(&run, j, true));
+                phase_stats(clock, first, cycles, self.coupled_items(&run, j, true))
+                    .map_err(|e| self.estimation(e))?;
         }
         Ok(cal)
     }
