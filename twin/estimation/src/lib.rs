@@ -16,6 +16,16 @@
 //!   sensor's (eq. 5), `y_t0` a threshold level.
 //! * Time is an integer count of fast-clock ticks `T_t = T_s / N` (eq. 4).
 //!
+//! ## Non-finite inputs
+//! Every filter, smoother, discretisation, fit, accumulator and calibration
+//! entry point answers a NaN or an infinity in its input with
+//! [`EstimationError::NonFinite`] (or `None` where it returns an `Option`),
+//! and a rejected filter step leaves the filter as it was
+//! (`tests/nonfinite.rs`). The scalar closed forms (`ln_gamma`,
+//! `student_t_sf`, `normal_quantile`, `receptance`, `implied_scale_error`,
+//! `LinearGyro::output_v`, ...) are functions in the sense of `f64::sin`: a
+//! NaN in gives a NaN out, and their callers check.
+//!
 //! The paper's printed equations have typos; the implemented forms are the
 //! corrected ones of `docs/design.md` and are cited as "eq. N (corrected)".
 
