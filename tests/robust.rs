@@ -14,6 +14,7 @@ mod robust {
     pub(crate) mod inputs;
     pub(crate) mod interrupt;
     pub(crate) mod overrides;
+    pub(crate) mod pulse_faults;
 }
 
 use std::process::Command;

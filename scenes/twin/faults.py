@@ -33,7 +33,8 @@ GATE = 100.0
 def run(twin, seeds, setting, gate, d):
     cmd = [twin, "run", "scenes/twin/calibrate.toml", "--out", d, "--seeds", str(seeds),
            "--no-record"]
-    for s in setting + ([f"event_gate_nis={gate}"] if gate else []):
+    # The gate is set either way: off is 0 (the default is 100).
+    for s in setting + [f"event_gate_nis={gate or 0}"]:
         cmd += ["--set", "thresholds.capacitive." + s]
     r = subprocess.run(cmd, capture_output=True, text=True,
                        env={**os.environ, "RUST_BACKTRACE": "0"})

@@ -198,8 +198,11 @@ pub struct Capacitive {
     pub fault_spurious_per_s: f64,
     /// The filter's event gate: an event whose normalised innovation squared
     /// exceeds this is skipped (no update), as is one with no innovation
-    /// variance (a doubled pulse). Default 0: off (every event is taken, and a
-    /// doubled pulse is a singular-innovation error).
+    /// variance (a doubled pulse). Default 100 (10 σ): a real sensor's doubled
+    /// or spurious pulse is gated, never an abort, and no genuine event of the
+    /// shipped scenes comes near it (their outputs are the same with it off).
+    /// 0: off (every event is taken, and a doubled pulse is a
+    /// singular-innovation error).
     pub event_gate_nis: f64,
 }
 
@@ -216,7 +219,7 @@ impl Default for Capacitive {
             fault_drop_fraction: 0.0,
             fault_double_fraction: 0.0,
             fault_spurious_per_s: 0.0,
-            event_gate_nis: 0.0,
+            event_gate_nis: 100.0,
         }
     }
 }
