@@ -45,6 +45,7 @@ pub mod metrics;
 pub mod multi;
 pub mod smoother;
 pub mod threshold;
+pub mod two_state;
 
 pub use discretise::{ContinuousModel, Discrete, TickCache};
 pub use error::EstimationError;

@@ -33,6 +33,7 @@ use rand_distr::{Distribution, Normal};
 use twin_estimation::discretise::{ContinuousModel, Discrete, discretise};
 use twin_estimation::kalman::{self, Gaussian, Row};
 use twin_estimation::threshold::{AxisFilterConfig, Node, ThresholdKalman, ThresholdUpdate};
+use twin_estimation::two_state;
 
 /// Plant of the paper's Table I (section IV).
 const FN_HZ: f64 = 1200.0;
@@ -201,6 +202,29 @@ fn benches(c: &mut Criterion) {
             });
         });
     }
+    // The hand-written 2-state step (`two_state`, issue 14): the same
+    // predict over T_s and analog update, on plain fields.
+    {
+        let m2 = two_state::Model2::new(&d).expect("model");
+        let c2 = two_state::Measurement2::new(&cr, r).expect("measurement");
+        let mut state = two_state::State2::from_gaussian(&warm);
+        let mut i = 0usize;
+        g.bench_function("two_state", |b| {
+            b.iter(|| {
+                let p = &seq[i];
+                i = (i + 1) % seq.len();
+                let innov = two_state::step(
+                    black_box(&mut state),
+                    black_box(&m2),
+                    black_box(p.u[0]),
+                    black_box(&c2),
+                    black_box(p.y),
+                )
+                .expect("step");
+                black_box(innov)
+            });
+        });
+    }
     g.finish();
 
     // adskalman on the same problem and measurement sequence.
@@ -235,5 +259,98 @@ fn benches(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(adskalman_side_by_side, benches);
+/// Filters stepped side by side in the batch benchmarks.
+const BATCH: usize = 8;
+
+/// `BATCH` independent filters (each on its own stretch of the sequence),
+/// stepped one after the other per iteration: the throughput a batched
+/// engine sees, where the steps of different seeds overlap in the core,
+/// against the latency of one dependent chain above.
+fn batch_benches(c: &mut Criterion) {
+    let seq = periods();
+    let d: Discrete<2, 1> = discretise(&model(), TS).expect("slow-period model");
+    let cr = c_row();
+    let r = r_analog();
+    let warm = warm_start(&seq);
+    let offset = |k: usize| k * seq.len() / BATCH;
+    let mut g = c.benchmark_group("batch8");
+    g.throughput(Throughput::Elements(BATCH as u64));
+    {
+        let mut states = [warm; BATCH];
+        let mut i = 0usize;
+        g.bench_function("no_event", |b| {
+            b.iter(|| {
+                i = (i + 1) % seq.len();
+                for (k, state) in states.iter_mut().enumerate() {
+                    let p = &seq[(i + offset(k)) % seq.len()];
+                    let prior = kalman::predict(state, black_box(&d), black_box(&p.u));
+                    let (post, innov) = kalman::update(
+                        &prior,
+                        black_box(&cr),
+                        black_box(p.y),
+                        black_box(r),
+                        "bench",
+                    )
+                    .expect("update");
+                    *state = post;
+                    black_box(innov);
+                }
+            });
+        });
+    }
+    {
+        let m2 = two_state::Model2::new(&d).expect("model");
+        let c2 = two_state::Measurement2::new(&cr, r).expect("measurement");
+        let mut states = [two_state::State2::from_gaussian(&warm); BATCH];
+        let mut i = 0usize;
+        g.bench_function("two_state", |b| {
+            b.iter(|| {
+                i = (i + 1) % seq.len();
+                for (k, state) in states.iter_mut().enumerate() {
+                    let p = &seq[(i + offset(k)) % seq.len()];
+                    let innov = two_state::step(
+                        state,
+                        black_box(&m2),
+                        black_box(p.u[0]),
+                        black_box(&c2),
+                        black_box(p.y),
+                    )
+                    .expect("step");
+                    black_box(innov);
+                }
+            });
+        });
+    }
+    {
+        let tm = Transition {
+            a: d.a,
+            at: d.a.transpose(),
+            q: d.q,
+        };
+        let om = Observation {
+            h: cr,
+            ht: cr.transpose(),
+            r: Matrix1::new(r),
+        };
+        let kf = KalmanFilterNoControl::new(&tm, &om);
+        let ys: Vec<Vector1<f64>> = seq.iter().map(|p| Vector1::new(p.y)).collect();
+        let mut states: Vec<StateAndCovariance<f64, U2>> = (0..BATCH)
+            .map(|_| StateAndCovariance::new(warm.x, warm.p))
+            .collect();
+        let mut i = 0usize;
+        g.bench_function("adskalman", |b| {
+            b.iter(|| {
+                i = (i + 1) % ys.len();
+                for (k, state) in states.iter_mut().enumerate() {
+                    let y = &ys[(i + offset(k)) % ys.len()];
+                    *state = kf.step(state, black_box(y)).expect("adskalman step");
+                    black_box(state.state()[0]);
+                }
+            });
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(adskalman_side_by_side, benches, batch_benches);
 criterion_main!(adskalman_side_by_side);
