@@ -38,6 +38,11 @@ enum Command {
     /// Run a scene and test every row's metrics against a baseline (exit 0
     /// pass, 1 regression, 2 error); see docs/regression.md.
     Check(cli::check::CheckArgs),
+    /// Run a scene over a design of points (grid, axes, random, Latin
+    /// hypercube) × seeds: tidy table, per-point summary with standard
+    /// errors, figures; `--shard K/N`, `merge` and `--slurm` for clusters
+    /// (docs/sweep.md).
+    Sweep(cli::sweep::SweepArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -55,5 +60,6 @@ fn main() -> anyhow::Result<()> {
         Command::Identify(args) => cli::lab::identify(&args),
         Command::Baseline(args) => cli::check::baseline(&args),
         Command::Check(args) => cli::check::check(&args),
+        Command::Sweep(args) => cli::sweep::sweep(&args),
     }
 }

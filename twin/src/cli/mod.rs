@@ -7,6 +7,7 @@ pub(crate) mod check;
 pub(crate) mod inspect;
 pub(crate) mod lab;
 pub(crate) mod run;
+pub(crate) mod sweep;
 
 use std::path::Path;
 

@@ -82,8 +82,10 @@ fn csv(s: &Scene, rows: &[&CalibrationRow]) -> String {
     t
 }
 
-const W: usize = 640;
-const H: usize = 480;
+/// Figure width [px] (also the sweep figures', [`crate::io::sweep::figure`]).
+pub(crate) const W: usize = 640;
+/// Figure height [px].
+pub(crate) const H: usize = 480;
 const X0: f64 = 0.03;
 const X1: f64 = 10.0;
 const Y0: f64 = 1.0;
@@ -100,10 +102,12 @@ fn px(x: f64, y: f64) -> (f64, f64) {
     )
 }
 
-struct Canvas(Vec<u8>);
+/// An RGB8 raster of `W × H` pixels on which the figures are drawn.
+pub(crate) struct Canvas(pub(crate) Vec<u8>);
 
 impl Canvas {
-    fn dot(&mut self, x: f64, y: f64, c: [u8; 3], r: i64) {
+    /// A square dot of half-width `r` pixels.
+    pub(crate) fn dot(&mut self, x: f64, y: f64, c: [u8; 3], r: i64) {
         let (cx, cy) = (x.round() as i64, y.round() as i64);
         for dy in -r..=r {
             for dx in -r..=r {
@@ -116,7 +120,8 @@ impl Canvas {
         }
     }
 
-    fn line(&mut self, a: (f64, f64), b: (f64, f64), c: [u8; 3], dash: bool) {
+    /// A line from `a` to `b`, dashed or solid.
+    pub(crate) fn line(&mut self, a: (f64, f64), b: (f64, f64), c: [u8; 3], dash: bool) {
         let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
         for k in 0..=n {
             if dash && (k / 6) % 2 == 1 {
@@ -209,7 +214,7 @@ fn figure(rows: &[&CalibrationRow]) -> Vec<u8> {
 /// An RGB8 image as a PNG: one fixed-Huffman deflate block whose only
 /// matches repeat the previous pixel or the row above (RFC 1951), enough for
 /// a plot on a white ground.
-fn png_rgb(w: usize, h: usize, rgb: &[u8]) -> Vec<u8> {
+pub(crate) fn png_rgb(w: usize, h: usize, rgb: &[u8]) -> Vec<u8> {
     let mut raw = Vec::with_capacity(h * (3 * w + 1));
     for row in rgb.chunks(3 * w) {
         raw.push(0);

@@ -6,5 +6,6 @@ pub mod output;
 pub mod parquet;
 pub mod record;
 pub mod sixaxis_tables;
+pub mod sweep;
 pub mod tables;
 pub mod trace;

@@ -22,3 +22,4 @@ pub mod seeds;
 pub mod sixaxis;
 pub mod stats;
 pub mod summary;
+pub mod sweep;

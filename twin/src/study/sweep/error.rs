@@ -1,0 +1,87 @@
+//! Why a sweep could not be planned or run.
+
+use std::path::PathBuf;
+
+use crate::model::derived::DeriveError;
+use crate::scene::SceneError;
+use crate::study::error::StudyError;
+
+/// Why a sweep spec could not be read, or one of its points run.
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    /// The spec file cannot be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// The spec file.
+        file: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// TOML syntax, an unknown key or a wrong type in the spec (the
+    /// parser's message names the key, line and column).
+    #[error("{file}: {message}")]
+    Parse {
+        /// The spec file.
+        file: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// A spec value that is out of range or inconsistent.
+    #[error("{file}: key `{key}`: {message}")]
+    Spec {
+        /// The spec file.
+        file: PathBuf,
+        /// Dotted key, e.g. `design.key[1].lo`.
+        key: String,
+        /// What is wrong and what is allowed.
+        message: String,
+    },
+    /// The spec's scene file itself is invalid.
+    #[error("the spec's scene: {0}")]
+    BaseScene(#[source] SceneError),
+    /// A point's scene (the scene with the point's overrides) is invalid:
+    /// the scene's own error, naming the override.
+    #[error("point {point}: {source}")]
+    Scene {
+        /// Point index.
+        point: usize,
+        /// The scene's error.
+        source: SceneError,
+    },
+    /// A point's constants could not be derived.
+    #[error("point {point}: deriving the model: {source}")]
+    Derive {
+        /// Point index.
+        point: usize,
+        /// Cause.
+        source: DeriveError,
+    },
+    /// A point's six-axis drive names an axis the stage cannot drive.
+    #[error("point {point}: key `{key}`: {message}")]
+    Drive {
+        /// Point index.
+        point: usize,
+        /// Scene key.
+        key: String,
+        /// Message.
+        message: String,
+    },
+    /// One item (point × seed) failed.
+    #[error("point {point}, seed {seed}: {source}")]
+    Run {
+        /// Point index.
+        point: usize,
+        /// Seed index within the point.
+        seed: u32,
+        /// Cause.
+        source: StudyError,
+    },
+    /// A batched engine was asked for that this build does not have.
+    #[error(
+        "engine `{engine}` is not available for this scene/build (the batched CPU and GPU engines are not part of it); use --engine run"
+    )]
+    EngineUnavailable {
+        /// The engine asked for.
+        engine: &'static str,
+    },
+}

@@ -1,0 +1,241 @@
+//! The sweep spec file (TOML) and the [`Plan`] it resolves to.
+//!
+//! ```toml
+//! name = "fig5"                 # optional; default: the spec file's stem
+//! scene = "fig4.toml"           # relative to the spec file
+//! set = ["metrics.cycles=60"]   # optional overrides applied at every point
+//! metric = "heldout_best_ppm"   # the figures' metric (default)
+//! figure_rows = ["rows/fig4/timing_aware/smoother"]  # default: every rows/… row
+//! [seeds]
+//! count = 15                    # seeds per point
+//! base = 2015                   # optional; default: the scene's base_seed
+//! [design]
+//! kind = "grid"                 # grid | axes | random | lhs
+//! n = 20                        # random / lhs: points
+//! seed = 1                      # random / lhs: the design's own seed
+//! [[design.key]]
+//! name = "timing.ticks_per_sample"
+//! values = [10, 50, 200]        # grid / axes
+//! [[design.key]]
+//! name = "plant.natural_freq_hz"
+//! lo = 800.0                    # random / lhs
+//! hi = 1600.0
+//! log = true                    # sample (and plot) on a log scale
+//! integer = false               # round to an integer (integer scene keys)
+//! ```
+//!
+//! Seed `k` of every point runs the scene with `base_seed = base + k` and
+//! one main plus one held-out seed (docs/sweep.md: common random numbers
+//! across points, every seed an independent replicate of the point).
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::study::sweep::design::points;
+use crate::study::sweep::error::SweepError;
+
+/// The spec file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SpecFile {
+    name: Option<String>,
+    scene: String,
+    #[serde(default)]
+    set: Vec<String>,
+    #[serde(default = "default_metric")]
+    metric: String,
+    #[serde(default)]
+    figure_rows: Vec<String>,
+    seeds: SeedsFile,
+    design: DesignFile,
+}
+
+fn default_metric() -> String {
+    "heldout_best_ppm".to_owned()
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SeedsFile {
+    count: u32,
+    base: Option<u64>,
+}
+
+/// The `[design]` table as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct DesignFile {
+    pub(crate) kind: DesignKind,
+    pub(crate) n: Option<u32>,
+    #[serde(default)]
+    pub(crate) seed: u64,
+    #[serde(default)]
+    pub(crate) key: Vec<KeyFile>,
+}
+
+/// One `[[design.key]]` as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct KeyFile {
+    pub(crate) name: String,
+    pub(crate) values: Option<Vec<toml::Value>>,
+    pub(crate) lo: Option<f64>,
+    pub(crate) hi: Option<f64>,
+    #[serde(default)]
+    pub(crate) log: bool,
+    #[serde(default)]
+    pub(crate) integer: bool,
+}
+
+/// How the points are placed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DesignKind {
+    /// The cartesian product of every key's `values` (first key slowest).
+    Grid,
+    /// One key at a time: each key's `values` with the other keys at the
+    /// scene's own values (the paper's Fig. 5 panels).
+    Axes,
+    /// `n` points, each key uniform in `[lo, hi]` (or log-uniform), seeded.
+    Random,
+    /// `n` points of a Latin hypercube over the same ranges, seeded.
+    Lhs,
+}
+
+/// A resolved sweep: what every shard and the merge must agree on
+/// (`spec.json`, and the manifest of every shard).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    /// Format tag, [`Plan::FORMAT`].
+    pub format: String,
+    /// The sweep's name.
+    pub name: String,
+    /// The scene file as the spec names it (relative to the spec file).
+    pub scene: String,
+    /// Overrides applied at every point.
+    pub set: Vec<String>,
+    /// The design kind.
+    pub design: DesignKind,
+    /// The swept keys, in spec order.
+    pub keys: Vec<String>,
+    /// Per key: plotted (and, for random designs, sampled) on a log scale.
+    pub log_keys: Vec<bool>,
+    /// Per point, per key, the value as TOML text (`None`: the scene's own,
+    /// for an `axes` design).
+    pub points: Vec<Vec<Option<String>>>,
+    /// Seeds per point.
+    pub seeds: u32,
+    /// The `base_seed` of seed 0 (seed `k` runs with `base + k`).
+    pub base_seed: u64,
+    /// The figures' metric.
+    pub metric: String,
+    /// The rows the figures show (empty: every `rows/…` row).
+    pub figure_rows: Vec<String>,
+    /// FNV-1a 64 of the spec file's bytes followed by the scene file's.
+    pub spec_fnv1a64: String,
+}
+
+impl Plan {
+    /// The format tag of this layout.
+    pub const FORMAT: &'static str = "twin-sweep-plan/1";
+
+    /// Items (point × seed) in the sweep.
+    pub fn items(&self) -> u64 {
+        self.points.len() as u64 * u64::from(self.seeds)
+    }
+
+    /// The `--set` overrides of point `p` (the spec's `set`, then the
+    /// point's keys).
+    pub fn overrides(&self, p: usize) -> Vec<String> {
+        let mut v = self.set.clone();
+        if let Some(values) = self.points.get(p) {
+            for (k, val) in self.keys.iter().zip(values) {
+                if let Some(val) = val {
+                    v.push(format!("{k}={val}"));
+                }
+            }
+        }
+        v
+    }
+}
+
+/// A loaded spec: the plan and where its scene file is.
+#[derive(Debug, Clone)]
+pub struct Spec {
+    /// The resolved plan.
+    pub plan: Plan,
+    /// The scene file's path (the spec's `scene` joined to its folder).
+    pub scene_path: PathBuf,
+}
+
+/// An error on `key` of the spec `file`.
+pub(crate) fn bad(file: &Path, key: impl Into<String>, message: impl Into<String>) -> SweepError {
+    SweepError::Spec {
+        file: file.to_owned(),
+        key: key.into(),
+        message: message.into(),
+    }
+}
+
+/// Read and resolve a spec file. Errors name the file and the key; the
+/// scene itself is checked when its points are loaded.
+pub fn load(path: &Path) -> Result<Spec, SweepError> {
+    let io = |source| SweepError::Io {
+        file: path.to_owned(),
+        source,
+    };
+    let src = std::fs::read(path).map_err(io)?;
+    let text = String::from_utf8_lossy(&src);
+    let f: SpecFile = toml::from_str(&text).map_err(|e| SweepError::Parse {
+        file: path.to_owned(),
+        message: e.to_string().trim_end().to_owned(),
+    })?;
+    let scene_path = path
+        .parent()
+        .unwrap_or_else(|| Path::new(""))
+        .join(&f.scene);
+    let scene_bytes = std::fs::read(&scene_path).map_err(|source| {
+        bad(
+            path,
+            "scene",
+            format!("cannot read {}: {source}", scene_path.display()),
+        )
+    })?;
+    let scene = crate::scene::load(&scene_path).map_err(SweepError::BaseScene)?;
+    if f.seeds.count == 0 || f.seeds.count > 1_000_000 {
+        return Err(bad(path, "seeds.count", "must be in 1..=1000000"));
+    }
+    if let Some(o) = f.set.iter().find(|o| !o.contains('=')) {
+        return Err(bad(path, "set", format!("`{o}` is not KEY=VALUE")));
+    }
+    let base_seed = f.seeds.base.unwrap_or(scene.base_seed);
+    if base_seed.checked_add(u64::from(f.seeds.count)).is_none() {
+        return Err(bad(path, "seeds.base", "base + count must fit in 64 bits"));
+    }
+    let (keys, log_keys, pts) = points(path, &f.design)?;
+    let mut all = src.clone();
+    all.extend_from_slice(&scene_bytes);
+    let name = f.name.clone().unwrap_or_else(|| {
+        path.file_stem()
+            .map_or_else(|| "sweep".to_owned(), |s| s.to_string_lossy().into_owned())
+    });
+    Ok(Spec {
+        plan: Plan {
+            format: Plan::FORMAT.to_owned(),
+            name,
+            scene: f.scene,
+            set: f.set,
+            design: f.design.kind,
+            keys,
+            log_keys,
+            points: pts,
+            seeds: f.seeds.count,
+            base_seed,
+            metric: f.metric,
+            figure_rows: f.figure_rows,
+            spec_fnv1a64: crate::study::compare::fnv1a64(&all),
+        },
+        scene_path,
+    })
+}
