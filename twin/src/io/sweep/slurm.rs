@@ -97,7 +97,7 @@ pub fn array_script(j: &SlurmJob<'_>) -> String {
 /// The merge script `merge.sbatch` (every shard folder named, so that a
 /// missing one is reported by name).
 pub fn merge_script(j: &SlurmJob<'_>) -> String {
-    let mut t = header(j, "merge", "merge.log");
+    let mut t = header(j, "merge", "merge-%j.log");
     t.push_str("#SBATCH --cpus-per-task=1\nset -euo pipefail\n");
     let _ = write!(
         t,

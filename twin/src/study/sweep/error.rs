@@ -38,23 +38,23 @@ pub enum SweepError {
     },
     /// The spec's scene file itself is invalid.
     #[error("the spec's scene: {0}")]
-    BaseScene(#[source] SceneError),
+    BaseScene(SceneError),
     /// A point's scene (the scene with the point's overrides) is invalid:
     /// the scene's own error, naming the override.
-    #[error("point {point}: {source}")]
+    #[error("point {point}: {error}")]
     Scene {
         /// Point index.
         point: usize,
         /// The scene's error.
-        source: SceneError,
+        error: SceneError,
     },
     /// A point's constants could not be derived.
-    #[error("point {point}: deriving the model: {source}")]
+    #[error("point {point}: deriving the model: {error}")]
     Derive {
         /// Point index.
         point: usize,
         /// Cause.
-        source: DeriveError,
+        error: DeriveError,
     },
     /// A point's six-axis drive names an axis the stage cannot drive.
     #[error("point {point}: key `{key}`: {message}")]
@@ -67,14 +67,14 @@ pub enum SweepError {
         message: String,
     },
     /// One item (point × seed) failed.
-    #[error("point {point}, seed {seed}: {source}")]
+    #[error("point {point}, seed {seed}: {error}")]
     Run {
         /// Point index.
         point: usize,
         /// Seed index within the point.
         seed: u32,
         /// Cause.
-        source: StudyError,
+        error: StudyError,
     },
     /// A batched engine was asked for that this build does not have.
     #[error(

@@ -88,8 +88,8 @@ pub struct PointModel {
 /// Load and derive point `p` of `plan` (scene file `scene`).
 pub fn load_point(plan: &Plan, scene: &Path, p: usize) -> Result<PointModel, SweepError> {
     let s = crate::scene::load_with_overrides(scene, &plan.overrides(p))
-        .map_err(|source| SweepError::Scene { point: p, source })?;
-    let d = Derived::new(&s).map_err(|source| SweepError::Derive { point: p, source })?;
+        .map_err(|error| SweepError::Scene { point: p, error })?;
+    let d = Derived::new(&s).map_err(|error| SweepError::Derive { point: p, error })?;
     if let Some(m) = &d.stage {
         crate::model::six_axis::drive::check_drivable(&s, m).map_err(|e| SweepError::Drive {
             point: p,
@@ -126,10 +126,10 @@ pub fn run_item(plan: &Plan, m: &PointModel, it: Item) -> Result<ItemResult, Swe
         seeds: Some(1),
         record_seed: None,
     };
-    let r = run_scene_with(&s, &m.derived, &opts).map_err(|source| SweepError::Run {
+    let r = run_scene_with(&s, &m.derived, &opts).map_err(|error| SweepError::Run {
         point: it.point,
         seed: it.seed,
-        source,
+        error,
     })?;
     let seeds = r.summary.seeds(s.base_seed);
     let rows = seeds

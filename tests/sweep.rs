@@ -1,0 +1,251 @@
+//! `twin sweep` end to end (issues 14, 15): the output is the same bytes
+//! for any thread count; shards merged give the unsharded run's files byte
+//! for byte; a missing, incomplete, corrupt or mismatched shard is listed
+//! and the merge exits non-zero; the summary is the mean and standard error
+//! of the table's per-seed values (recomputed here from table.csv); bad
+//! specs name the file and the key.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_twin");
+const SPEC: &str = "tests/sweep/small.toml";
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn twin(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .current_dir(root())
+        .env_remove("RUST_BACKTRACE")
+        .output()
+        .expect("the twin binary runs")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 temp path")
+}
+
+/// Every file of `dir`, sorted, with its bytes.
+fn files(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut v: Vec<(PathBuf, Vec<u8>)> = std::fs::read_dir(dir)
+        .expect("output folder")
+        .map(|e| {
+            let p = e.expect("entry").path();
+            let bytes = std::fs::read(&p).expect("readable");
+            (p.file_name().expect("name").into(), bytes)
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+fn sweep(out: &Path, extra: &[&str]) {
+    let mut args = vec!["sweep", SPEC, "--out", s(out)];
+    args.extend_from_slice(extra);
+    let o = twin(&args);
+    assert!(o.status.success(), "twin sweep {extra:?}: {}", text(&o));
+}
+
+#[test]
+fn output_is_identical_for_any_thread_count_and_sharding() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let one = dir.path().join("one");
+    let two = dir.path().join("two");
+    sweep(&one, &["--threads", "1"]);
+    sweep(&two, &["--threads", "3"]);
+    let f1 = files(&one);
+    let names: Vec<String> = f1.iter().map(|f| f.0.display().to_string()).collect();
+    for want in [
+        "table.csv",
+        "table.parquet",
+        "summary.csv",
+        "summary.json",
+        "spec.json",
+        "figures.json",
+    ] {
+        assert!(names.iter().any(|n| n == want), "{want} in {names:?}");
+    }
+    assert!(!names.iter().any(|n| n == "INCOMPLETE"), "{names:?}");
+    assert_eq!(f1, files(&two), "1 vs 3 threads");
+    // 4 shards of 12 items, each on its own thread count.
+    let mut shards = Vec::new();
+    for k in 0..4 {
+        let d = dir.path().join(format!("shard{k}"));
+        sweep(
+            &d,
+            &[
+                "--shard",
+                &format!("{k}/4"),
+                "--threads",
+                &(1 + k % 2).to_string(),
+            ],
+        );
+        shards.push(d);
+    }
+    let merged = dir.path().join("merged");
+    let mut args = vec!["sweep", "merge"];
+    args.extend(shards.iter().map(|p| s(p)));
+    args.extend(["--out", s(&merged)]);
+    let o = twin(&args);
+    assert!(o.status.success(), "merge: {}", text(&o));
+    assert_eq!(f1, files(&merged), "merged shards vs the unsharded run");
+}
+
+#[test]
+fn merge_lists_missing_incomplete_corrupt_and_mismatched_shards() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let d: Vec<PathBuf> = (0..4).map(|k| dir.path().join(format!("s{k}"))).collect();
+    for (k, p) in d.iter().enumerate().take(3) {
+        sweep(p, &["--shard", &format!("{k}/4")]);
+    }
+    // s1 stopped part way, s2 corrupt, s3 never ran; one folder of another
+    // sweep (same spec, another seed count) given too.
+    std::fs::write(d[1].join("INCOMPLETE"), "x").expect("write");
+    std::fs::write(d[2].join("items.json"), "[{\"item\": 2").expect("write");
+    let other = dir.path().join("other");
+    let spec = dir.path().join("other.toml");
+    let text_spec = std::fs::read_to_string(root().join(SPEC))
+        .expect("spec")
+        .replace("count = 3", "count = 2")
+        .replace("../../scenes", &format!("{}/scenes", root().display()));
+    std::fs::write(&spec, text_spec).expect("write");
+    let o = twin(&["sweep", s(&spec), "--shard", "3/4", "--out", s(&other)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let mut args = vec!["sweep", "merge"];
+    args.extend(d.iter().map(|p| s(p)));
+    let m = dir.path().join("m");
+    args.extend([s(&other), "--out", s(&m)]);
+    let o = twin(&args);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(
+        t.contains(&format!("{}: incomplete", d[1].display())),
+        "{t}"
+    );
+    assert!(
+        t.contains(&format!("{}: corrupt items.json", d[2].display())),
+        "{t}"
+    );
+    assert!(
+        t.contains(&format!("{}: no such folder", d[3].display())),
+        "{t}"
+    );
+    assert!(
+        t.contains(&format!("{}: mismatched", other.display())),
+        "{t}"
+    );
+    for k in 1..4 {
+        assert!(t.contains(&format!("shard {k}/4: missing")), "{t}");
+    }
+    assert!(!t.contains("shard 0/4: missing"), "{t}");
+    assert!(!m.join("table.csv").exists());
+}
+
+/// Sample mean and standard error, written out independently of the crate.
+fn mean_se(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let ss: f64 = v.iter().map(|x| (x - m) * (x - m)).sum();
+    (m, (ss / (n - 1.0) / n).sqrt())
+}
+
+#[test]
+fn summary_is_the_tables_mean_and_standard_error() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    sweep(dir.path(), &[]);
+    let table = std::fs::read_to_string(dir.path().join("table.csv")).expect("table");
+    let mut lines = table.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |n: &str| head.iter().position(|h| *h == n).expect("column");
+    let (pc, rc, mc) = (col("point"), col("row"), col("best_ppm"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    // 4 points x 3 seeds x (2 updates x 2 estimators).
+    assert_eq!(rows.len(), 4 * 3 * 4);
+    let summary = std::fs::read_to_string(dir.path().join("summary.csv")).expect("summary");
+    let mut checked = 0;
+    for l in summary.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let (point, row, metric) = (f[0], f[3], f[4]);
+        if metric != "best_ppm" {
+            continue;
+        }
+        let v: Vec<f64> = rows
+            .iter()
+            .filter(|r| r[pc] == point && r[rc] == row)
+            .map(|r| r[mc].parse().expect("a value"))
+            .collect();
+        let (m, se) = mean_se(&v);
+        let (gm, gse): (f64, f64) = (f[6].parse().expect("mean"), f[7].parse().expect("se"));
+        assert_eq!(f[5], "3");
+        assert!((gm - m).abs() <= 1e-12 * m.abs(), "{l}: mean {m}");
+        assert!((gse - se).abs() <= 1e-9 * se, "{l}: se {se}");
+        checked += 1;
+    }
+    assert_eq!(checked, 16, "4 points x 4 rows");
+}
+
+#[test]
+fn bad_specs_and_engines_are_named_errors() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let base = std::fs::read_to_string(root().join(SPEC))
+        .expect("spec")
+        .replace("../../scenes", &format!("{}/scenes", root().display()));
+    let cases = [
+        (
+            base.replace("values = [10, 50]", "lo = 1.0"),
+            "design.key[1].lo",
+        ),
+        (base.replace("count = 3", "count = 0"), "seeds.count"),
+        (
+            base.replace("kind = \"grid\"", "kind = \"sobol\""),
+            "unknown variant `sobol`",
+        ),
+        (
+            base.replace("timing.ticks_per_sample", "timing.no_such_key"),
+            "timing.no_such_key",
+        ),
+        (
+            base.replace("values = [10, 50]", "values = [10, -5]"),
+            "timing.ticks_per_sample",
+        ),
+    ];
+    for (i, (spec, want)) in cases.iter().enumerate() {
+        let p = dir.path().join(format!("bad{i}.toml"));
+        std::fs::write(&p, spec).expect("write");
+        let o = twin(&["sweep", s(&p), "--out", s(&dir.path().join("o"))]);
+        let t = text(&o);
+        assert!(!o.status.success(), "case {i} passed: {t}");
+        assert!(t.contains(want), "case {i}: `{want}` not in {t}");
+        assert!(!t.contains("panicked"), "{t}");
+        if i < 3 {
+            assert!(
+                t.contains(&format!("bad{i}.toml")),
+                "case {i} names no file: {t}"
+            );
+        }
+    }
+    let o = twin(&[
+        "sweep",
+        SPEC,
+        "--engine",
+        "gpu",
+        "--out",
+        s(&dir.path().join("g")),
+    ]);
+    let t = text(&o);
+    assert!(
+        !o.status.success() && t.contains("engine `gpu` is not available"),
+        "{t}"
+    );
+}
