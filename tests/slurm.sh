@@ -26,10 +26,18 @@ if ! command -v slurmctld >/dev/null || ! command -v slurmd >/dev/null || ! comm
 fi
 
 stop() {
+    local pids=""
     for p in slurmd slurmctld munged; do
-        if [ -s "$W/$p.pid" ]; then kill "$(cat "$W/$p.pid")" 2>/dev/null || true; fi
+        if [ -s "$W/$p.pid" ]; then pids="$pids $(cat "$W/$p.pid")"; fi
     done
-    sleep 1
+    for pid in $pids; do kill "$pid" 2>/dev/null || true; done
+    # Wait (at most 10 s) until they have exited.
+    for _ in $(seq 20); do
+        alive=""
+        for pid in $pids; do kill -0 "$pid" 2>/dev/null && alive=1; done
+        [ -z "$alive" ] && break
+        sleep 0.5
+    done
     [ -n "${KEEP:-}" ] || rm -rf "$W"
 }
 trap stop EXIT

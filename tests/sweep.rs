@@ -249,3 +249,67 @@ fn bad_specs_and_engines_are_named_errors() {
         "{t}"
     );
 }
+
+/// Seed k of a point is `twin run` of the point's scene with `base_seed =
+/// base + k` and one seed, bit for bit: every value of the table equals the
+/// one in that run's seeds.json (a second path through the CLI: `--set`
+/// overrides, seeds.json, no sweep code).
+#[test]
+fn a_seed_of_a_point_is_twin_run_of_that_seed() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sw = dir.path().join("sw");
+    sweep(&sw, &[]);
+    let table = std::fs::read_to_string(sw.join("table.csv")).expect("table");
+    let mut lines = table.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    // Point 3 (samples_per_cycle 40, ticks_per_sample 50), seed 2: base_seed 102.
+    let run = dir.path().join("run");
+    let o = twin(&[
+        "run",
+        "scenes/paper/fig4.toml",
+        "--no-record",
+        "--seeds",
+        "1",
+        "--out",
+        s(&run),
+        "--set",
+        "metrics.cycles=30",
+        "--set",
+        "metrics.averaged_cycles=10",
+        "--set",
+        "thresholds.updates=[\"timing_aware\"]",
+        "--set",
+        "reference.samples_per_cycle=40",
+        "--set",
+        "timing.ticks_per_sample=50",
+        "--set",
+        "base_seed=102",
+    ]);
+    assert!(o.status.success(), "twin run: {}", text(&o));
+    let seeds: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("seeds.json")).expect("seeds.json"))
+            .expect("JSON");
+    let mut compared = 0;
+    for r in seeds["rows"].as_array().expect("rows") {
+        let key = r["row"].as_str().expect("row");
+        let line = rows
+            .iter()
+            .find(|l| l[0] == "3" && l[1] == "2" && l[5] == key)
+            .unwrap_or_else(|| panic!("no table line for {key}"));
+        for series in r["series"].as_array().expect("series") {
+            let m = series["metric"].as_str().expect("metric");
+            let col = head.iter().position(|h| *h == m).expect("metric column");
+            let want = series["values"][0].as_f64();
+            // Both files print the shortest round-trip text of the value;
+            // the table's text goes through serde_json's float parser too
+            // (which, without its float_roundtrip feature, can land 1 ULP
+            // off the exact value) so equal values compare equal.
+            let got = (!line[col].is_empty())
+                .then(|| serde_json::from_str::<f64>(line[col]).expect("float"));
+            assert_eq!(got.map(f64::to_bits), want.map(f64::to_bits), "{key} {m}");
+            compared += 1;
+        }
+    }
+    assert!(compared >= 4 * 8, "{compared} values compared");
+}

@@ -9,7 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::study::sweep::error::SweepError;
-use crate::study::sweep::spec::{DesignFile, DesignKind, KeyFile, bad};
+use crate::study::sweep::spec::{DesignFile, DesignKind, KeyFile, bad, indexed};
 
 /// The most points a design may have.
 pub const MAX_POINTS: usize = 1_000_000;
@@ -47,6 +47,7 @@ pub(crate) fn points(
             ));
         }
     }
+    check_arrays(file, d)?;
     let keys = d.key.iter().map(|k| k.name.clone()).collect();
     let logs = d.key.iter().map(|k| k.log).collect();
     let pts = match d.kind {
@@ -54,6 +55,56 @@ pub(crate) fn points(
         DesignKind::Random | DesignKind::Lhs => drawn(file, d)?,
     };
     Ok((keys, logs, pts))
+}
+
+/// Array element keys `KEY[i]`: each array's elements are `0..n`, and an
+/// `axes` design (one key at a time) has none.
+fn check_arrays(file: &Path, d: &DesignFile) -> Result<(), SweepError> {
+    let mut arrays: Vec<(&str, Vec<usize>)> = Vec::new();
+    for (i, k) in d.key.iter().enumerate() {
+        let at = format!("design.key[{i}].name");
+        if k.name.contains('[') && indexed(&k.name).is_none() {
+            return Err(bad(
+                file,
+                at,
+                "an array element is KEY[i], e.g. thresholds.levels_rad[0]",
+            ));
+        }
+        let Some((base, idx)) = indexed(&k.name) else {
+            continue;
+        };
+        if d.kind == DesignKind::Axes {
+            return Err(bad(
+                file,
+                at,
+                "an axes design varies one key at a time; array elements need a grid, random or lhs design",
+            ));
+        }
+        if d.key.iter().any(|o| o.name == base) {
+            return Err(bad(
+                file,
+                at,
+                format!("`{base}` is swept whole and by element"),
+            ));
+        }
+        match arrays.iter_mut().find(|(b, _)| *b == base) {
+            Some((_, v)) => v.push(idx),
+            None => arrays.push((base, vec![idx])),
+        }
+    }
+    for (base, mut idx) in arrays {
+        idx.sort_unstable();
+        if idx.iter().enumerate().any(|(j, i)| j != *i) {
+            return Err(bad(
+                file,
+                "design.key",
+                format!(
+                    "the elements of `{base}` must be {base}[0] .. {base}[n-1], each once (got {idx:?})"
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The listed values of every key (grid, axes), as text.
@@ -304,6 +355,60 @@ mod tests {
         }
         let (_, _, again) = points(Path::new("s.toml"), &d).expect("valid");
         assert_eq!(p, again);
+    }
+
+    /// Array elements join into one override, in index order; gaps are errors.
+    #[test]
+    fn array_elements_make_one_override() {
+        let d = design(
+            DesignKind::Random,
+            Some(2),
+            vec![
+                key("t.l[1]", None, Some(2.0), Some(3.0)),
+                key("t.l[0]", None, Some(0.0), Some(1.0)),
+                key("x", None, Some(5.0), Some(6.0)),
+            ],
+        );
+        let (keys, logs, pts) = points(Path::new("s.toml"), &d).expect("valid");
+        let plan = crate::study::sweep::spec::Plan {
+            format: String::new(),
+            name: String::new(),
+            scene: String::new(),
+            set: vec!["a=1".into()],
+            design: DesignKind::Random,
+            keys,
+            log_keys: logs,
+            points: pts.clone(),
+            seeds: 1,
+            base_seed: 0,
+            metric: String::new(),
+            figure_rows: Vec::new(),
+            spec_fnv1a64: String::new(),
+        };
+        let o = plan.overrides(0);
+        let p = &pts[0];
+        let (e1, e0, x) = (
+            p[0].as_deref().expect("set"),
+            p[1].as_deref().expect("set"),
+            p[2].as_deref().expect("set"),
+        );
+        assert_eq!(
+            o,
+            vec![
+                "a=1".to_owned(),
+                format!("x={x}"),
+                format!("t.l=[{e0}, {e1}]")
+            ]
+        );
+        let gap = design(
+            DesignKind::Random,
+            Some(2),
+            vec![key("t.l[1]", None, Some(2.0), Some(3.0))],
+        );
+        let e = points(Path::new("s.toml"), &gap)
+            .expect_err("gap")
+            .to_string();
+        assert!(e.contains("t.l[0] .. t.l[n-1]"), "{e}");
     }
 
     /// Errors name the key: a random key without `hi`.

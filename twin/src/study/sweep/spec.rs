@@ -24,6 +24,10 @@
 //! integer = false               # round to an integer (integer scene keys)
 //! ```
 //!
+//! A key `KEY[i]` is element `i` of the array key `KEY` (e.g.
+//! `thresholds.levels_rad[0]`): a point sets the whole array from its
+//! elements, which must be `0..n` (not in an `axes` design).
+//!
 //! Seed `k` of every point runs the scene with `base_seed = base + k` and
 //! one main plus one held-out seed (docs/sweep.md: common random numbers
 //! across points, every seed an independent replicate of the point).
@@ -145,19 +149,38 @@ impl Plan {
         self.points.len() as u64 * u64::from(self.seeds)
     }
 
-    /// The `--set` overrides of point `p` (the spec's `set`, then the
-    /// point's keys).
+    /// The `--set` overrides of point `p`: the spec's `set`, then the
+    /// point's keys; the elements `KEY[i]` of an array key are joined into
+    /// one `KEY=[v0, v1, …]` after the plain keys.
     pub fn overrides(&self, p: usize) -> Vec<String> {
         let mut v = self.set.clone();
+        let mut arrays: Vec<(&str, Vec<(usize, &str)>)> = Vec::new();
         if let Some(values) = self.points.get(p) {
             for (k, val) in self.keys.iter().zip(values) {
-                if let Some(val) = val {
-                    v.push(format!("{k}={val}"));
+                let Some(val) = val else { continue };
+                match indexed(k) {
+                    Some((base, i)) => match arrays.iter_mut().find(|(b, _)| *b == base) {
+                        Some((_, e)) => e.push((i, val)),
+                        None => arrays.push((base, vec![(i, val)])),
+                    },
+                    None => v.push(format!("{k}={val}")),
                 }
             }
         }
+        for (base, mut e) in arrays {
+            e.sort_by_key(|x| x.0);
+            let items: Vec<&str> = e.iter().map(|x| x.1).collect();
+            v.push(format!("{base}=[{}]", items.join(", ")));
+        }
         v
     }
+}
+
+/// `(KEY, i)` of an array element key `KEY[i]`.
+pub fn indexed(key: &str) -> Option<(&str, usize)> {
+    let inner = key.strip_suffix(']')?;
+    let (base, i) = inner.rsplit_once('[')?;
+    Some((base, i.parse().ok()?))
 }
 
 /// A loaded spec: the plan and where its scene file is.
