@@ -1,7 +1,8 @@
 //! The sweep's figures: for each swept key, `figure_<key>.png`, the plan's
 //! metric (mean over seeds, ± one standard error as a vertical bar) against
 //! the key's value, one line per figure row and per combination of the
-//! other keys' values; `figures.json` gives each figure's axes and each
+//! other keys' values (a grid; one line per row for an axes design, one
+//! scatter per row for random and Latin-hypercube designs); `figures.json` gives each figure's axes and each
 //! line's row, other keys and colour (the PNGs carry no text).
 //!
 //! Drawn with the raster of [`crate::io::calibration_record`]. An axis is
@@ -15,6 +16,7 @@ use serde::Serialize;
 
 use crate::io::calibration_record::{Canvas, H, W, png_rgb};
 use crate::io::output::write_atomic;
+use crate::study::sweep::design::DesignKind;
 use crate::study::sweep::spec::Plan;
 use crate::study::sweep::table::SummaryLine;
 
@@ -99,6 +101,9 @@ struct Line {
     /// The other keys' values along this line (`key=value`).
     others: Vec<String>,
     color: [u8; 3],
+    /// Points not joined (random and Latin-hypercube designs: the other
+    /// keys differ at every point, so the figure is a scatter per row).
+    scatter: bool,
     /// `(x, mean, se)` in ascending x.
     points: Vec<(f64, f64, Option<f64>)>,
 }
@@ -130,12 +135,13 @@ fn lines(plan: &Plan, k: usize, s: &[SummaryLine]) -> Option<Vec<Line>> {
         let shown = if plan.figure_rows.is_empty() {
             l.row.starts_with("rows/")
         } else {
-            plan.figure_rows.iter().any(|r| *r == l.row)
+            plan.figure_rows.contains(&l.row)
         };
         if shown && !rows.contains(&l.row.as_str()) {
             rows.push(&l.row);
         }
     }
+    let scatter = matches!(plan.design, DesignKind::Random | DesignKind::Lhs);
     let mut out: Vec<Line> = Vec::new();
     for row in rows {
         for l in s.iter().filter(|l| l.metric == plan.metric && l.row == row) {
@@ -150,7 +156,7 @@ fn lines(plan: &Plan, k: usize, s: &[SummaryLine]) -> Option<Vec<Line>> {
                 .iter()
                 .zip(pt)
                 .enumerate()
-                .filter(|(j, _)| *j != k)
+                .filter(|(j, _)| *j != k && !scatter)
                 .map(|(_, (key, v))| format!("{key}={}", v.as_deref().unwrap_or("(scene)")))
                 .collect();
             match out.iter_mut().find(|c| c.row == row && c.others == others) {
@@ -159,6 +165,7 @@ fn lines(plan: &Plan, k: usize, s: &[SummaryLine]) -> Option<Vec<Line>> {
                     row: row.to_owned(),
                     others,
                     color: PALETTE[out.len() % PALETTE.len()],
+                    scatter,
                     points: vec![(x, mean, l.se)],
                 }),
             }
@@ -189,8 +196,10 @@ fn draw(f: &Figure) -> Vec<u8> {
     let clamp = |y: f64| y.clamp(f.y.lo, f.y.hi);
     for l in &f.lines {
         let pts: Vec<(f64, f64)> = l.points.iter().map(|p| px(p.0, clamp(p.1))).collect();
-        for w in pts.windows(2) {
-            c.line(w[0], w[1], l.color, false);
+        if !l.scatter {
+            for w in pts.windows(2) {
+                c.line(w[0], w[1], l.color, false);
+            }
         }
         for (p, (x, m, se)) in pts.iter().zip(&l.points) {
             c.dot(p.0, p.1, l.color, 2);

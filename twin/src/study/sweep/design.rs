@@ -7,12 +7,74 @@ use std::path::Path;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::study::sweep::error::SweepError;
-use crate::study::sweep::spec::{DesignFile, DesignKind, KeyFile, bad, indexed};
+
+/// The `[design]` table as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct DesignFile {
+    pub(crate) kind: DesignKind,
+    pub(crate) n: Option<u32>,
+    #[serde(default)]
+    pub(crate) seed: u64,
+    #[serde(default)]
+    pub(crate) key: Vec<KeyFile>,
+}
+
+/// One `[[design.key]]` as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct KeyFile {
+    pub(crate) name: String,
+    pub(crate) values: Option<Vec<toml::Value>>,
+    pub(crate) lo: Option<f64>,
+    pub(crate) hi: Option<f64>,
+    #[serde(default)]
+    pub(crate) log: bool,
+    #[serde(default)]
+    pub(crate) integer: bool,
+}
+
+/// How the points are placed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DesignKind {
+    /// The cartesian product of every key's `values` (first key slowest).
+    Grid,
+    /// One key at a time: each key's `values` with the other keys at the
+    /// scene's own values (the paper's Fig. 5 panels).
+    Axes,
+    /// `n` points, each key uniform in `[lo, hi]` (or log-uniform), seeded.
+    Random,
+    /// `n` points of a Latin hypercube over the same ranges, seeded.
+    Lhs,
+}
+
+/// `(KEY, i)` of an array element key `KEY[i]`.
+pub fn indexed(key: &str) -> Option<(&str, usize)> {
+    let inner = key.strip_suffix(']')?;
+    let (base, i) = inner.rsplit_once('[')?;
+    Some((base, i.parse().ok()?))
+}
 
 /// The most points a design may have.
 pub const MAX_POINTS: usize = 1_000_000;
+
+/// One point's values, per key (`None`: the scene's own).
+pub type PointValues = Vec<Option<String>>;
+
+/// A design's keys and points.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Design {
+    /// The swept keys, in spec order.
+    pub keys: Vec<String>,
+    /// Per key: a log axis.
+    pub log_keys: Vec<bool>,
+    /// The points.
+    pub points: Vec<PointValues>,
+}
 
 /// A float as TOML text: shortest round-trip form (`1.0`, `1e20`).
 pub fn float_text(v: f64) -> String {
@@ -20,12 +82,9 @@ pub fn float_text(v: f64) -> String {
 }
 
 /// The keys, their log flags and the points of `d` (spec `file` for errors).
-pub(crate) fn points(
-    file: &Path,
-    d: &DesignFile,
-) -> Result<(Vec<String>, Vec<bool>, Vec<Vec<Option<String>>>), SweepError> {
+pub(crate) fn points(file: &Path, d: &DesignFile) -> Result<Design, SweepError> {
     if d.key.is_empty() {
-        return Err(bad(
+        return Err(SweepError::spec(
             file,
             "design.key",
             "a design needs at least one [[design.key]]",
@@ -33,14 +92,14 @@ pub(crate) fn points(
     }
     for (i, k) in d.key.iter().enumerate() {
         if k.name.trim().is_empty() || k.name.contains('=') {
-            return Err(bad(
+            return Err(SweepError::spec(
                 file,
                 format!("design.key[{i}].name"),
                 "a dotted scene key, e.g. timing.ticks_per_sample",
             ));
         }
         if d.key[..i].iter().any(|o| o.name == k.name) {
-            return Err(bad(
+            return Err(SweepError::spec(
                 file,
                 format!("design.key[{i}].name"),
                 format!("`{}` is swept twice", k.name),
@@ -54,7 +113,11 @@ pub(crate) fn points(
         DesignKind::Grid | DesignKind::Axes => listed(file, d)?,
         DesignKind::Random | DesignKind::Lhs => drawn(file, d)?,
     };
-    Ok((keys, logs, pts))
+    Ok(Design {
+        keys,
+        log_keys: logs,
+        points: pts,
+    })
 }
 
 /// Array element keys `KEY[i]`: each array's elements are `0..n`, and an
@@ -64,7 +127,7 @@ fn check_arrays(file: &Path, d: &DesignFile) -> Result<(), SweepError> {
     for (i, k) in d.key.iter().enumerate() {
         let at = format!("design.key[{i}].name");
         if k.name.contains('[') && indexed(&k.name).is_none() {
-            return Err(bad(
+            return Err(SweepError::spec(
                 file,
                 at,
                 "an array element is KEY[i], e.g. thresholds.levels_rad[0]",
@@ -74,14 +137,14 @@ fn check_arrays(file: &Path, d: &DesignFile) -> Result<(), SweepError> {
             continue;
         };
         if d.kind == DesignKind::Axes {
-            return Err(bad(
+            return Err(SweepError::spec(
                 file,
                 at,
                 "an axes design varies one key at a time; array elements need a grid, random or lhs design",
             ));
         }
         if d.key.iter().any(|o| o.name == base) {
-            return Err(bad(
+            return Err(SweepError::spec(
                 file,
                 at,
                 format!("`{base}` is swept whole and by element"),
@@ -95,7 +158,7 @@ fn check_arrays(file: &Path, d: &DesignFile) -> Result<(), SweepError> {
     for (base, mut idx) in arrays {
         idx.sort_unstable();
         if idx.iter().enumerate().any(|(j, i)| j != *i) {
-            return Err(bad(
+            return Err(SweepError::spec(
                 file,
                 "design.key",
                 format!(
@@ -110,7 +173,7 @@ fn check_arrays(file: &Path, d: &DesignFile) -> Result<(), SweepError> {
 /// The listed values of every key (grid, axes), as text.
 fn listed(file: &Path, d: &DesignFile) -> Result<Vec<Vec<Option<String>>>, SweepError> {
     if d.n.is_some() {
-        return Err(bad(
+        return Err(SweepError::spec(
             file,
             "design.n",
             "only random and lhs designs take n (grid and axes list values)",
@@ -120,17 +183,15 @@ fn listed(file: &Path, d: &DesignFile) -> Result<Vec<Vec<Option<String>>>, Sweep
     for (i, k) in d.key.iter().enumerate() {
         let at = |f: &str| format!("design.key[{i}].{f}");
         if k.lo.is_some() || k.hi.is_some() || k.integer {
-            return Err(bad(
+            return Err(SweepError::spec(
                 file,
                 at("lo"),
                 "grid and axes keys list `values`; lo, hi and integer belong to random and lhs designs",
             ));
         }
-        let values = k
-            .values
-            .as_ref()
-            .filter(|v| !v.is_empty())
-            .ok_or_else(|| bad(file, at("values"), "a non-empty list of the key's values"))?;
+        let values = k.values.as_ref().filter(|v| !v.is_empty()).ok_or_else(|| {
+            SweepError::spec(file, at("values"), "a non-empty list of the key's values")
+        })?;
         let mut texts = Vec::new();
         for v in values {
             texts.push(match v {
@@ -146,7 +207,7 @@ fn listed(file: &Path, d: &DesignFile) -> Result<Vec<Vec<Option<String>>>, Sweep
                     .is_none_or(|x| x <= 0.0)
             })
         {
-            return Err(bad(
+            return Err(SweepError::spec(
                 file,
                 at("log"),
                 "a log axis needs positive numeric values",
@@ -162,7 +223,7 @@ fn listed(file: &Path, d: &DesignFile) -> Result<Vec<Vec<Option<String>>>, Sweep
             .unwrap_or(usize::MAX),
     };
     if n > MAX_POINTS {
-        return Err(bad(
+        return Err(SweepError::spec(
             file,
             "design",
             format!("{n} points; at most {MAX_POINTS}"),
@@ -195,25 +256,27 @@ fn listed(file: &Path, d: &DesignFile) -> Result<Vec<Vec<Option<String>>>, Sweep
 fn range(file: &Path, i: usize, k: &KeyFile) -> Result<(f64, f64), SweepError> {
     let at = |f: &str| format!("design.key[{i}].{f}");
     if k.values.is_some() {
-        return Err(bad(
+        return Err(SweepError::spec(
             file,
             at("values"),
             "random and lhs keys take lo and hi, not values",
         ));
     }
-    let lo =
-        k.lo.ok_or_else(|| bad(file, at("lo"), "required for random and lhs designs"))?;
-    let hi =
-        k.hi.ok_or_else(|| bad(file, at("hi"), "required for random and lhs designs"))?;
+    let lo = k
+        .lo
+        .ok_or_else(|| SweepError::spec(file, at("lo"), "required for random and lhs designs"))?;
+    let hi = k
+        .hi
+        .ok_or_else(|| SweepError::spec(file, at("hi"), "required for random and lhs designs"))?;
     if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-        return Err(bad(
+        return Err(SweepError::spec(
             file,
             at("hi"),
             format!("lo < hi, both finite (got {lo}, {hi})"),
         ));
     }
     if k.log && lo <= 0.0 {
-        return Err(bad(file, at("lo"), "a log range needs lo > 0"));
+        return Err(SweepError::spec(file, at("lo"), "a log range needs lo > 0"));
     }
     Ok((lo, hi))
 }
@@ -236,14 +299,14 @@ fn at_fraction(k: &KeyFile, (lo, hi): (f64, f64), u: f64) -> String {
 /// `design.seed`: the same spec gives the same points on every machine).
 fn drawn(file: &Path, d: &DesignFile) -> Result<Vec<Vec<Option<String>>>, SweepError> {
     let n = d.n.ok_or_else(|| {
-        bad(
+        SweepError::spec(
             file,
             "design.n",
             "random and lhs designs need n, the number of points",
         )
     })? as usize;
     if n == 0 || n > MAX_POINTS {
-        return Err(bad(
+        return Err(SweepError::spec(
             file,
             "design.n",
             format!("must be in 1..={MAX_POINTS}"),
@@ -321,7 +384,7 @@ mod tests {
                 key("b", ints(&[7, 8, 9]), None, None),
             ],
         );
-        let (_, _, p) = points(Path::new("s.toml"), &d).expect("valid");
+        let p = points(Path::new("s.toml"), &d).expect("valid").points;
         let got: Vec<String> = p
             .iter()
             .map(|p| p.iter().flatten().cloned().collect::<Vec<_>>().join(","))
@@ -341,7 +404,7 @@ mod tests {
                 key("b", None, Some(10.0), Some(20.0)),
             ],
         );
-        let (_, _, p) = points(Path::new("s.toml"), &d).expect("valid");
+        let p = points(Path::new("s.toml"), &d).expect("valid").points;
         for (k, (lo, hi)) in [(0, (0.0, 1.0)), (1, (10.0, 20.0))] {
             let mut strata: Vec<usize> = p
                 .iter()
@@ -353,62 +416,8 @@ mod tests {
             strata.sort_unstable();
             assert_eq!(strata, (0..16).collect::<Vec<_>>(), "key {k}");
         }
-        let (_, _, again) = points(Path::new("s.toml"), &d).expect("valid");
+        let again = points(Path::new("s.toml"), &d).expect("valid").points;
         assert_eq!(p, again);
-    }
-
-    /// Array elements join into one override, in index order; gaps are errors.
-    #[test]
-    fn array_elements_make_one_override() {
-        let d = design(
-            DesignKind::Random,
-            Some(2),
-            vec![
-                key("t.l[1]", None, Some(2.0), Some(3.0)),
-                key("t.l[0]", None, Some(0.0), Some(1.0)),
-                key("x", None, Some(5.0), Some(6.0)),
-            ],
-        );
-        let (keys, logs, pts) = points(Path::new("s.toml"), &d).expect("valid");
-        let plan = crate::study::sweep::spec::Plan {
-            format: String::new(),
-            name: String::new(),
-            scene: String::new(),
-            set: vec!["a=1".into()],
-            design: DesignKind::Random,
-            keys,
-            log_keys: logs,
-            points: pts.clone(),
-            seeds: 1,
-            base_seed: 0,
-            metric: String::new(),
-            figure_rows: Vec::new(),
-            spec_fnv1a64: String::new(),
-        };
-        let o = plan.overrides(0);
-        let p = &pts[0];
-        let (e1, e0, x) = (
-            p[0].as_deref().expect("set"),
-            p[1].as_deref().expect("set"),
-            p[2].as_deref().expect("set"),
-        );
-        assert_eq!(
-            o,
-            vec![
-                "a=1".to_owned(),
-                format!("x={x}"),
-                format!("t.l=[{e0}, {e1}]")
-            ]
-        );
-        let gap = design(
-            DesignKind::Random,
-            Some(2),
-            vec![key("t.l[1]", None, Some(2.0), Some(3.0))],
-        );
-        let e = points(Path::new("s.toml"), &gap)
-            .expect_err("gap")
-            .to_string();
-        assert!(e.contains("t.l[0] .. t.l[n-1]"), "{e}");
     }
 
     /// Errors name the key: a random key without `hi`.

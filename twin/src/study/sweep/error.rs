@@ -85,3 +85,18 @@ pub enum SweepError {
         engine: &'static str,
     },
 }
+
+impl SweepError {
+    /// An error on `key` of the spec `file`.
+    pub(crate) fn spec(
+        file: &std::path::Path,
+        key: impl Into<String>,
+        message: impl Into<String>,
+    ) -> Self {
+        Self::Spec {
+            file: file.to_owned(),
+            key: key.into(),
+            message: message.into(),
+        }
+    }
+}

@@ -36,7 +36,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::study::sweep::design::points;
+use crate::study::sweep::design::{DesignFile, DesignKind, indexed, points};
 use crate::study::sweep::error::SweepError;
 
 /// The spec file as written.
@@ -64,47 +64,6 @@ fn default_metric() -> String {
 struct SeedsFile {
     count: u32,
     base: Option<u64>,
-}
-
-/// The `[design]` table as written.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub(crate) struct DesignFile {
-    pub(crate) kind: DesignKind,
-    pub(crate) n: Option<u32>,
-    #[serde(default)]
-    pub(crate) seed: u64,
-    #[serde(default)]
-    pub(crate) key: Vec<KeyFile>,
-}
-
-/// One `[[design.key]]` as written.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub(crate) struct KeyFile {
-    pub(crate) name: String,
-    pub(crate) values: Option<Vec<toml::Value>>,
-    pub(crate) lo: Option<f64>,
-    pub(crate) hi: Option<f64>,
-    #[serde(default)]
-    pub(crate) log: bool,
-    #[serde(default)]
-    pub(crate) integer: bool,
-}
-
-/// How the points are placed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DesignKind {
-    /// The cartesian product of every key's `values` (first key slowest).
-    Grid,
-    /// One key at a time: each key's `values` with the other keys at the
-    /// scene's own values (the paper's Fig. 5 panels).
-    Axes,
-    /// `n` points, each key uniform in `[lo, hi]` (or log-uniform), seeded.
-    Random,
-    /// `n` points of a Latin hypercube over the same ranges, seeded.
-    Lhs,
 }
 
 /// A resolved sweep: what every shard and the merge must agree on
@@ -176,13 +135,6 @@ impl Plan {
     }
 }
 
-/// `(KEY, i)` of an array element key `KEY[i]`.
-pub fn indexed(key: &str) -> Option<(&str, usize)> {
-    let inner = key.strip_suffix(']')?;
-    let (base, i) = inner.rsplit_once('[')?;
-    Some((base, i.parse().ok()?))
-}
-
 /// A loaded spec: the plan and where its scene file is.
 #[derive(Debug, Clone)]
 pub struct Spec {
@@ -190,15 +142,6 @@ pub struct Spec {
     pub plan: Plan,
     /// The scene file's path (the spec's `scene` joined to its folder).
     pub scene_path: PathBuf,
-}
-
-/// An error on `key` of the spec `file`.
-pub(crate) fn bad(file: &Path, key: impl Into<String>, message: impl Into<String>) -> SweepError {
-    SweepError::Spec {
-        file: file.to_owned(),
-        key: key.into(),
-        message: message.into(),
-    }
 }
 
 /// Read and resolve a spec file. Errors name the file and the key; the
@@ -219,7 +162,7 @@ pub fn load(path: &Path) -> Result<Spec, SweepError> {
         .unwrap_or_else(|| Path::new(""))
         .join(&f.scene);
     let scene_bytes = std::fs::read(&scene_path).map_err(|source| {
-        bad(
+        SweepError::spec(
             path,
             "scene",
             format!("cannot read {}: {source}", scene_path.display()),
@@ -227,16 +170,28 @@ pub fn load(path: &Path) -> Result<Spec, SweepError> {
     })?;
     let scene = crate::scene::load(&scene_path).map_err(SweepError::BaseScene)?;
     if f.seeds.count == 0 || f.seeds.count > 1_000_000 {
-        return Err(bad(path, "seeds.count", "must be in 1..=1000000"));
+        return Err(SweepError::spec(
+            path,
+            "seeds.count",
+            "must be in 1..=1000000",
+        ));
     }
     if let Some(o) = f.set.iter().find(|o| !o.contains('=')) {
-        return Err(bad(path, "set", format!("`{o}` is not KEY=VALUE")));
+        return Err(SweepError::spec(
+            path,
+            "set",
+            format!("`{o}` is not KEY=VALUE"),
+        ));
     }
     let base_seed = f.seeds.base.unwrap_or(scene.base_seed);
     if base_seed.checked_add(u64::from(f.seeds.count)).is_none() {
-        return Err(bad(path, "seeds.base", "base + count must fit in 64 bits"));
+        return Err(SweepError::spec(
+            path,
+            "seeds.base",
+            "base + count must fit in 64 bits",
+        ));
     }
-    let (keys, log_keys, pts) = points(path, &f.design)?;
+    let design = points(path, &f.design)?;
     let mut all = src.clone();
     all.extend_from_slice(&scene_bytes);
     let name = f.name.clone().unwrap_or_else(|| {
@@ -250,9 +205,9 @@ pub fn load(path: &Path) -> Result<Spec, SweepError> {
             scene: f.scene,
             set: f.set,
             design: f.design.kind,
-            keys,
-            log_keys,
-            points: pts,
+            keys: design.keys,
+            log_keys: design.log_keys,
+            points: design.points,
             seeds: f.seeds.count,
             base_seed,
             metric: f.metric,
@@ -261,4 +216,80 @@ pub fn load(path: &Path) -> Result<Spec, SweepError> {
         },
         scene_path,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::study::sweep::design::{Design, KeyFile};
+
+    fn key(name: &str, lo: f64, hi: f64) -> KeyFile {
+        KeyFile {
+            name: name.into(),
+            values: None,
+            lo: Some(lo),
+            hi: Some(hi),
+            log: false,
+            integer: false,
+        }
+    }
+
+    fn design(key: Vec<KeyFile>) -> DesignFile {
+        DesignFile {
+            kind: DesignKind::Random,
+            n: Some(2),
+            seed: 3,
+            key,
+        }
+    }
+
+    /// Array elements join into one override, in index order; gaps are errors.
+    #[test]
+    fn array_elements_make_one_override() {
+        let d = design(vec![
+            key("t.l[1]", 2.0, 3.0),
+            key("t.l[0]", 0.0, 1.0),
+            key("x", 5.0, 6.0),
+        ]);
+        let Design {
+            keys,
+            log_keys,
+            points: pts,
+        } = points(Path::new("s.toml"), &d).expect("valid");
+        let plan = Plan {
+            format: String::new(),
+            name: String::new(),
+            scene: String::new(),
+            set: vec!["a=1".into()],
+            design: DesignKind::Random,
+            keys,
+            log_keys,
+            points: pts.clone(),
+            seeds: 1,
+            base_seed: 0,
+            metric: String::new(),
+            figure_rows: Vec::new(),
+            spec_fnv1a64: String::new(),
+        };
+        let o = plan.overrides(0);
+        let p = &pts[0];
+        let (e1, e0, x) = (
+            p[0].as_deref().expect("set"),
+            p[1].as_deref().expect("set"),
+            p[2].as_deref().expect("set"),
+        );
+        assert_eq!(
+            o,
+            vec![
+                "a=1".to_owned(),
+                format!("x={x}"),
+                format!("t.l=[{e0}, {e1}]")
+            ]
+        );
+        let gap = design(vec![key("t.l[1]", 2.0, 3.0)]);
+        let e = points(Path::new("s.toml"), &gap)
+            .expect_err("gap")
+            .to_string();
+        assert!(e.contains("t.l[0] .. t.l[n-1]"), "{e}");
+    }
 }
