@@ -313,3 +313,78 @@ fn a_seed_of_a_point_is_twin_run_of_that_seed() {
     }
     assert!(compared >= 4 * 8, "{compared} values compared");
 }
+
+/// table.parquet holds table.csv's columns and values: every float the
+/// same bits as the CSV's shortest round-trip text parsed by the standard
+/// library (exact), nulls where the CSV is empty, numeric keys as Float64.
+#[test]
+fn the_parquet_table_is_the_csv_table() {
+    use arrow_array::Array;
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::{Float64Type, UInt64Type};
+    use arrow_schema::DataType;
+    let dir = tempfile::tempdir().expect("temp dir");
+    sweep(dir.path(), &[]);
+    let csv = std::fs::read_to_string(dir.path().join("table.csv")).expect("csv");
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let f = std::fs::File::open(dir.path().join("table.parquet")).expect("parquet");
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f)
+        .expect("a Parquet file")
+        .build()
+        .expect("reader");
+    let batches: Vec<_> = reader.map(|b| b.expect("batch")).collect();
+    let batch = only_batch(&batches);
+    let names: Vec<String> = batch
+        .schema()
+        .fields()
+        .iter()
+        .map(|f| f.name().clone())
+        .collect();
+    assert_eq!(names, head);
+    assert_eq!(batch.num_rows(), rows.len());
+    let mut floats = 0;
+    for (j, name) in head.iter().enumerate() {
+        let col = batch.column(j);
+        for (i, r) in rows.iter().enumerate() {
+            let cell = r[j];
+            match col.data_type() {
+                DataType::Float64 => {
+                    let a = col.as_primitive::<Float64Type>();
+                    if cell.is_empty() {
+                        assert!(a.is_null(i), "{name} line {i}: null expected");
+                    } else {
+                        let want: f64 = cell.parse().expect("float");
+                        assert_eq!(a.value(i).to_bits(), want.to_bits(), "{name} line {i}");
+                        floats += 1;
+                    }
+                }
+                DataType::UInt64 => {
+                    assert_eq!(
+                        col.as_primitive::<UInt64Type>().value(i).to_string(),
+                        cell,
+                        "{name}"
+                    );
+                }
+                DataType::UInt32 => {
+                    let a = col.as_primitive::<arrow_array::types::UInt32Type>();
+                    assert_eq!(a.value(i).to_string(), cell, "{name}");
+                }
+                DataType::Utf8 => assert_eq!(col.as_string::<i32>().value(i), cell, "{name}"),
+                other => panic!("{name}: unexpected type {other}"),
+            }
+        }
+    }
+    assert!(
+        matches!(batch.column(3).data_type(), DataType::Float64),
+        "a numeric key is Float64"
+    );
+    assert!(floats > rows.len() * 8, "{floats} floats compared");
+}
+
+/// The one batch of a small table (the reader batches 1024 rows).
+fn only_batch(b: &[arrow_array::RecordBatch]) -> arrow_array::RecordBatch {
+    assert_eq!(b.len(), 1, "a table of fewer than 1024 rows is one batch");
+    b[0].clone()
+}

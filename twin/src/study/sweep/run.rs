@@ -21,6 +21,9 @@ use crate::study::sweep::error::SweepError;
 use crate::study::sweep::shard::Item;
 use crate::study::sweep::spec::Plan;
 
+/// Points whose scenes and models are held at once.
+const POINTS_PER_CHUNK: usize = 256;
+
 /// Which engine runs the items.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Engine {
@@ -170,22 +173,38 @@ pub fn run_items(
             engine: engine.name(),
         });
     }
-    let mut needed: Vec<usize> = items.iter().map(|i| i.point).collect();
-    needed.dedup();
-    let models =
-        crate::study::jobs::map_in_order(&needed, threads, |_, &p| load_point(plan, scene, p));
-    let mut by_point = std::collections::BTreeMap::new();
-    for (p, m) in needed.iter().zip(models) {
-        by_point.insert(*p, m?);
-    }
+    // Points in chunks, so that a design of many points holds only one
+    // chunk's scenes and models at a time (results stay in item order).
     let done = AtomicUsize::new(0);
-    let results = crate::study::jobs::map_in_order(items, threads, |_, it| {
-        let r = match by_point.get(&it.point) {
-            Some(m) => run_item(plan, m, *it),
-            None => load_point(plan, scene, it.point).and_then(|m| run_item(plan, &m, *it)),
-        };
-        progress(done.fetch_add(1, Ordering::Relaxed) + 1, items.len());
-        r
-    });
-    results.into_iter().collect()
+    let mut results = Vec::with_capacity(items.len());
+    let mut start = 0;
+    while start < items.len() {
+        let first = items[start].point;
+        let end = items[start..]
+            .iter()
+            .position(|i| i.point >= first + POINTS_PER_CHUNK)
+            .map_or(items.len(), |e| start + e);
+        let chunk = &items[start..end];
+        let mut needed: Vec<usize> = chunk.iter().map(|i| i.point).collect();
+        needed.dedup();
+        let models =
+            crate::study::jobs::map_in_order(&needed, threads, |_, &p| load_point(plan, scene, p));
+        let mut by_point = std::collections::BTreeMap::new();
+        for (p, m) in needed.iter().zip(models) {
+            by_point.insert(*p, m?);
+        }
+        let part = crate::study::jobs::map_in_order(chunk, threads, |_, it| {
+            let r = match by_point.get(&it.point) {
+                Some(m) => run_item(plan, m, *it),
+                None => load_point(plan, scene, it.point).and_then(|m| run_item(plan, &m, *it)),
+            };
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1, items.len());
+            r
+        });
+        for r in part {
+            results.push(r?);
+        }
+        start = end;
+    }
+    Ok(results)
 }
