@@ -44,9 +44,9 @@ pub(crate) struct SweepArgs {
     /// With --slurm: submit the array and its merge job with sbatch.
     #[arg(long, requires = "slurm")]
     submit: bool,
-    /// With --slurm: shards (array tasks).
-    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=100_000))]
-    shards: u32,
+    /// With --slurm: shards (array tasks) [default: 4].
+    #[arg(long, requires = "slurm", value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    shards: Option<u32>,
     /// With --slurm: the partition.
     #[arg(long, requires = "slurm")]
     partition: Option<String>,
@@ -136,6 +136,7 @@ pub(crate) fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
     )
     .with_context(|| format!("running {}", path.display()))?;
     let secs = start.elapsed().as_secs_f64();
+    note_unknown_figure_choices(plan, &results);
     let base = PathBuf::from("out").join("sweep").join(&plan.name);
     let dir = match (&args.out, args.shard) {
         (Some(d), _) => d.clone(),
@@ -162,6 +163,39 @@ pub(crate) fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
     ))
 }
 
+/// A note on stderr when the spec's `metric` or a `figure_rows` entry is
+/// reported by no row of the results (the figures would be empty), with
+/// what there is.
+fn note_unknown_figure_choices(
+    plan: &twin::study::sweep::spec::Plan,
+    results: &[twin::study::sweep::run::ItemResult],
+) {
+    let rows = || results.iter().flat_map(|r| r.rows.iter());
+    if !rows().any(|r| r.metrics.iter().any(|m| m.metric == plan.metric)) {
+        let mut have: Vec<&str> = rows()
+            .flat_map(|r| r.metrics.iter().map(|m| m.metric.as_str()))
+            .collect();
+        have.sort_unstable();
+        have.dedup();
+        eprintln!(
+            "note: the spec's metric `{}` is reported by no row, so the figures are empty; the rows report: {}",
+            plan.metric,
+            have.join(", ")
+        );
+    }
+    for f in &plan.figure_rows {
+        if !rows().any(|r| r.row == *f) {
+            let mut have: Vec<&str> = rows().map(|r| r.row.as_str()).collect();
+            have.sort_unstable();
+            have.dedup();
+            eprintln!(
+                "note: figure_rows entry `{f}` is no row of this sweep; its rows are: {}",
+                have.join(", ")
+            );
+        }
+    }
+}
+
 /// `twin sweep merge`.
 fn merge_cmd(m: &MergeArgs) -> anyhow::Result<()> {
     let (plan, results) = merge(&m.dirs)?;
@@ -179,6 +213,7 @@ fn merge_cmd(m: &MergeArgs) -> anyhow::Result<()> {
 /// `twin sweep --slurm`: write the scripts, submit them with `--submit`.
 fn slurm(args: &SweepArgs, path: &Path, spec: &Spec) -> anyhow::Result<()> {
     let plan = &spec.plan;
+    let shards = args.shards.unwrap_or(4);
     let out = args
         .out
         .clone()
@@ -192,7 +227,7 @@ fn slurm(args: &SweepArgs, path: &Path, spec: &Spec) -> anyhow::Result<()> {
         twin: &twin,
         spec: &spec_abs,
         out: &out,
-        shards: args.shards,
+        shards,
         partition: args.partition.as_deref(),
         time: args.time.as_deref(),
         gres: args.gres.as_deref(),
@@ -212,7 +247,7 @@ fn slurm(args: &SweepArgs, path: &Path, spec: &Spec) -> anyhow::Result<()> {
         "{}: {} items in {} shards: {} and {}\n",
         plan.name,
         plan.items(),
-        args.shards,
+        shards,
         array.display(),
         merge_sh.display()
     );
