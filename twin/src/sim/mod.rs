@@ -1,6 +1,7 @@
 //! Simulated runs: the random streams, the one-axis run loop (plant, sensors
 //! and estimator tick by tick) and the six-axis simulation.
 
+pub mod batch;
 pub mod fault;
 pub mod phases;
 pub mod run;
