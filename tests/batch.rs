@@ -47,7 +47,11 @@ fn rel_close(a: f64, b: f64, tol: f64) -> bool {
 
 fn assert_phases_close(what: &str, a: &[PhaseStat], b: &[PhaseStat], tol: f64) {
     let keys = |v: &[PhaseStat]| v.iter().map(|p| (p.key, p.cycles)).collect::<Vec<_>>();
-    assert_eq!(keys(a), keys(b), "{what}: the phases and their cycle counts");
+    assert_eq!(
+        keys(a),
+        keys(b),
+        "{what}: the phases and their cycle counts"
+    );
     for (x, y) in a.iter().zip(b) {
         assert!(
             rel_close(x.mean_error_rad_s, y.mean_error_rad_s, tol)
@@ -76,7 +80,11 @@ fn batched_cpu_equals_twin_run_where_the_models_coincide() {
     let seeds: Vec<u64> = (0..3).collect();
     let mut events = 0;
     for case in s.cases.iter().filter(|c| c.id != "5") {
-        for update in [UpdateModel::None, UpdateModel::Perfect, UpdateModel::TimingAware] {
+        for update in [
+            UpdateModel::None,
+            UpdateModel::Perfect,
+            UpdateModel::TimingAware,
+        ] {
             let plan = Plan::new(&s, &d, case, update).unwrap();
             let sps: Vec<SeedPlan> = seeds
                 .iter()
@@ -97,7 +105,12 @@ fn batched_cpu_equals_twin_run_where_the_models_coincide() {
                 };
                 let r = run_one(&s, &d, case, &spec).unwrap();
                 let what = format!("case {} {update:?} seed {}", case.id, sp.seed_index);
-                assert_phases_close(&format!("{what} filter"), &b.filter_phases, &r.filter_phases, 1e-9);
+                assert_phases_close(
+                    &format!("{what} filter"),
+                    &b.filter_phases,
+                    &r.filter_phases,
+                    1e-9,
+                );
                 assert_phases_close(
                     &format!("{what} smoother"),
                     &b.smoother_phases,
@@ -126,7 +139,18 @@ fn batched_cpu_is_bit_identical_for_any_thread_count() {
     let seeds: Vec<u64> = (0..5).collect();
     let runs: Vec<Vec<SeedMetrics>> = [1, 2, 3]
         .iter()
-        .map(|&t| run_batch(&s, &d, case, UpdateModel::TimingAware, &seeds, Backend::Cpu, t).unwrap())
+        .map(|&t| {
+            run_batch(
+                &s,
+                &d,
+                case,
+                UpdateModel::TimingAware,
+                &seeds,
+                Backend::Cpu,
+                t,
+            )
+            .unwrap()
+        })
         .collect();
     for r in &runs[1..] {
         assert_eq!(r, &runs[0]);
@@ -146,7 +170,15 @@ fn uncovered_scenes_are_named() {
         other => panic!("expected Unsupported, got {other:?}"),
     }
     let (s, d) = scene(&["thresholds.sensor=\"capacitive\""]);
-    match run_batch(&s, &d, &s.cases[0], UpdateModel::Perfect, &[0], Backend::Cpu, 1) {
+    match run_batch(
+        &s,
+        &d,
+        &s.cases[0],
+        UpdateModel::Perfect,
+        &[0],
+        Backend::Cpu,
+        1,
+    ) {
         Err(BatchError::Unsupported { key, .. }) => assert_eq!(key, "thresholds.sensor"),
         other => panic!("expected Unsupported, got {other:?}"),
     }
@@ -175,11 +207,74 @@ fn batched_noise_matches_twin_run_in_distribution() {
         keep_trace: false,
         capacitive: None,
     };
-    let r: Vec<_> = seeds.iter().map(|&k| run_one(&s, &d, case, &spec(k)).unwrap()).collect();
+    let r: Vec<_> = seeds
+        .iter()
+        .map(|&k| run_one(&s, &d, case, &spec(k)).unwrap())
+        .collect();
     for phase in 0..20 {
-        let (mb, sb) = stats(b.iter().map(|m| m.smoother_phases[phase].mean_error_rad_s.abs()).collect());
-        let (mr, sr) = stats(r.iter().map(|o| o.smoother_phases[phase].mean_error_rad_s.abs()).collect());
+        let (mb, sb) = stats(
+            b.iter()
+                .map(|m| m.smoother_phases[phase].mean_error_rad_s.abs())
+                .collect(),
+        );
+        let (mr, sr) = stats(
+            r.iter()
+                .map(|o| o.smoother_phases[phase].mean_error_rad_s.abs())
+                .collect(),
+        );
         let z = (mb - mr) / (sb * sb + sr * sr).sqrt();
-        assert!(z.abs() < 4.0, "phase {phase}: batched {mb}±{sb}, twin run {mr}±{sr}, z {z}");
+        assert!(
+            z.abs() < 4.0,
+            "phase {phase}: batched {mb}±{sb}, twin run {mr}±{sr}, z {z}"
+        );
+    }
+}
+
+/// The GPU back end (wgpu, `f64`) equals the CPU lanes within 1e-9
+/// relative in every metric, per seed, for each covered case and update,
+/// with every noise on (both draw the same Philox normals). 1e-9: the same
+/// operations in the same order; a driver may fuse a multiply-add (1 ulp).
+/// Without an `f64` adapter the test says so and passes (CI installs
+/// lavapipe, which has one).
+#[cfg(feature = "gpu")]
+#[test]
+fn gpu_equals_cpu_lanes() {
+    match twin::sim::batch::gpu::adapter_name() {
+        Ok(name) => eprintln!("GPU back end on {name}"),
+        Err(e) => {
+            eprintln!("skipping the GPU agreement test: {e}");
+            return;
+        }
+    }
+    let (s, d) = scene(&["metrics.cycles=30", "metrics.averaged_cycles=10"]);
+    let seeds: Vec<u64> = (0..6).collect();
+    for case in s.cases.iter().filter(|c| c.id != "5") {
+        for update in [
+            UpdateModel::None,
+            UpdateModel::Perfect,
+            UpdateModel::TimingAware,
+        ] {
+            let cpu = run_batch(&s, &d, case, update, &seeds, Backend::Cpu, 2).unwrap();
+            let gpu = run_batch(&s, &d, case, update, &seeds, Backend::Gpu, 1).unwrap();
+            for (c, g) in cpu.iter().zip(&gpu) {
+                let what = format!("case {} {update:?} seed {}", case.id, c.seed_index);
+                assert_phases_close(
+                    &format!("{what} filter"),
+                    &g.filter_phases,
+                    &c.filter_phases,
+                    1e-9,
+                );
+                assert_phases_close(
+                    &format!("{what} smoother"),
+                    &g.smoother_phases,
+                    &c.smoother_phases,
+                    1e-9,
+                );
+                assert!(
+                    rel_close(g.tracking_rms_rad, c.tracking_rms_rad, 1e-9),
+                    "{what}"
+                );
+            }
+        }
     }
 }

@@ -55,7 +55,21 @@ pub enum BatchError {
         /// [`super::plan::MAX_OCCURRENCES`].
         max: usize,
     },
-    /// The GPU back end failed or is not available.
+    /// No Vulkan adapter was found.
+    #[error(
+        "GPU back end: no Vulkan adapter (install a Vulkan driver, e.g. Debian's mesa-vulkan-drivers for lavapipe); use the CPU engine"
+    )]
+    NoGpuAdapter,
+    /// No adapter offers `f64` in shaders (`SHADER_F64`); the engine never
+    /// falls back to `f32`.
+    #[error(
+        "GPU back end: no adapter with SHADER_F64 (f64 shaders) among: {adapters}; use the CPU engine"
+    )]
+    GpuWithoutF64 {
+        /// The adapters found.
+        adapters: String,
+    },
+    /// The GPU back end failed.
     #[error("GPU back end: {0}")]
     Gpu(String),
 }

@@ -210,12 +210,20 @@ mod tests {
             let theirs = twin_estimation::smoother::smoother_gain(
                 &gauss(&post).p,
                 &Matrix2::new(aa[0][0], aa[0][1], aa[1][0], aa[1][1]),
-                &gauss(&Est { x: [0.0; 2], p: next }).p,
+                &gauss(&Est {
+                    x: [0.0; 2],
+                    p: next,
+                })
+                .p,
             )
             .expect("gain");
             for (i, row) in j.iter().enumerate() {
                 for (k, v) in row.iter().enumerate() {
-                    assert!((v - theirs[(i, k)]).abs() <= 1e-12, "J[{i}][{k}] {v} vs {}", theirs[(i, k)]);
+                    assert!(
+                        (v - theirs[(i, k)]).abs() <= 1e-12,
+                        "J[{i}][{k}] {v} vs {}",
+                        theirs[(i, k)]
+                    );
                 }
             }
         }

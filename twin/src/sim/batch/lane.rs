@@ -46,8 +46,11 @@ impl Noise for PhiloxNoise {
     }
     #[inline]
     fn analog(&mut self, m: u64) -> f64 {
-        crate::sim::batch::philox::normal_pair(self.key, crate::sim::batch::philox::STREAM_ANALOG, m)
-            [0]
+        crate::sim::batch::philox::normal_pair(
+            self.key,
+            crate::sim::batch::philox::STREAM_ANALOG,
+            m,
+        )[0]
     }
 }
 
@@ -250,7 +253,10 @@ impl<N: Noise> Lane<'_, N> {
         let amax = acc(&self.x).max(acc(end)) + 2.0 * gw2 * self.seed.tone_bound_v;
         let ts = f64::from(p.ticks_per_sample) * p.tick_s;
         let margin = 0.25 * amax * ts * ts;
-        let (lo, hi) = (self.x[0].min(end[0]) - margin, self.x[0].max(end[0]) + margin);
+        let (lo, hi) = (
+            self.x[0].min(end[0]) - margin,
+            self.x[0].max(end[0]) + margin,
+        );
         p.levels_rad.iter().any(|&l| lo <= l && l <= hi)
     }
 
@@ -398,7 +404,11 @@ impl<N: Noise> Lane<'_, N> {
                 ((node.tick / u64::from(p.ticks_per_sample)) % ns) as usize
             } else {
                 let o = &mut seen[node.kind as usize];
-                *o = if o.0 == cycle { (cycle, o.1 + 1) } else { (cycle, 0) };
+                *o = if o.0 == cycle {
+                    (cycle, o.1 + 1)
+                } else {
+                    (cycle, 0)
+                };
                 if o.1 >= MAX_OCCURRENCES {
                     return Err(BatchError::TooManyCrossings {
                         seed: self.seed.seed_index,

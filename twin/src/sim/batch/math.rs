@@ -95,7 +95,10 @@ mod tests {
             let u = f64::from(i) / 20_000.0;
             let want = u.ln();
             let got = ln_unit(u);
-            assert!((got - want).abs() <= 4.0 * f64::EPSILON * want.abs().max(0.5), "ln {u}");
+            assert!(
+                (got - want).abs() <= 4.0 * f64::EPSILON * want.abs().max(0.5),
+                "ln {u}"
+            );
             let x = (u - 0.5) * std::f64::consts::FRAC_PI_2;
             let (s, c) = sincos_quarter(x);
             assert!((s - x.sin()).abs() <= 2.0 * f64::EPSILON, "sin {x}");

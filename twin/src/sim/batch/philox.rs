@@ -95,7 +95,11 @@ mod tests {
     #[test]
     fn philox_known_answers() {
         let kat: [([u32; 4], [u32; 2], [u32; 4]); 3] = [
-            ([0; 4], [0; 2], [0x6627_e8d5, 0xe169_c58d, 0xbc57_ac4c, 0x9b00_dbd8]),
+            (
+                [0; 4],
+                [0; 2],
+                [0x6627_e8d5, 0xe169_c58d, 0xbc57_ac4c, 0x9b00_dbd8],
+            ),
             (
                 [u32::MAX; 4],
                 [u32::MAX; 2],
@@ -134,11 +138,20 @@ mod tests {
         let m = 2.0 * n as f64;
         let (mean, var, kurt) = (s1 / m, s2 / m, s4 / m);
         assert!(mean.abs() < 5.0 / m.sqrt(), "mean {mean}");
-        assert!((var - 1.0).abs() < 5.0 * 2f64.sqrt() / m.sqrt(), "variance {var}");
-        assert!((kurt - 3.0).abs() < 5.0 * 96f64.sqrt() / m.sqrt(), "4th moment {kurt}");
+        assert!(
+            (var - 1.0).abs() < 5.0 * 2f64.sqrt() / m.sqrt(),
+            "variance {var}"
+        );
+        assert!(
+            (kurt - 3.0).abs() < 5.0 * 96f64.sqrt() / m.sqrt(),
+            "4th moment {kurt}"
+        );
         for q in quadrants {
             let f = f64::from(q) / n as f64;
-            assert!((f - 0.25).abs() < 5.0 * (0.1875 / n as f64).sqrt(), "{quadrants:?}");
+            assert!(
+                (f - 0.25).abs() < 5.0 * (0.1875 / n as f64).sqrt(),
+                "{quadrants:?}"
+            );
         }
     }
 
@@ -159,7 +172,10 @@ mod tests {
             let z = box_muller(w);
             let want = [r * a.cos(), r * a.sin()];
             for (g, e) in z.iter().zip(want) {
-                assert!((g - e).abs() <= 1e-14 * r.max(1.0), "{w:x?}: {z:?} vs {want:?}");
+                assert!(
+                    (g - e).abs() <= 1e-14 * r.max(1.0),
+                    "{w:x?}: {z:?} vs {want:?}"
+                );
             }
         }
     }

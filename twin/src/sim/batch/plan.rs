@@ -201,22 +201,37 @@ fn coverage(s: &Scene, d: &Derived, case: &Case) -> Result<(), BatchError> {
         })
     };
     if d.stage.is_some() {
-        return no("stage.plant", "stage plants are stepped by twin run only (modal axis here)");
+        return no(
+            "stage.plant",
+            "stage plants are stepped by twin run only (modal axis here)",
+        );
     }
     if s.thresholds.sensor == ThresholdSensor::Capacitive {
-        return no("thresholds.sensor", "capacitive thresholds (late events) are not batched");
+        return no(
+            "thresholds.sensor",
+            "capacitive thresholds (late events) are not batched",
+        );
     }
     if case.control == ControlKind::Ilc {
-        return no("case.control", "ILC is not batched (its gain search runs in twin run)");
+        return no(
+            "case.control",
+            "ILC is not batched (its gain search runs in twin run)",
+        );
     }
     if s.gyro.enabled {
-        return no("gyro.enabled", "the gyro and interval calibration are not batched");
+        return no(
+            "gyro.enabled",
+            "the gyro and interval calibration are not batched",
+        );
     }
     if s.filter.lowpass_hz.is_some() {
         return no("filter.lowpass_hz", "the rate low-pass is not batched");
     }
     if s.thresholds.capacitive.event_gate_nis > 0.0 {
-        return no("thresholds.capacitive.event_gate_nis", "the event gate is not batched");
+        return no(
+            "thresholds.capacitive.event_gate_nis",
+            "the event gate is not batched",
+        );
     }
     if !s.fault.is_off() {
         return no("fault", "injected faults are not batched");
@@ -301,7 +316,11 @@ impl Plan {
             gamma_period,
             noise_chol: cholesky(&q_n),
             bridge,
-            accel: [w * w, 2.0 * axis.damping_ratio * w, axis.gain_rad_per_v * w * w],
+            accel: [
+                w * w,
+                2.0 * axis.damping_ratio * w,
+                axis.gain_rad_per_v * w * w,
+            ],
             hysteresis_v: s.plant.hysteresis_fraction * d.disturbance_scale_v,
             analog_gain: 1.0 + case.analog_gain_error,
             analog_noise_std_rad: d.analog_noise_std_rad,
