@@ -15,11 +15,22 @@
 //!    running maximum `y_max` at tick `n_max`; when `y < y_max − h` the
 //!    maximum is declared (detection tick = the current raw tick) and the
 //!    detector seeks a valley (running minimum; a rise by `h` re-arms it).
-//! 3. Peak time: least-squares cubic `c ≈ k + b z + a z² + d z³`
-//!    (`z = τ/P`; or quadratic, `fit_degree`) to the *raw* samples at
-//!    `τ = n − n_c ∈ [−P, P]`; the vertex is the root of
-//!    `3d z² + 2a z + b = 0` nearest 0, `z = b/(−a + √(a² − 3bd))`
-//!    (`= −b/(2a)` for `d = 0`). First with `n_c = n_max`, then re-centred
+//! 3. Peak time: least-squares quintic `c ≈ Σ_{j≤5} c_j z^j` (`z = τ/P`;
+//!    or cubic or quadratic, `fit_degree`) to the *raw* samples at
+//!    `τ = n − n_c ∈ [−P, P]`; the vertex is the root of the derivative
+//!    nearest 0: for the cubic `3d z² + 2a z + b = 0`,
+//!    `z = b/(−a + √(a² − 3bd))` (`= −b/(2a)` for `d = 0`); for the quintic
+//!    Newton's method from `−c₁/(2c₂)`. Why the quintic: the capacitance is
+//!    an even function `G(e)` of `e = θ − θp`, but `e(τ)` is not linear in
+//!    time, so `c(τ)` has odd terms. The `τ³` term (`∝ θ̇ θ̈`) is absorbed by
+//!    a cubic; the `τ⁵` term (from the motion's jerk and snap with `G''`,
+//!    and from `G⁗` with `θ̈`) is not, and in a least-squares cubic it leaks
+//!    into the linear coefficient: a deterministic vertex shift
+//!    `∝ (θ̈/θ̇) P⁴`, of opposite sign rising and falling, i.e. of the same
+//!    sign in angle, a level bias no averaging removes. On the default sweep
+//!    it is 0.166 ticks (7 µrad) at 0.2° with the cubic, 0.006 with the
+//!    quintic, whose vertex noise is ≈ 1.6× the cubic's (issue 11:
+//!    ≈ +1,700 ppm of interval-calibration bias with the cubic). First with `n_c = n_max`, then re-centred
 //!    on the rounded vertex (twice), which removes the bias of an
 //!    off-centre window on a non-polynomial peak. Falls back to `n_max` if
 //!    the fit has no maximum inside the window. The fit waits until the raw
@@ -73,11 +84,13 @@ pub struct PeakDetectorConfig {
     /// acceleration in. Default 60: ±0.15° at the paper-like 44 rad/s
     /// (timing table in the crate's `peak_timing` example).
     pub fit_half_width_ticks: usize,
-    /// Degree of the least-squares polynomial, 2 or 3. Default 3: the
+    /// Degree of the least-squares polynomial, 2, 3 or 5. Default 5: the
     /// stage's acceleration makes `c(t)` asymmetric about the peak even
     /// though `C(θ)` is symmetric, and a parabola's vertex then moves by
     /// `∝ P²` (2.4 ticks for the default sweep); the cubic term absorbs
-    /// that asymmetry at ≈ 2.5× the noise of the parabola's vertex.
+    /// that asymmetry at ≈ 2.5× the noise of the parabola's vertex, but
+    /// leaves the `τ⁵` part (0.17 ticks, a level bias: module docs, step
+    /// 3), which the quintic absorbs at ≈ 1.6× the cubic's noise.
     pub fit_degree: usize,
     /// Smallest `|Δs|` of the auxiliary signal between the two flanks that
     /// counts as a pass (units of `s`; finite, `> 0`). Default
@@ -95,7 +108,7 @@ impl Default for PeakDetectorConfig {
             smoothing_ticks: 9,
             hysteresis_f: 3.4e-15,
             fit_half_width_ticks: 60,
-            fit_degree: 3,
+            fit_degree: 5,
             min_aux_change: 0.05_f64.to_radians(),
             history_capacity_ticks: 1 << 16,
         }
@@ -123,11 +136,11 @@ impl PeakDetectorConfig {
                 requirement: ">= 1",
             });
         }
-        if !matches!(self.fit_degree, 2 | 3) {
+        if !matches!(self.fit_degree, 2 | 3 | 5) {
             return Err(SensorError::InvalidCount {
                 name: "fit_degree",
                 value: self.fit_degree,
-                requirement: "2 or 3",
+                requirement: "2, 3 or 5",
             });
         }
         let need = 2 * self.fit_half_width_ticks + self.smoothing_ticks;
@@ -451,6 +464,9 @@ impl PeakDetector {
     /// ticks of raw samples; `(vertex offset [ticks], vertex value [F])`
     /// if it has a maximum inside the window, else `None`.
     fn quadratic_vertex(&self, centre: i64, p: i64) -> Option<(f64, f64)> {
+        if self.config.fit_degree == 5 {
+            return self.quintic_vertex(centre, p);
+        }
         // Normal equations in τ/p (O(1) entries); c scaled by the first
         // sample.
         let cubic = self.config.fit_degree == 3;
@@ -491,6 +507,56 @@ impl PeakDetector {
             return None;
         }
         Some((z * pf, sc * (k + z * (b + z * (a + z * d)))))
+    }
+
+    /// As [`Self::quadratic_vertex`], for the quintic (module docs, step 3):
+    /// the derivative's root nearest 0 by Newton's method from the
+    /// parabola's vertex `−c₁/(2c₂)`; `None` unless it is a maximum inside
+    /// the window.
+    fn quintic_vertex(&self, centre: i64, p: i64) -> Option<(f64, f64)> {
+        let mut g = nalgebra::SMatrix::<f64, 6, 6>::zeros();
+        let mut t = nalgebra::SVector::<f64, 6>::zeros();
+        let mut scale = None;
+        let mut count = 0_usize;
+        let pf = p as f64;
+        for x in &self.raw {
+            let tau = x.tick as i64 - centre;
+            if tau.abs() > p {
+                continue;
+            }
+            let sc = *scale.get_or_insert(x.c.abs().max(f64::MIN_POSITIVE));
+            let z = tau as f64 / pf;
+            let z2 = z * z;
+            let basis =
+                nalgebra::SVector::<f64, 6>::from([1.0, z, z2, z2 * z, z2 * z2, z2 * z2 * z]);
+            g += basis * basis.transpose();
+            t += basis * (x.c / sc);
+            count += 1;
+        }
+        let sc = scale?;
+        if count < 6 {
+            return None;
+        }
+        let c = g.lu().solve(&t)?;
+        if c[2].is_nan() || c[2] >= 0.0 {
+            return None;
+        }
+        let value = |z: f64| c[0] + z * (c[1] + z * (c[2] + z * (c[3] + z * (c[4] + z * c[5]))));
+        let slope =
+            |z: f64| c[1] + z * (2.0 * c[2] + z * (3.0 * c[3] + z * (4.0 * c[4] + z * 5.0 * c[5])));
+        let curve = |z: f64| 2.0 * c[2] + z * (6.0 * c[3] + z * (12.0 * c[4] + z * 20.0 * c[5]));
+        let mut z = -c[1] / (2.0 * c[2]);
+        for _ in 0..6 {
+            let k = curve(z);
+            if k.is_nan() || k >= 0.0 {
+                return None;
+            }
+            z -= slope(z) / k;
+        }
+        if !z.is_finite() || z.abs() > 1.0 || curve(z) >= 0.0 {
+            return None;
+        }
+        Some((z * pf, sc * value(z)))
     }
 
     /// Drops history before `tick` (keeping `P` raw samples before it for

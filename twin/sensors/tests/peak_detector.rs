@@ -193,6 +193,39 @@ fn timing_error_shrinks_with_snr_and_is_deterministic() {
     assert!(rows[2].rms_error_ticks > rows[1].rms_error_ticks);
 }
 
+/// The cubic vertex fit leaves a deterministic timing error from the `τ⁵`
+/// part of `c(τ)` (module docs of `peak`, step 3), of opposite sign rising
+/// and falling: a level bias. The quintic absorbs it. Noiseless sweeps at
+/// both arrays of the paper's pair (0.2° and 0.65°): the quintic's RMS error must be
+/// below 0.03 ticks and at most a fifth of the cubic's (0.166 → 0.006 and
+/// 0.065 → 0.005 ticks measured by the `peak_timing` example).
+#[test]
+fn quintic_fit_removes_the_cubic_level_bias() {
+    let sc = SweepScenario {
+        cycles: 10,
+        ..SweepScenario::default()
+    };
+    for array in ElectrodeArray::paper_pair() {
+        let peak_deg = array.peak_angle_rad.to_degrees();
+        let rms = |degree: usize| {
+            let config = PeakDetectorConfig {
+                fit_degree: degree,
+                ..PeakDetectorConfig::default()
+            };
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+            let rows = timing_error_vs_snr(&array, &config, &sc, &[f64::INFINITY], 1, &mut rng)
+                .expect("valid");
+            assert_eq!(rows[0].matched, rows[0].true_crossings, "{:?}", rows[0]);
+            rows[0].rms_error_ticks
+        };
+        let (cubic, quintic) = (rms(3), rms(5));
+        assert!(
+            quintic < 0.03 && quintic * 5.0 < cubic,
+            "peak at {peak_deg}°: cubic {cubic} ticks, quintic {quintic} ticks"
+        );
+    }
+}
+
 #[test]
 fn config_validation_and_reset() {
     let ok = PeakDetectorConfig::default();

@@ -213,6 +213,7 @@ impl CapacitiveThresholds {
         {
             let sigma = t.modulation_f / s.thresholds.capacitive.readout_snr;
             let cfg = PeakDetectorConfig {
+                fit_degree: s.thresholds.capacitive.peak_fit_degree as usize,
                 hysteresis_f: base
                     .hysteresis_f
                     .max(8.0 * sigma / (base.smoothing_ticks as f64).sqrt()),

@@ -204,6 +204,12 @@ pub struct Capacitive {
     /// 0: off (every event is taken, and a doubled pulse is a
     /// singular-innovation error).
     pub event_gate_nis: f64,
+    /// Degree of the peak detector's vertex fit (twin-sensors `peak`, step
+    /// 3): 2, 3 or 5. Default 5: the cubic leaves a level bias of the events
+    /// (≈ 7 µrad at 0.2° on the default sweep; +1,700 ppm of interval
+    /// calibration on scenes/twin/calibrate.toml), the quintic 0.04 of it,
+    /// at ≈ 1.5× the vertex noise. 3 reproduces results before the change.
+    pub peak_fit_degree: u32,
 }
 
 impl Default for Capacitive {
@@ -220,6 +226,7 @@ impl Default for Capacitive {
             fault_double_fraction: 0.0,
             fault_spurious_per_s: 0.0,
             event_gate_nis: 100.0,
+            peak_fit_degree: 5,
         }
     }
 }

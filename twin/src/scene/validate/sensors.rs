@@ -100,6 +100,11 @@ fn check_capacitive(s: &Scene) -> Result<(), Invalid> {
         "thresholds.capacitive.sector_count",
         || "must be >= 1".into(),
     )?;
+    check(
+        matches!(c.peak_fit_degree, 2 | 3 | 5),
+        "thresholds.capacitive.peak_fit_degree",
+        || format!("must be 2, 3 or 5 (got {})", c.peak_fit_degree),
+    )?;
     positive(c.sector_width_rad, "thresholds.capacitive.sector_width_rad")?;
     positive(c.inner_radius_m, "thresholds.capacitive.inner_radius_m")?;
     check(
