@@ -196,13 +196,15 @@ pub struct Capacitive {
     /// per second, at uniformly random ticks, each on a random array with a
     /// random direction. Default 0.
     pub fault_spurious_per_s: f64,
-    /// The filter's event gate: an event whose normalised innovation squared
-    /// exceeds this is skipped (no update), as is one with no innovation
-    /// variance (a doubled pulse). Default 100 (10 σ): a real sensor's doubled
-    /// or spurious pulse is gated, never an abort, and no genuine event of the
-    /// shipped scenes comes near it (their outputs are the same with it off).
-    /// 0: off (every event is taken, and a doubled pulse is a
-    /// singular-innovation error).
+    /// The filter's event gate, for the capacitive sensor only (the ideal
+    /// detector's events are never faulty, and are never gated): an event
+    /// whose normalised innovation squared exceeds this is skipped (no
+    /// update), as is one with no innovation variance (a doubled pulse).
+    /// Default 100 (10 σ): a real sensor's doubled or spurious pulse is
+    /// gated, never an abort, and no genuine event of
+    /// scenes/twin/calibrate.toml comes near it (its outputs are
+    /// byte-identical with it off). 0: off (every event is taken, and a
+    /// doubled pulse is a singular-innovation error).
     pub event_gate_nis: f64,
     /// Degree of the peak detector's vertex fit (twin-sensors `peak`, step
     /// 3): 2, 3 or 5. Default 5: the cubic leaves a level bias of the events

@@ -323,8 +323,7 @@ fn two_state(ask: Ask<'_>) -> Result<LateEventFilter<2, 1>, RunError> {
     let est = |e| ask.estimation(e);
     let mut kf =
         ThresholdKalman::new(filter_config(s, d, update), initial_estimate(d), 0).map_err(est)?;
-    let gate = s.thresholds.capacitive.event_gate_nis;
-    if gate > 0.0 {
+    if let Some(gate) = event_gate(s) {
         kf.set_event_gate(gate).map_err(est)?;
     }
     LateEventFilter::new(kf, horizon).map_err(est)
@@ -336,7 +335,10 @@ fn input_bias(ask: Ask<'_>) -> Result<LateEventFilter<3, 1>, RunError> {
     let horizon = s.thresholds.capacitive.late_horizon_periods as usize;
     let est = |e| ask.estimation(e);
     let cfg = input_bias_config(s, d, update).map_err(est)?;
-    let kf = ThresholdKalman::new(cfg, initial_input_bias(s, d), 0).map_err(est)?;
+    let mut kf = ThresholdKalman::new(cfg, initial_input_bias(s, d), 0).map_err(est)?;
+    if let Some(gate) = event_gate(s) {
+        kf.set_event_gate(gate).map_err(est)?;
+    }
     LateEventFilter::new(kf, horizon).map_err(est)
 }
 
@@ -347,9 +349,18 @@ fn augmented(ask: Ask<'_>) -> Result<LateEventFilter<NA, 1, AugmentedKalman>, Ru
     let est = |e| ask.estimation(e);
     let mut kf = AugmentedKalman::new(augmented_config(s, d, update), initial_augmented(s, d), 0)
         .map_err(est)?;
-    let gate = s.thresholds.capacitive.event_gate_nis;
-    if gate > 0.0 {
+    if let Some(gate) = event_gate(s) {
         kf.set_event_gate(gate).map_err(est)?;
     }
     LateEventFilter::new(kf, horizon).map_err(est)
+}
+
+/// The event gate (`thresholds.capacitive.event_gate_nis`), for the
+/// capacitive sensor only: its pulses can be doubled, spurious or mistimed;
+/// the ideal detector's cannot, and gating them would drop the genuine
+/// events a model mismatch makes improbable (e.g. the perfect update on
+/// exact data), changing results the gate is not meant to touch.
+fn event_gate(s: &Scene) -> Option<f64> {
+    let gate = s.thresholds.capacitive.event_gate_nis;
+    (s.thresholds.sensor == ThresholdSensor::Capacitive && gate > 0.0).then_some(gate)
 }
