@@ -9,7 +9,21 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// Every scene file under `scenes/`, sorted.
+/// A `twin sweep` spec (its `[design]` table) rather than a scene; it must
+/// load as one. Sweeps are checked for thread-count identity in
+/// tests/sweep.rs, on a small spec.
+fn is_sweep_spec(f: &Path) -> bool {
+    let text = std::fs::read_to_string(f).unwrap();
+    let spec = text.lines().any(|l| l.trim() == "[design]");
+    if spec {
+        if let Err(e) = twin::study::sweep::spec::load(f) {
+            panic!("{}: not a scene and not a sweep spec: {e}", f.display());
+        }
+    }
+    spec
+}
+
+/// Every scene file under `scenes/`, sorted (sweep specs aside).
 fn scenes() -> Vec<PathBuf> {
     let mut out = Vec::new();
     for dir in std::fs::read_dir("scenes").unwrap() {
@@ -17,7 +31,7 @@ fn scenes() -> Vec<PathBuf> {
         if dir.is_dir() {
             for f in std::fs::read_dir(&dir).unwrap() {
                 let f = f.unwrap().path();
-                if f.extension().is_some_and(|e| e == "toml") {
+                if f.extension().is_some_and(|e| e == "toml") && !is_sweep_spec(&f) {
                     out.push(f);
                 }
             }
