@@ -117,6 +117,7 @@ fn layout(plan: &Plan, seeds: &[SeedPlan]) -> Layout {
         &[if plan.plant_noise { 1.0 } else { 0.0 }],
         &mut pre,
     );
+    put("P_GATE", &[plan.event_gate_nis], &mut pre);
     put("O_LEVELS", &plan.levels_rad, &mut pre);
     put("O_FF", &plan.feedforward_v, &mut pre);
     put("O_REF", &plan.reference_rad, &mut pre);
@@ -220,6 +221,25 @@ struct Gpu {
     adapter: String,
 }
 
+/// The device [`open`] found, kept for the process: a sweep runs many
+/// batches, and enumerating adapters and opening a device each time costs
+/// more than a small batch. A failure is not kept (the next call tries
+/// again).
+static DEVICE: std::sync::Mutex<Option<std::sync::Arc<Gpu>>> = std::sync::Mutex::new(None);
+
+/// The process's device ([`DEVICE`]), opened on first use.
+fn device() -> Result<std::sync::Arc<Gpu>, BatchError> {
+    let mut slot = DEVICE
+        .lock()
+        .map_err(|_| BatchError::Gpu("the device cache was poisoned by a panic".to_owned()))?;
+    if let Some(g) = slot.as_ref() {
+        return Ok(g.clone());
+    }
+    let g = std::sync::Arc::new(open()?);
+    *slot = Some(g.clone());
+    Ok(g)
+}
+
 /// The first Vulkan adapter with `SHADER_F64` (a discrete or integrated
 /// GPU before a CPU one).
 fn open() -> Result<Gpu, BatchError> {
@@ -267,6 +287,27 @@ fn open() -> Result<Gpu, BatchError> {
     })
 }
 
+/// Error scopes for every kind of wgpu error (validation, out of memory,
+/// internal: a driver that cannot compile the kernel), innermost last.
+fn error_scopes(dev: &wgpu::Device) -> [wgpu::ErrorScopeGuard; 3] {
+    [
+        dev.push_error_scope(wgpu::ErrorFilter::Internal),
+        dev.push_error_scope(wgpu::ErrorFilter::OutOfMemory),
+        dev.push_error_scope(wgpu::ErrorFilter::Validation),
+    ]
+}
+
+/// Pops [`error_scopes`] (innermost first): the first error caught, if any.
+fn pop_scopes(scopes: [wgpu::ErrorScopeGuard; 3], what: &str) -> Result<(), BatchError> {
+    let mut first = None;
+    for s in scopes.into_iter().rev() {
+        if let Some(e) = pollster::block_on(s.pop()) {
+            first.get_or_insert(e);
+        }
+    }
+    first.map_or(Ok(()), |e| Err(BatchError::Gpu(format!("{what}: {e}"))))
+}
+
 fn bytes_f64(v: &[f64]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
@@ -276,17 +317,21 @@ fn bytes_f64(v: &[f64]) -> Vec<u8> {
 /// # Errors
 /// No Vulkan adapter, or none with `SHADER_F64`.
 pub fn adapter_name() -> Result<String, BatchError> {
-    open().map(|g| g.adapter)
+    device().map(|g| g.adapter.clone())
 }
 
-/// Runs every seed's lane on the GPU, in chunks that fit its buffers.
+/// Runs every seed's lane on the GPU, in chunks that fit its buffers (each
+/// lane keyed by its own [`SeedPlan::base_seed`]).
 ///
 /// # Errors
 /// No adapter with `f64`, a wgpu failure, or the first failing seed's error.
-pub fn run(plan: &Plan, seeds: &[SeedPlan], base_seed: u64) -> Result<Vec<SlotSums>, BatchError> {
-    let gpu = open()?;
+pub fn run(plan: &Plan, seeds: &[SeedPlan]) -> Result<Vec<SlotSums>, BatchError> {
+    let gpu = device()?;
     let lay = layout(plan, seeds);
     let source = format!("{}\n{}", lay.prelude, include_str!("shader.wgsl"));
+    // wgpu reports validation errors to an error scope (otherwise to a
+    // handler, and the dispatch is dropped): every one is a BatchError.
+    let scopes = error_scopes(&gpu.device);
     let module = gpu
         .device
         .create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -303,11 +348,12 @@ pub fn run(plan: &Plan, seeds: &[SeedPlan], base_seed: u64) -> Result<Vec<SlotSu
             compilation_options: wgpu::PipelineCompilationOptions::default(),
             cache: None,
         });
+    pop_scopes(scopes, "building the kernel")?;
     let node_bytes = (lay.node_cap * NODE_STRIDE * 8) as u64;
     let chunk = (gpu.max_binding_bytes / node_bytes).clamp(1, 4096) as usize;
     let mut out = Vec::with_capacity(seeds.len());
     for block in seeds.chunks(chunk) {
-        out.extend(run_chunk(&gpu, &pipeline, &lay, plan, block, base_seed)?);
+        out.extend(run_chunk(&gpu, &pipeline, &lay, plan, block)?);
     }
     Ok(out)
 }
@@ -318,9 +364,9 @@ fn run_chunk(
     lay: &Layout,
     plan: &Plan,
     seeds: &[SeedPlan],
-    base_seed: u64,
 ) -> Result<Vec<SlotSums>, BatchError> {
     let dev = &gpu.device;
+    let scopes = error_scopes(dev);
     let mut sf = vec![0.0; seeds.len() * lay.seed_stride];
     let mut su = vec![0_u32; seeds.len() * 4];
     for (i, sp) in seeds.iter().enumerate() {
@@ -334,7 +380,7 @@ fn run_chunk(
             sf[o + 5..o + 7].copy_from_slice(&tone.per_period);
             sf[o + 7..o + 11].copy_from_slice(&tone.response);
         }
-        let key = seed_key(base_seed, sp.seed_index);
+        let key = seed_key(sp.base_seed, sp.seed_index);
         su[4 * i..4 * i + 4].copy_from_slice(&[key[0], key[1], sp.tones.len() as u32, 0]);
     }
     let storage = |label: &str, contents: &[u8]| {
@@ -403,6 +449,7 @@ fn run_chunk(
     }
     enc.copy_buffer_to_buffer(&out_buf, 0, &read_buf, 0, out_bytes);
     gpu.queue.submit([enc.finish()]);
+    pop_scopes(scopes, "running the kernel")?;
     let slice = read_buf.slice(..);
     let (tx, rx) = std::sync::mpsc::channel();
     slice.map_async(wgpu::MapMode::Read, move |r| {

@@ -44,6 +44,21 @@ pub fn predict(g: &Est, a: &Mat2, b: &[f64; 2], q: &Mat2, u: f64) -> Est {
     }
 }
 
+/// Whether the event gate `gate` (`0`: off) skips the measurement `y = c x
+/// + v`, `v ~ N(0, r)`, at prior `g`: its normalised innovation squared
+/// `ν²/S` exceeds the gate, or `S` is not positive (`twin run`'s
+/// `ThresholdKalman` event gate, `thresholds.capacitive.event_gate_nis`).
+pub fn gated(g: &Est, c: [f64; 2], y: f64, r: f64, gate: f64) -> bool {
+    if gate <= 0.0 {
+        return false;
+    }
+    let (p00, p10, p11) = (g.p[0], g.p[1], g.p[2]);
+    let pct = [p00 * c[0] + p10 * c[1], p10 * c[0] + p11 * c[1]];
+    let s = c[0] * pct[0] + c[1] * pct[1] + r;
+    let residual = y - (c[0] * g.x[0] + c[1] * g.x[1]);
+    !(s > 0.0 && residual * residual / s <= gate)
+}
+
 /// Scalar update `y = c x + v`, `var v = r`, Joseph form (eq. 9; `r = 0`:
 /// the perfect threshold update, eqs. 13–14 corrected). `None` for a
 /// non-positive innovation variance or a non-finite result.

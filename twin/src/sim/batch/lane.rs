@@ -21,7 +21,7 @@
 use twin_estimation::ThresholdUpdate;
 
 use crate::sim::batch::error::BatchError;
-use crate::sim::batch::kalman::{Est, predict, smoother_gain, update};
+use crate::sim::batch::kalman::{Est, gated, predict, smoother_gain, update};
 use crate::sim::batch::plan::{BatchControl, MAX_OCCURRENCES, Plan, SeedPlan, mat_vec};
 
 /// Where a seed's noise comes from.
@@ -313,17 +313,22 @@ impl<N: Noise> Lane<'_, N> {
                 let tau = (e.tick - cur) as usize;
                 let prior = predict(&g, &p.fa[tau], &p.fb[tau], &p.fq[tau], u);
                 let level = p.levels_rad[e.sensor as usize];
-                let post = match p.update {
+                let (c, y, r) = match p.update {
                     ThresholdUpdate::TimingAware => {
                         let speed = p.rate_row[0] * prior.x[0]
                             + p.rate_row[1] * prior.x[1]
                             + p.rate_input * u;
                         let r = speed * speed * p.tick_s * p.tick_s / 12.0;
-                        update(&prior, p.half_row, level + p.half_input * u, r)
+                        (p.half_row, level + p.half_input * u, r)
                     }
-                    _ => update(&prior, [1.0, 0.0], level, 0.0),
+                    _ => ([1.0, 0.0], level, 0.0),
+                };
+                // The event gate skips the event: no node, no update.
+                if gated(&prior, c, y, r, p.event_gate_nis) {
+                    continue;
                 }
-                .ok_or_else(|| self.numerical(e.tick, "threshold update"))?;
+                let post = update(&prior, c, y, r)
+                    .ok_or_else(|| self.numerical(e.tick, "threshold update"))?;
                 self.store(BNode {
                     tick: e.tick,
                     interval: tau as u32,

@@ -9,7 +9,8 @@
 //! the per-phase metrics of Table I. Anything else is
 //! [`BatchError::Unsupported`] naming the scene key: stage plants,
 //! capacitive thresholds, ILC, the gyro and interval calibration, the rate
-//! low-pass, the event gate and `[fault]`.
+//! low-pass and `[fault]` (the threshold filter's event gate is applied, as in
+//! `twin run`).
 //!
 //! Where it differs from `twin run` ([`crate::sim::run`]): the white noises
 //! come from Philox ([`philox`]) instead of ChaCha, and the plant's input
@@ -31,5 +32,5 @@ pub mod run;
 
 pub use error::BatchError;
 pub use lane::{Noise, PhiloxNoise, SlotSums};
-pub use plan::{Plan, SeedPlan};
-pub use run::{Backend, SeedMetrics, metrics, run_batch, run_lanes};
+pub use plan::{Plan, SeedPlan, coverage};
+pub use run::{Backend, Lane, SeedMetrics, metrics, run_batch, run_batch_lanes, run_lanes};

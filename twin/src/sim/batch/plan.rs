@@ -118,6 +118,9 @@ pub struct Plan {
     pub limit_rad: f64,
     /// Whether the plant has white input noise.
     pub plant_noise: bool,
+    /// The threshold filter's event gate on `ν²/S` (`0`: off), as `twin
+    /// run` applies it (`thresholds.capacitive.event_gate_nis`).
+    pub event_gate_nis: f64,
 }
 
 /// One tone of a seed's periodic disturbance as the interval stepping uses
@@ -141,6 +144,9 @@ pub struct BatchTone {
 /// stream, so both engines see the same periodic disturbance).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SeedPlan {
+    /// The `base_seed` its streams are keyed by (the scene's, or a lane's
+    /// own: [`SeedPlan::new_at`]).
+    pub base_seed: u64,
     /// The seed index.
     pub seed_index: u64,
     /// The tones.
@@ -192,8 +198,12 @@ fn from_na(m: &nalgebra::Matrix2<f64>) -> Mat2 {
     [[m[(0, 0)], m[(0, 1)]], [m[(1, 0)], m[(1, 1)]]]
 }
 
-/// Why a scene is outside the batched engine, if it is.
-fn coverage(s: &Scene, d: &Derived, case: &Case) -> Result<(), BatchError> {
+/// Why case `case` of a scene is outside the batched engine, if it is
+/// (what [`Plan::new`] checks first).
+///
+/// # Errors
+/// [`BatchError::Unsupported`] naming the first uncovered scene key.
+pub fn coverage(s: &Scene, d: &Derived, case: &Case) -> Result<(), BatchError> {
     let no = |key: &str, why: &str| {
         Err(BatchError::Unsupported {
             key: key.to_owned(),
@@ -226,12 +236,6 @@ fn coverage(s: &Scene, d: &Derived, case: &Case) -> Result<(), BatchError> {
     }
     if s.filter.lowpass_hz.is_some() {
         return no("filter.lowpass_hz", "the rate low-pass is not batched");
-    }
-    if s.thresholds.capacitive.event_gate_nis > 0.0 {
-        return no(
-            "thresholds.capacitive.event_gate_nis",
-            "the event gate is not batched",
-        );
     }
     if !s.fault.is_off() {
         return no("fault", "injected faults are not batched");
@@ -346,6 +350,7 @@ impl Plan {
             )
             .limit_rad,
             plant_noise,
+            event_gate_nis: s.thresholds.capacitive.event_gate_nis,
         })
     }
 
@@ -379,7 +384,23 @@ impl SeedPlan {
     /// # Errors
     /// [`BatchError::Disturbance`] for an invalid band or amplitude.
     pub fn new(s: &Scene, d: &Derived, plan: &Plan, seed_index: u64) -> Result<Self, BatchError> {
-        let mut rng = Streams::new(s.base_seed, seed_index);
+        Self::new_at(s, d, plan, s.base_seed, seed_index)
+    }
+
+    /// Seed `seed_index` under `base_seed` instead of the scene's own: the
+    /// seed `twin run` runs with `--set base_seed=…` (a sweep's seeds, each
+    /// with its own base seed, in one batch).
+    ///
+    /// # Errors
+    /// [`BatchError::Disturbance`] for an invalid band or amplitude.
+    pub fn new_at(
+        s: &Scene,
+        d: &Derived,
+        plan: &Plan,
+        base_seed: u64,
+        seed_index: u64,
+    ) -> Result<Self, BatchError> {
+        let mut rng = Streams::new(base_seed, seed_index);
         let periodic = periodic_disturbance(s, &mut rng.disturbance, d.disturbance_scale_v)
             .map_err(|source| BatchError::Disturbance { source })?;
         let n = plan.ticks_per_sample;
@@ -415,6 +436,7 @@ impl SeedPlan {
             .collect();
         let tone_bound_v = tones.iter().map(|t| t.amplitude_v).sum();
         Ok(Self {
+            base_seed,
             seed_index,
             tones,
             tone_bound_v,

@@ -33,6 +33,16 @@ pub struct SeedMetrics {
     pub tracking_rms_rad: f64,
 }
 
+/// One lane of a batch: seed `seed_index` of the scene run with
+/// `base_seed` (what `twin run --set base_seed=… ` runs as that seed).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Lane {
+    /// The base seed the lane's streams are keyed by.
+    pub base_seed: u64,
+    /// The seed index under it.
+    pub seed_index: u64,
+}
+
 /// Runs `seeds` of `case` with `update` on `backend` (`threads` CPU
 /// threads; results do not depend on it), with the engine's Philox noise.
 ///
@@ -48,16 +58,43 @@ pub fn run_batch(
     backend: Backend,
     threads: usize,
 ) -> Result<Vec<SeedMetrics>, BatchError> {
-    let plan = Plan::new(s, d, case, update)?;
-    let seed_plans = seeds
+    let lanes: Vec<Lane> = seeds
         .iter()
-        .map(|&k| SeedPlan::new(s, d, &plan, k))
+        .map(|&seed_index| Lane {
+            base_seed: s.base_seed,
+            seed_index,
+        })
+        .collect();
+    run_batch_lanes(s, d, case, update, &lanes, backend, threads)
+}
+
+/// [`run_batch`] with every lane's own base seed: lane `(b, k)` is seed `k`
+/// of the scene with `base_seed = b` (its tones, from `twin run`'s
+/// disturbance stream, and its Philox key), results in lane order. A
+/// sweep's seeds, each `twin run --seeds 1 --set base_seed=…`, run in one
+/// batch this way.
+///
+/// # Errors
+/// As [`run_batch`].
+pub fn run_batch_lanes(
+    s: &Scene,
+    d: &Derived,
+    case: &Case,
+    update: UpdateModel,
+    lanes: &[Lane],
+    backend: Backend,
+    threads: usize,
+) -> Result<Vec<SeedMetrics>, BatchError> {
+    let plan = Plan::new(s, d, case, update)?;
+    let seed_plans = lanes
+        .iter()
+        .map(|l| SeedPlan::new_at(s, d, &plan, l.base_seed, l.seed_index))
         .collect::<Result<Vec<_>, _>>()?;
     let sums = match backend {
         Backend::Cpu => run_lanes(&plan, &seed_plans, threads, |sp| PhiloxNoise {
-            key: seed_key(s.base_seed, sp.seed_index),
+            key: seed_key(sp.base_seed, sp.seed_index),
         })?,
-        Backend::Gpu => gpu(&plan, &seed_plans, s.base_seed)?,
+        Backend::Gpu => gpu(&plan, &seed_plans)?,
     };
     Ok(seed_plans
         .iter()
@@ -67,12 +104,12 @@ pub fn run_batch(
 }
 
 #[cfg(feature = "gpu")]
-fn gpu(plan: &Plan, seeds: &[SeedPlan], base_seed: u64) -> Result<Vec<SlotSums>, BatchError> {
-    crate::sim::batch::gpu::run(plan, seeds, base_seed)
+fn gpu(plan: &Plan, seeds: &[SeedPlan]) -> Result<Vec<SlotSums>, BatchError> {
+    crate::sim::batch::gpu::run(plan, seeds)
 }
 
 #[cfg(not(feature = "gpu"))]
-fn gpu(_: &Plan, _: &[SeedPlan], _: u64) -> Result<Vec<SlotSums>, BatchError> {
+fn gpu(_: &Plan, _: &[SeedPlan]) -> Result<Vec<SlotSums>, BatchError> {
     Err(BatchError::Gpu(
         "this binary was built without the `gpu` feature (cargo build --release --features gpu)"
             .to_owned(),

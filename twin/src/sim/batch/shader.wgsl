@@ -131,6 +131,16 @@ fn predict(g: Est, tau: u32, u: f64) -> Est {
     return Est(x, vec3<f64>(p.x + plan[q], p.y + plan[q + 2u], p.z + plan[q + 3u]));
 }
 
+fn gated(g: Est, c: vec2<f64>, y: f64, r: f64, gate: f64) -> bool {
+    if (gate <= 0.0lf) {
+        return false;
+    }
+    let pct = vec2<f64>(g.p.x * c.x + g.p.y * c.y, g.p.y * c.x + g.p.z * c.y);
+    let s = c.x * pct.x + c.y * pct.y + r;
+    let residual = y - (c.x * g.x.x + c.y * g.x.y);
+    return !(s > 0.0lf && residual * residual / s <= gate);
+}
+
 fn update(g: Est, c: vec2<f64>, y: f64, r: f64) -> Upd {
     let pct = vec2<f64>(g.p.x * c.x + g.p.y * c.y, g.p.y * c.x + g.p.z * c.y);
     let s = c.x * pct.x + c.y * pct.y + r;
@@ -359,16 +369,21 @@ fn filter_period(u: f64, y: f64) {
             let tau = e.tick - cur;
             let prior = predict(g, tau, u);
             let level = plan[O_LEVELS + e.sensor];
-            var up: Upd;
+            var ec = vec2<f64>(1.0lf, 0.0lf);
+            var ey = level;
+            var er = 0.0lf;
             if (update_kind == 2u) {
                 let speed = plan[P_RATE_ROW] * prior.x.x + plan[P_RATE_ROW + 1u] * prior.x.y
                     + plan[P_RATE_INPUT] * u;
-                let r = speed * speed * plan[P_TICK_S] * plan[P_TICK_S] / 12.0lf;
-                up = update(prior, vec2<f64>(plan[P_HALF_ROW], plan[P_HALF_ROW + 1u]),
-                    level + plan[P_HALF_INPUT] * u, r);
-            } else {
-                up = update(prior, vec2<f64>(1.0lf, 0.0lf), level, 0.0lf);
+                er = speed * speed * plan[P_TICK_S] * plan[P_TICK_S] / 12.0lf;
+                ec = vec2<f64>(plan[P_HALF_ROW], plan[P_HALF_ROW + 1u]);
+                ey = level + plan[P_HALF_INPUT] * u;
             }
+            // The event gate skips the event: no node, no update.
+            if (gated(prior, ec, ey, er, plan[P_GATE])) {
+                continue;
+            }
+            let up = update(prior, ec, ey, er);
             if (!up.ok) {
                 fail(ERR_THRESHOLD_UPDATE, e.tick);
                 return;
