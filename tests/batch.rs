@@ -230,24 +230,52 @@ fn batched_noise_matches_twin_run_in_distribution() {
     }
 }
 
+/// Whether a missing GPU adapter fails the GPU tests (`TWIN_REQUIRE_GPU=1`,
+/// as CI sets it with lavapipe installed) instead of skipping them.
+fn gpu_required() -> bool {
+    std::env::var("TWIN_REQUIRE_GPU").is_ok_and(|v| v == "1")
+}
+
+/// The largest `|a − b| / max(|a|, |b|)` over the phases' mean errors and
+/// rates (0 where both are 0).
+fn max_rel_diff(a: &[PhaseStat], b: &[PhaseStat]) -> f64 {
+    let rel = |x: f64, y: f64| {
+        let m = x.abs().max(y.abs());
+        if m == 0.0 { 0.0 } else { (x - y).abs() / m }
+    };
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            rel(x.mean_error_rad_s, y.mean_error_rad_s)
+                .max(rel(x.mean_rate_rad_s, y.mean_rate_rad_s))
+        })
+        .fold(0.0, f64::max)
+}
+
 /// The GPU back end (wgpu, `f64`) equals the CPU lanes within 1e-9
 /// relative in every metric, per seed, for each covered case and update,
 /// with every noise on (both draw the same Philox normals). 1e-9: the same
 /// operations in the same order; a driver may fuse a multiply-add (1 ulp).
-/// Without an `f64` adapter the test says so and passes (CI installs
-/// lavapipe, which has one).
+/// Without an `f64` adapter the test says so and passes, unless
+/// `TWIN_REQUIRE_GPU=1` (CI, with lavapipe installed): then it fails.
 #[cfg(feature = "gpu")]
 #[test]
 fn gpu_equals_cpu_lanes() {
     match twin::sim::batch::gpu::adapter_name() {
         Ok(name) => eprintln!("GPU back end on {name}"),
+        Err(e) if gpu_required() => {
+            panic!("TWIN_REQUIRE_GPU=1 but the GPU back end is unavailable: {e}")
+        }
         Err(e) => {
-            eprintln!("skipping the GPU agreement test: {e}");
+            eprintln!(
+                "skipping the GPU agreement test (set TWIN_REQUIRE_GPU=1 to fail instead): {e}"
+            );
             return;
         }
     }
     let (s, d) = scene(&["metrics.cycles=30", "metrics.averaged_cycles=10"]);
     let seeds: Vec<u64> = (0..6).collect();
+    let mut worst = 0.0_f64;
     for case in s.cases.iter().filter(|c| c.id != "5") {
         for update in [
             UpdateModel::None,
@@ -274,7 +302,27 @@ fn gpu_equals_cpu_lanes() {
                     rel_close(g.tracking_rms_rad, c.tracking_rms_rad, 1e-9),
                     "{what}"
                 );
+                worst = worst
+                    .max(max_rel_diff(&g.filter_phases, &c.filter_phases))
+                    .max(max_rel_diff(&g.smoother_phases, &c.smoother_phases))
+                    .max(
+                        (g.tracking_rms_rad - c.tracking_rms_rad).abs()
+                            / c.tracking_rms_rad.abs().max(f64::MIN_POSITIVE),
+                    );
             }
         }
     }
+    eprintln!("GPU vs CPU lanes: largest relative difference {worst:e}");
+}
+
+/// A build without the `gpu` feature has no GPU back end: with
+/// `TWIN_REQUIRE_GPU=1` that is a failure, not a skipped test.
+#[cfg(not(feature = "gpu"))]
+#[test]
+fn gpu_equals_cpu_lanes() {
+    assert!(
+        !gpu_required(),
+        "TWIN_REQUIRE_GPU=1 but this build has no `gpu` feature"
+    );
+    eprintln!("skipping the GPU agreement test: built without the `gpu` feature");
 }

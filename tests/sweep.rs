@@ -3,7 +3,11 @@
 //! for byte; a missing, incomplete, corrupt or mismatched shard is listed
 //! and the merge exits non-zero; the summary is the mean and standard error
 //! of the table's per-seed values (recomputed here from table.csv); bad
-//! specs name the file and the key.
+//! specs name the file and the key. The batched engines (`--engine
+//! cpu|gpu`): the same invariances, the same rows and metrics as `--engine
+//! run` with means that agree within their standard errors, named errors
+//! for scenes outside the engine, and the GPU equal to the CPU within 1e-9
+//! (or the recorded fallback to the CPU).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -196,7 +200,7 @@ fn summary_is_the_tables_mean_and_standard_error() {
 }
 
 #[test]
-fn bad_specs_and_engines_are_named_errors() {
+fn bad_specs_are_named_errors() {
     let dir = tempfile::tempdir().expect("temp dir");
     let base = std::fs::read_to_string(root().join(SPEC))
         .expect("spec")
@@ -235,19 +239,6 @@ fn bad_specs_and_engines_are_named_errors() {
             );
         }
     }
-    let o = twin(&[
-        "sweep",
-        SPEC,
-        "--engine",
-        "gpu",
-        "--out",
-        s(&dir.path().join("g")),
-    ]);
-    let t = text(&o);
-    assert!(
-        !o.status.success() && t.contains("engine `gpu` is not available"),
-        "{t}"
-    );
 }
 
 /// Seed k of a point is `twin run` of the point's scene with `base_seed =
@@ -387,4 +378,286 @@ fn the_parquet_table_is_the_csv_table() {
 fn only_batch(b: &[arrow_array::RecordBatch]) -> arrow_array::RecordBatch {
     assert_eq!(b.len(), 1, "a table of fewer than 1024 rows is one batch");
     b[0].clone()
+}
+
+/// `twin sweep SPEC --engine E` into `out`, which must succeed; its stderr.
+fn sweep_with(spec: &str, out: &Path, extra: &[&str]) -> String {
+    let mut args = vec!["sweep", spec, "--out", s(out)];
+    args.extend_from_slice(extra);
+    let o = twin(&args);
+    assert!(
+        o.status.success(),
+        "twin sweep {spec} {extra:?}: {}",
+        text(&o)
+    );
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// `spec.json`'s recorded engine: `(name, adapter)`, `None` for `run`.
+fn recorded_engine(dir: &Path) -> Option<(String, Option<String>)> {
+    let spec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("spec.json")).expect("spec.json"))
+            .expect("JSON");
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("summary.json")).expect("summary.json"),
+    )
+    .expect("JSON");
+    assert_eq!(
+        spec["engine"], summary["engine"],
+        "spec.json vs summary.json"
+    );
+    let e = spec.get("engine")?;
+    Some((
+        e["name"].as_str().expect("engine name").to_owned(),
+        e["adapter"].as_str().map(str::to_owned),
+    ))
+}
+
+/// `summary.csv` as `(point, row, metric) -> (n, mean, se)`.
+type SummaryMap = std::collections::BTreeMap<(String, String, String), (u32, f64, f64)>;
+
+fn summary_map(dir: &Path) -> SummaryMap {
+    let text = std::fs::read_to_string(dir.join("summary.csv")).expect("summary.csv");
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |n: &str| head.iter().position(|h| *h == n).expect("column");
+    let (p, r, m, n, mean, se) = (
+        col("point"),
+        col("row"),
+        col("metric"),
+        col("n"),
+        col("mean"),
+        col("se"),
+    );
+    let num = |s: &str| {
+        if s.is_empty() {
+            f64::NAN
+        } else {
+            s.parse().expect("float")
+        }
+    };
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                (f[p].to_owned(), f[r].to_owned(), f[m].to_owned()),
+                (f[n].parse().expect("n"), num(f[mean]), num(f[se])),
+            )
+        })
+        .collect()
+}
+
+/// The batched CPU engine: the same bytes for 1 and 2 threads, and shards
+/// (each on its own thread count) merged give the unsharded run's files
+/// byte for byte; its files record the engine, and the merge refuses to mix
+/// its shards with `--engine run` shards, naming both engines.
+#[test]
+fn batched_cpu_output_is_identical_for_any_thread_count_and_sharding() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let one = dir.path().join("one");
+    let two = dir.path().join("two");
+    sweep_with(SPEC, &one, &["--engine", "cpu", "--threads", "1"]);
+    sweep_with(SPEC, &two, &["--engine", "cpu", "--threads", "2"]);
+    let f1 = files(&one);
+    assert_eq!(f1, files(&two), "1 vs 2 threads");
+    assert_eq!(recorded_engine(&one), Some(("cpu".to_owned(), None)));
+    let mut shards = Vec::new();
+    for k in 0..3 {
+        let d = dir.path().join(format!("shard{k}"));
+        let threads = (1 + k % 2).to_string();
+        sweep_with(
+            SPEC,
+            &d,
+            &[
+                "--engine",
+                "cpu",
+                "--shard",
+                &format!("{k}/3"),
+                "--threads",
+                &threads,
+            ],
+        );
+        shards.push(d);
+    }
+    let merged = dir.path().join("merged");
+    let mut args = vec!["sweep", "merge"];
+    args.extend(shards.iter().map(|p| s(p)));
+    args.extend(["--out", s(&merged)]);
+    let o = twin(&args);
+    assert!(o.status.success(), "merge: {}", text(&o));
+    assert_eq!(f1, files(&merged), "merged shards vs the unsharded run");
+    // Shard 2 of the per-seed engine instead: refused, the engines named.
+    let run2 = dir.path().join("run2");
+    sweep_with(SPEC, &run2, &["--shard", "2/3"]);
+    let mut args = vec!["sweep", "merge", s(&shards[0]), s(&shards[1]), s(&run2)];
+    let bad = dir.path().join("bad");
+    args.extend(["--out", s(&bad)]);
+    let o = twin(&args);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{t}");
+    assert!(
+        t.contains(&format!("{}: mismatched", run2.display()))
+            && t.contains("on engine `run`")
+            && t.contains("on engine `cpu`"),
+        "{t}"
+    );
+    assert!(!bad.join("table.csv").exists());
+}
+
+/// The batched CPU engine reports the rows and metrics `--engine run`
+/// reports (same keys, same names, same counts), and per point, row and
+/// metric the two means agree within 4 combined standard errors. The
+/// engines differ only in the white noise (Philox, the plant's input noise
+/// drawn per period: docs/design.md, "Batched engine"); each seed's
+/// periodic disturbance is the same in both. 96 comparisons of 24 seeds.
+#[test]
+fn batched_cpu_agrees_with_twin_run_within_standard_errors() {
+    let spec = "tests/sweep/engines.toml";
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (run, cpu) = (dir.path().join("run"), dir.path().join("cpu"));
+    sweep_with(spec, &run, &[]);
+    sweep_with(spec, &cpu, &["--engine", "cpu"]);
+    let (r, c) = (summary_map(&run), summary_map(&cpu));
+    assert_eq!(
+        r.keys().collect::<Vec<_>>(),
+        c.keys().collect::<Vec<_>>(),
+        "the same (point, row, metric) lines"
+    );
+    // 2 points x 3 updates x 2 estimators x 8 metrics.
+    assert_eq!(r.len(), 96, "{:?}", r.keys().collect::<Vec<_>>());
+    let mut worst = (0.0_f64, String::new());
+    for (k, &(rn, rm, rse)) in &r {
+        let (cn, cm, cse) = c[k];
+        assert!(rn >= 20 && cn >= 20, "{k:?}: n {rn} vs {cn}");
+        let z = (cm - rm) / rse.hypot(cse);
+        assert!(
+            z.abs() < 4.0,
+            "{k:?}: batched {cm} ± {cse}, twin run {rm} ± {rse}: z = {z}"
+        );
+        if z.abs() > worst.0 {
+            worst = (z.abs(), format!("{k:?}"));
+        }
+    }
+    eprintln!("largest |z| {:.2} at {}", worst.0, worst.1);
+}
+
+/// A point outside the batched engine is an error naming the point, the
+/// key and why, exits 1, and writes nothing (the output folder is not
+/// created); the same for the filters the engine does not run.
+#[test]
+fn uncovered_scenes_are_named_errors_on_the_batched_engine() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let base = std::fs::read_to_string(root().join(SPEC))
+        .expect("spec")
+        .replace("../../scenes", &format!("{}/scenes", root().display()));
+    // Point 1 (of 2) has capacitive thresholds; point 0 is covered.
+    let capacitive = base.replace(
+        "name = \"timing.ticks_per_sample\"\nvalues = [10, 50]",
+        "name = \"thresholds.sensor\"\nvalues = [\"ideal\", \"capacitive\"]",
+    );
+    let capacitive = capacitive.replace(
+        "[[design.key]]\nname = \"reference.samples_per_cycle\"\nvalues = [20, 40]\nlog = true\n",
+        "",
+    );
+    let bias = base.replace(
+        "thresholds.updates=[\\\"timing_aware\\\"]\"]",
+        "thresholds.updates=[\\\"timing_aware\\\"]\", \"filter.estimate_input_bias=true\"]",
+    );
+    assert_ne!(bias, base, "the spec's set line");
+    for (name, spec, want) in [
+        (
+            "cap",
+            capacitive,
+            vec![
+                "point 1",
+                "engine `cpu`",
+                "`thresholds.sensor`",
+                "capacitive thresholds",
+                "--engine run",
+            ],
+        ),
+        (
+            "bias",
+            bias,
+            vec![
+                "point 0",
+                "`filter.estimate_input_bias`",
+                "input-bias filter",
+            ],
+        ),
+    ] {
+        let p = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&p, spec).expect("write");
+        for shard in [None, Some("1/2")] {
+            let out = dir.path().join(format!("{name}-out"));
+            let mut args = vec!["sweep", s(&p), "--engine", "cpu", "--out", s(&out)];
+            if let Some(k) = shard {
+                args.extend(["--shard", k]);
+            }
+            let o = twin(&args);
+            let t = text(&o);
+            assert_eq!(o.status.code(), Some(1), "{name} {shard:?}: {t}");
+            for w in &want {
+                assert!(t.contains(w), "{name} {shard:?}: `{w}` not in {t}");
+            }
+            assert!(!t.contains("panicked"), "{t}");
+            assert!(
+                !out.exists(),
+                "{name} {shard:?}: {} was written",
+                out.display()
+            );
+        }
+    }
+}
+
+/// `--engine gpu`: with an adapter that has f64 the tables equal the CPU
+/// engine's within 1e-9 relative (every value of table.csv) and the files
+/// record `gpu` and the adapter; without one (allowed only when
+/// `TWIN_REQUIRE_GPU` is not 1) stderr says why, the sweep runs on the CPU
+/// engine and records `cpu`, and its files are the CPU engine's bytes.
+#[test]
+fn gpu_engine_equals_cpu_engine_or_falls_back_to_it() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (cpu, gpu) = (dir.path().join("cpu"), dir.path().join("gpu"));
+    sweep_with(SPEC, &cpu, &["--engine", "cpu"]);
+    let err = sweep_with(SPEC, &gpu, &["--engine", "gpu"]);
+    let required = std::env::var("TWIN_REQUIRE_GPU").is_ok_and(|v| v == "1");
+    match recorded_engine(&gpu) {
+        Some((name, Some(adapter))) if name == "gpu" => {
+            eprintln!("GPU engine on {adapter}");
+            let read = |d: &Path| std::fs::read_to_string(d.join("table.csv")).expect("table");
+            let (tc, tg) = (read(&cpu), read(&gpu));
+            assert_eq!(tc.lines().count(), tg.lines().count());
+            let mut worst = 0.0_f64;
+            let mut floats = 0;
+            for (lc, lg) in tc.lines().zip(tg.lines()) {
+                for (a, b) in lc.split(',').zip(lg.split(',')) {
+                    match (a.parse::<f64>(), b.parse::<f64>()) {
+                        (Ok(x), Ok(y)) => {
+                            let m = x.abs().max(y.abs());
+                            let rel = if m == 0.0 { 0.0 } else { (x - y).abs() / m };
+                            assert!(rel <= 1e-9, "gpu {y} vs cpu {x} in\n{lg}\n{lc}");
+                            worst = worst.max(rel);
+                            floats += 1;
+                        }
+                        _ => assert_eq!(a, b),
+                    }
+                }
+            }
+            assert!(floats > 100, "{floats} values compared");
+            eprintln!("GPU vs CPU tables: largest relative difference {worst:e}");
+        }
+        Some((name, None)) if name == "cpu" => {
+            assert!(
+                !required,
+                "TWIN_REQUIRE_GPU=1 but the GPU engine fell back: {err}"
+            );
+            assert!(
+                err.contains("error: --engine gpu:") && err.contains("CPU batched engine instead"),
+                "{err}"
+            );
+            assert_eq!(files(&cpu), files(&gpu), "the fallback is the CPU engine");
+        }
+        other => panic!("recorded engine {other:?}"),
+    }
 }

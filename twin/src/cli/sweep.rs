@@ -31,8 +31,10 @@ pub(crate) struct SweepArgs {
     /// Worker threads (results are identical for any value).
     #[arg(long, default_value_t = default_threads(), value_parser = clap::value_parser!(u32).range(1..=1024))]
     threads: u32,
-    /// The engine: `run` (the per-seed engine of `twin run`), `cpu` or `gpu`
-    /// (the batched engines, not in this build).
+    /// The engine: `run` (the per-seed engine of `twin run`, every model),
+    /// `cpu` (the batched engine on CPU threads: the modal axis, ideal
+    /// thresholds, no ILC, no gyro) or `gpu` (the same on a Vulkan GPU in
+    /// f64; without an f64 adapter: an error on stderr, then `cpu`).
     #[arg(long, value_enum, default_value = "run")]
     engine: EngineArg,
     /// Run only shard K of N (0 <= K < N) into its own folder, for `twin sweep merge`.
@@ -108,7 +110,15 @@ pub(crate) fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
     if args.slurm {
         return slurm(args, path, &spec);
     }
-    let plan = &spec.plan;
+    let resolved = args.engine.engine().resolve();
+    if let Some(why) = &resolved.fallback {
+        eprintln!(
+            "error: --engine gpu: {why}\nrunning the sweep on the CPU batched engine instead (--engine cpu: the same model and noise; its files record engine `cpu`)"
+        );
+    }
+    let mut plan = spec.plan.clone();
+    plan.engine = resolved.record.clone();
+    let plan = &plan;
     let shard = args.shard.unwrap_or(ShardId::ALL);
     let items = shard_items(plan.items(), plan.seeds, shard);
     let bar = std::io::stderr().is_terminal();
@@ -130,7 +140,7 @@ pub(crate) fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
         plan,
         &spec.scene_path,
         &items,
-        args.engine.engine(),
+        resolved.engine,
         args.threads as usize,
         &progress,
     )
@@ -150,7 +160,7 @@ pub(crate) fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
     }
     .with_context(|| format!("writing {}", dir.display()))?;
     print_stdout(&format!(
-        "{}: {} items ({} points x {} seeds{}) in {secs:.3} s on {} thread(s); results in {}\n",
+        "{}: {} items ({} points x {} seeds{}) in {secs:.3} s on {} thread(s){}; results in {}\n",
         plan.name,
         items.len(),
         plan.points.len(),
@@ -159,6 +169,10 @@ pub(crate) fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
             .map(|s| format!(", shard {}/{}", s.k, s.n))
             .unwrap_or_default(),
         args.threads,
+        plan.engine
+            .as_ref()
+            .map(|e| format!(", engine {e}"))
+            .unwrap_or_default(),
         dir.display()
     ))
 }

@@ -119,8 +119,23 @@ fn read_shard(dir: &Path) -> Result<(Manifest, Vec<ItemResult>), String> {
     Ok((m, items))
 }
 
+/// How plan `p`'s engine reads in a mismatch with plan `other`: named only
+/// when the two differ.
+fn engine_text(p: &Plan, other: &Plan) -> String {
+    if p.engine == other.engine {
+        return String::new();
+    }
+    p.engine.as_ref().map_or_else(
+        || " on engine `run`".to_owned(),
+        |e| format!(" on engine {e}"),
+    )
+}
+
 /// Merge shard folders: the plan and every item result in item order, or
-/// every problem found.
+/// every problem found. Shards must agree on the whole [`Plan`], the engine
+/// that ran them included ([`Plan::engine`]: the batched engines' values
+/// agree with each other within 1e-9, not bit for bit, and with `--engine
+/// run` in distribution only).
 pub fn merge(dirs: &[PathBuf]) -> Result<(Plan, Vec<ItemResult>), MergeError> {
     let mut problems = Vec::new();
     let mut good: Vec<(&PathBuf, Manifest, Vec<ItemResult>)> = Vec::new();
@@ -143,12 +158,14 @@ pub fn merge(dirs: &[PathBuf]) -> Result<(Plan, Vec<ItemResult>), MergeError> {
     for (dir, m, items) in &good {
         if m.plan != plan || m.shards != n {
             problems.push(format!(
-                "{}: mismatched: spec {} in {} shards, but {} is spec {} in {n} shards",
+                "{}: mismatched: spec {} in {} shards{}, but {} is spec {} in {n} shards{}",
                 dir.display(),
                 m.spec_fnv1a64,
                 m.shards,
+                engine_text(&m.plan, &plan),
                 ref_dir.display(),
-                plan.spec_fnv1a64
+                plan.spec_fnv1a64,
+                engine_text(&plan, &m.plan)
             ));
             continue;
         }

@@ -199,15 +199,21 @@ pub fn summary_csv(plan: &Plan, s: &[SummaryLine]) -> String {
 }
 
 /// `summary.json`.
+/// The batched engines add `engine` (the engine used and its GPU adapter,
+/// [`Plan::engine`]); `--engine run` writes none.
 pub fn summary_json(plan: &Plan, s: &[SummaryLine]) -> serde_json::Result<String> {
-    serde_json::to_string_pretty(&serde_json::json!({
+    let mut v = serde_json::json!({
         "format": "twin-sweep-summary/1",
         "name": plan.name,
         "keys": plan.keys,
         "points": plan.points,
         "seeds": plan.seeds,
         "lines": s,
-    }))
+    });
+    if let (Some(e), Some(o)) = (&plan.engine, v.as_object_mut()) {
+        o.insert("engine".to_owned(), serde_json::to_value(e)?);
+    }
+    serde_json::to_string_pretty(&v)
 }
 
 fn other(e: impl std::error::Error + Send + Sync + 'static) -> std::io::Error {

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use crate::model::derived::DeriveError;
 use crate::scene::SceneError;
+use crate::sim::batch::BatchError;
 use crate::study::error::StudyError;
 
 /// Why a sweep spec could not be read, or one of its points run.
@@ -76,13 +77,17 @@ pub enum SweepError {
         /// Cause.
         error: StudyError,
     },
-    /// A batched engine was asked for that this build does not have.
-    #[error(
-        "engine `{engine}` is not available for this scene/build (the batched CPU and GPU engines are not part of it); use --engine run"
-    )]
-    EngineUnavailable {
-        /// The engine asked for.
+    /// A point on the batched engine (`--engine cpu|gpu`): its scene is
+    /// outside the engine ([`BatchError::Unsupported`], naming the key and
+    /// why), or one of its batches failed.
+    #[error("point {point}: engine `{engine}`: {error}{hint}", hint = batch_hint(.error))]
+    Batch {
+        /// Point index.
+        point: usize,
+        /// The engine that ran it (`cpu` or `gpu`).
         engine: &'static str,
+        /// The engine's error.
+        error: BatchError,
     },
 }
 
@@ -98,5 +103,13 @@ impl SweepError {
             key: key.into(),
             message: message.into(),
         }
+    }
+}
+
+/// What a user can do about a batched engine's error in a sweep.
+fn batch_hint(e: &BatchError) -> &'static str {
+    match e {
+        BatchError::Unsupported { .. } => " (`--engine run`, the default, sweeps every model)",
+        _ => "",
     }
 }

@@ -7,19 +7,23 @@
 //! Items run on `threads` workers with results in item order
 //! ([`crate::study::jobs::map_in_order`]; each item itself on one thread),
 //! so the result is the same for any thread count.
+//!
+//! With `--engine cpu|gpu` the items of each point run on the batched
+//! engine instead ([`crate::study::sweep::batched`]), after [`Engine::resolve`]
+//! has found the engine actually used (the CPU one where no GPU adapter has
+//! `f64`).
 
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use serde::{Deserialize, Serialize};
-
 use crate::model::derived::Derived;
-use crate::scene::Scene;
+use crate::sim::batch::{Backend, BatchError};
 use crate::study::experiment::run_scene_with;
 use crate::study::runner::RunOptions;
 use crate::study::sweep::error::SweepError;
+pub use crate::study::sweep::item::{ItemResult, ItemRow, MetricBits, PointModel};
 use crate::study::sweep::shard::Item;
-use crate::study::sweep::spec::Plan;
+use crate::study::sweep::spec::{EngineRecord, Plan};
 
 /// Points whose scenes and models are held at once.
 const POINTS_PER_CHUNK: usize = 256;
@@ -29,10 +33,23 @@ const POINTS_PER_CHUNK: usize = 256;
 pub enum Engine {
     /// The per-seed engine of `twin run`.
     Run,
-    /// The batched CPU engine (issue 14; not in this build).
+    /// The batched engine on CPU threads (issue 14).
     Cpu,
-    /// The batched wgpu engine (issue 14; not in this build).
+    /// The batched engine as a wgpu compute kernel in `f64` (issue 14).
     Gpu,
+}
+
+/// The engine a sweep runs on, as [`Engine::resolve`] found it.
+#[derive(Debug)]
+pub struct Resolved {
+    /// The engine that will run the items.
+    pub engine: Engine,
+    /// What the sweep's files record ([`Plan::engine`]; `None` for
+    /// [`Engine::Run`]).
+    pub record: Option<EngineRecord>,
+    /// Why the GPU engine asked for is not used (the items then run on the
+    /// CPU batched engine: same model, same noise, values within 1e-9).
+    pub fallback: Option<BatchError>,
 }
 
 impl Engine {
@@ -44,48 +61,57 @@ impl Engine {
             Self::Gpu => "gpu",
         }
     }
+
+    /// The engine that will run a sweep asked to run on `self`: `Gpu` only
+    /// with a Vulkan adapter that has `SHADER_F64` (the engine never runs in
+    /// `f32`); otherwise `Cpu`, with the reason in [`Resolved::fallback`]
+    /// for the caller to report.
+    pub fn resolve(self) -> Resolved {
+        let record = |name: &str, adapter: Option<String>| {
+            Some(EngineRecord {
+                name: name.to_owned(),
+                adapter,
+            })
+        };
+        match self {
+            Self::Run => Resolved {
+                engine: self,
+                record: None,
+                fallback: None,
+            },
+            Self::Cpu => Resolved {
+                engine: self,
+                record: record("cpu", None),
+                fallback: None,
+            },
+            Self::Gpu => match gpu_adapter() {
+                Ok(name) => Resolved {
+                    engine: self,
+                    record: record("gpu", Some(name)),
+                    fallback: None,
+                },
+                Err(e) => Resolved {
+                    engine: Self::Cpu,
+                    record: record("cpu", None),
+                    fallback: Some(e),
+                },
+            },
+        }
+    }
 }
 
-/// One metric value of one row, its float as IEEE-754 bits so that a
-/// shard's file gives the merge the value bit for bit.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct MetricBits {
-    /// The metric's name (as in `seeds.json`).
-    pub metric: String,
-    /// `f64::to_bits` of the value; `None` where the seed has none.
-    pub bits: Option<u64>,
+/// The GPU adapter the batched engine would use.
+#[cfg(feature = "gpu")]
+fn gpu_adapter() -> Result<String, BatchError> {
+    crate::sim::batch::gpu::adapter_name()
 }
 
-/// One row (`rows/<case>/<update>/<estimator>`, `calibration/…`,
-/// `six_axis/…`) of one item.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct ItemRow {
-    /// The row's key, as in `seeds.json`.
-    pub row: String,
-    /// Its metrics, in `seeds.json` order.
-    pub metrics: Vec<MetricBits>,
-}
-
-/// What one item produced.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct ItemResult {
-    /// Item index.
-    pub item: u64,
-    /// Point index.
-    pub point: usize,
-    /// Seed index within the point.
-    pub seed: u32,
-    /// Its rows.
-    pub rows: Vec<ItemRow>,
-}
-
-/// A point's scene and derived model.
-#[derive(Debug)]
-pub struct PointModel {
-    /// The scene with the point's overrides.
-    pub scene: Scene,
-    /// Its derived constants.
-    pub derived: Derived,
+/// Without the `gpu` feature there is none.
+#[cfg(not(feature = "gpu"))]
+fn gpu_adapter() -> Result<String, BatchError> {
+    Err(BatchError::Gpu(
+        "this binary was built without the `gpu` feature".to_owned(),
+    ))
 }
 
 /// Load and derive point `p` of `plan` (scene file `scene`).
@@ -159,7 +185,14 @@ pub fn run_item(plan: &Plan, m: &PointModel, it: Item) -> Result<ItemResult, Swe
 }
 
 /// Run `items` of `plan` with `engine` on `threads` workers, results in
-/// item order; `progress(done, total)` after each item (from any worker).
+/// item order; `progress(done, total)` after each item or, on the batched
+/// engines, each point (from any worker). `engine` is run as given: a
+/// caller wanting the GPU fallback resolves it first ([`Engine::resolve`]).
+///
+/// # Errors
+/// The first failing point's or item's error, in item order; on the batched
+/// engines every point of a chunk is checked against the engine's coverage
+/// before any of them runs.
 pub fn run_items(
     plan: &Plan,
     scene: &Path,
@@ -168,11 +201,6 @@ pub fn run_items(
     threads: usize,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Vec<ItemResult>, SweepError> {
-    if engine != Engine::Run {
-        return Err(SweepError::EngineUnavailable {
-            engine: engine.name(),
-        });
-    }
     // Points in chunks, so that a design of many points holds only one
     // chunk's scenes and models at a time (results stay in item order).
     let done = AtomicUsize::new(0);
@@ -193,16 +221,38 @@ pub fn run_items(
         for (p, m) in needed.iter().zip(models) {
             by_point.insert(*p, m?);
         }
-        let part = crate::study::jobs::map_in_order(chunk, threads, |_, it| {
-            let r = match by_point.get(&it.point) {
-                Some(m) => run_item(plan, m, *it),
-                None => load_point(plan, scene, it.point).and_then(|m| run_item(plan, &m, *it)),
-            };
-            progress(done.fetch_add(1, Ordering::Relaxed) + 1, items.len());
-            r
-        });
-        for r in part {
-            results.push(r?);
+        match engine {
+            Engine::Run => {
+                let part = crate::study::jobs::map_in_order(chunk, threads, |_, it| {
+                    let r = match by_point.get(&it.point) {
+                        Some(m) => run_item(plan, m, *it),
+                        None => {
+                            load_point(plan, scene, it.point).and_then(|m| run_item(plan, &m, *it))
+                        }
+                    };
+                    progress(done.fetch_add(1, Ordering::Relaxed) + 1, items.len());
+                    r
+                });
+                for r in part {
+                    results.push(r?);
+                }
+            }
+            Engine::Cpu | Engine::Gpu => {
+                let backend = if engine == Engine::Gpu {
+                    Backend::Gpu
+                } else {
+                    Backend::Cpu
+                };
+                let part = crate::study::sweep::batched::run_chunk(
+                    plan,
+                    chunk,
+                    &by_point,
+                    (backend, engine.name()),
+                    threads,
+                    &mut |n| progress(done.fetch_add(n, Ordering::Relaxed) + n, items.len()),
+                )?;
+                results.extend(part);
+            }
         }
         start = end;
     }

@@ -97,6 +97,33 @@ pub struct Plan {
     pub figure_rows: Vec<String>,
     /// FNV-1a 64 of the spec file's bytes followed by the scene file's.
     pub spec_fnv1a64: String,
+    /// The batched engine that ran the items (`--engine cpu|gpu`; `None`,
+    /// and absent from the files, for `--engine run`). Part of what shards
+    /// must agree on: [`crate::io::sweep::shard::merge`] refuses shards of
+    /// different engines (or GPU adapters), whose values agree within
+    /// 1e-9, not bit for bit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub engine: Option<EngineRecord>,
+}
+
+/// The engine that ran a sweep's items, as its files record it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EngineRecord {
+    /// `cpu` or `gpu`: the engine actually used (`cpu` where `--engine
+    /// gpu` found no adapter with `f64` and fell back).
+    pub name: String,
+    /// The GPU adapter (name, type, driver) when `name` is `gpu`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adapter: Option<String>,
+}
+
+impl std::fmt::Display for EngineRecord {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.adapter {
+            Some(a) => write!(f, "`{}` on {a}", self.name),
+            None => write!(f, "`{}`", self.name),
+        }
+    }
 }
 
 impl Plan {
@@ -213,6 +240,7 @@ pub fn load(path: &Path) -> Result<Spec, SweepError> {
             metric: f.metric,
             figure_rows: f.figure_rows,
             spec_fnv1a64: crate::study::compare::fnv1a64(&all),
+            engine: None,
         },
         scene_path,
     })
@@ -270,6 +298,7 @@ mod tests {
             metric: String::new(),
             figure_rows: Vec::new(),
             spec_fnv1a64: String::new(),
+            engine: None,
         };
         let o = plan.overrides(0);
         let p = &pts[0];
