@@ -273,7 +273,12 @@ fn gpu_equals_cpu_lanes() {
             return;
         }
     }
-    let (s, d) = scene(&["metrics.cycles=30", "metrics.averaged_cycles=10"]);
+    // The GPU back end refuses the event gate (not verified on lavapipe).
+    let (s, d) = scene(&[
+        "metrics.cycles=30",
+        "metrics.averaged_cycles=10",
+        "thresholds.capacitive.event_gate_nis=0",
+    ]);
     let seeds: Vec<u64> = (0..6).collect();
     let mut worst = 0.0_f64;
     for case in s.cases.iter().filter(|c| c.id != "5") {

@@ -281,7 +281,8 @@ fn open() -> Result<Gpu, BatchError> {
     Ok(Gpu {
         device,
         queue,
-        max_binding_bytes: u64::from(limits.max_storage_buffer_binding_size)
+        max_binding_bytes: limits
+            .max_storage_buffer_binding_size
             .min(limits.max_buffer_size),
         adapter: format!("{} ({:?}, {})", info.name, info.device_type, info.driver),
     })
@@ -326,6 +327,15 @@ pub fn adapter_name() -> Result<String, BatchError> {
 /// # Errors
 /// No adapter with `f64`, a wgpu failure, or the first failing seed's error.
 pub fn run(plan: &Plan, seeds: &[SeedPlan]) -> Result<Vec<SlotSums>, BatchError> {
+    if plan.event_gate_nis > 0.0 && !plan.levels_rad.is_empty() {
+        // The kernel has the gate (shader.wgsl), but on lavapipe (Mesa 22.3)
+        // every thresholded lane came back empty with it on: not verified,
+        // so not run.
+        return Err(BatchError::Unsupported {
+            key: "thresholds.capacitive.event_gate_nis".to_owned(),
+            why: "the GPU back end's event gate is not verified (set it to 0, or use the CPU engine, which applies it)".to_owned(),
+        });
+    }
     let gpu = device()?;
     let lay = layout(plan, seeds);
     let source = format!("{}\n{}", lay.prelude, include_str!("shader.wgsl"));
@@ -509,6 +519,13 @@ fn sums(plan: &Plan, sp: &SeedPlan, row: &[f64]) -> Result<SlotSums, BatchError>
                 what: ERRORS.get(s - 1).map_or("unknown kernel status", |e| e.1),
             });
         }
+    }
+    if row[4 * slots + 1] == 0.0 {
+        // Every lane tracks at least one kept period: an empty row is a
+        // kernel that did not run, never a result.
+        return Err(BatchError::Gpu(format!(
+            "seed {seed}: the kernel wrote no results (a driver problem?)"
+        )));
     }
     let col = |f: usize| (0..slots).map(|i| row[4 * i + f]).collect::<Vec<f64>>();
     Ok(SlotSums {
