@@ -273,47 +273,72 @@ fn gpu_equals_cpu_lanes() {
             return;
         }
     }
-    // The GPU back end refuses the event gate (not verified on lavapipe).
+    // Where the kernel is verified (twin::sim::batch::gpu::
+    // MAX_VERIFIED_TICKS_PER_SAMPLE): 10 and 20 ticks per sample. Above, it
+    // must refuse by name rather than return figures.
+    let max = twin::sim::batch::gpu::MAX_VERIFIED_TICKS_PER_SAMPLE;
     let (s, d) = scene(&[
         "metrics.cycles=30",
         "metrics.averaged_cycles=10",
-        "thresholds.capacitive.event_gate_nis=0",
+        "timing.ticks_per_sample=50",
     ]);
-    let seeds: Vec<u64> = (0..6).collect();
+    assert!(50 > max);
+    match run_batch(
+        &s,
+        &d,
+        &s.cases[0],
+        UpdateModel::Perfect,
+        &[0],
+        Backend::Gpu,
+        1,
+    ) {
+        Err(twin::sim::batch::BatchError::Unsupported { key, .. }) => {
+            assert_eq!(key, "timing.ticks_per_sample");
+        }
+        other => panic!("N = 50 on the GPU: expected a named refusal, got {other:?}"),
+    }
     let mut worst = 0.0_f64;
-    for case in s.cases.iter().filter(|c| c.id != "5") {
-        for update in [
-            UpdateModel::None,
-            UpdateModel::Perfect,
-            UpdateModel::TimingAware,
-        ] {
-            let cpu = run_batch(&s, &d, case, update, &seeds, Backend::Cpu, 2).unwrap();
-            let gpu = run_batch(&s, &d, case, update, &seeds, Backend::Gpu, 1).unwrap();
-            for (c, g) in cpu.iter().zip(&gpu) {
-                let what = format!("case {} {update:?} seed {}", case.id, c.seed_index);
-                assert_phases_close(
-                    &format!("{what} filter"),
-                    &g.filter_phases,
-                    &c.filter_phases,
-                    1e-9,
-                );
-                assert_phases_close(
-                    &format!("{what} smoother"),
-                    &g.smoother_phases,
-                    &c.smoother_phases,
-                    1e-9,
-                );
-                assert!(
-                    rel_close(g.tracking_rms_rad, c.tracking_rms_rad, 1e-9),
-                    "{what}"
-                );
-                worst = worst
-                    .max(max_rel_diff(&g.filter_phases, &c.filter_phases))
-                    .max(max_rel_diff(&g.smoother_phases, &c.smoother_phases))
-                    .max(
-                        (g.tracking_rms_rad - c.tracking_rms_rad).abs()
-                            / c.tracking_rms_rad.abs().max(f64::MIN_POSITIVE),
+    for n in [10, max] {
+        let (s, d) = scene(&[
+            "metrics.cycles=30",
+            "metrics.averaged_cycles=10",
+            &format!("timing.ticks_per_sample={n}"),
+        ]);
+        let seeds: Vec<u64> = (0..6).collect();
+        for case in s.cases.iter().filter(|c| c.id != "5") {
+            for update in [
+                UpdateModel::None,
+                UpdateModel::Perfect,
+                UpdateModel::TimingAware,
+            ] {
+                let cpu = run_batch(&s, &d, case, update, &seeds, Backend::Cpu, 2).unwrap();
+                let gpu = run_batch(&s, &d, case, update, &seeds, Backend::Gpu, 1).unwrap();
+                for (c, g) in cpu.iter().zip(&gpu) {
+                    let what = format!("case {} {update:?} seed {}", case.id, c.seed_index);
+                    assert_phases_close(
+                        &format!("{what} filter"),
+                        &g.filter_phases,
+                        &c.filter_phases,
+                        1e-9,
                     );
+                    assert_phases_close(
+                        &format!("{what} smoother"),
+                        &g.smoother_phases,
+                        &c.smoother_phases,
+                        1e-9,
+                    );
+                    assert!(
+                        rel_close(g.tracking_rms_rad, c.tracking_rms_rad, 1e-9),
+                        "{what}"
+                    );
+                    worst = worst
+                        .max(max_rel_diff(&g.filter_phases, &c.filter_phases))
+                        .max(max_rel_diff(&g.smoother_phases, &c.smoother_phases))
+                        .max(
+                            (g.tracking_rms_rad - c.tracking_rms_rad).abs()
+                                / c.tracking_rms_rad.abs().max(f64::MIN_POSITIVE),
+                        );
+                }
             }
         }
     }

@@ -618,16 +618,14 @@ fn uncovered_scenes_are_named_errors_on_the_batched_engine() {
 #[test]
 fn gpu_engine_equals_cpu_engine_or_falls_back_to_it() {
     let dir = tempfile::tempdir().expect("temp dir");
-    // The GPU back end refuses the event gate (not verified on lavapipe).
-    let spec = dir.path().join("nogate.toml");
+    let spec = dir.path().join("gpu.toml");
     let text_spec = std::fs::read_to_string(root().join(SPEC))
         .expect("spec")
         .replace("../../scenes", &format!("{}/scenes", root().display()))
-        .replace(
-            "\"metrics.cycles=30\",",
-            "\"metrics.cycles=30\", \"thresholds.capacitive.event_gate_nis=0\",",
-        );
-    assert!(text_spec.contains("event_gate_nis=0"));
+        // The GPU kernel is verified up to 20 ticks per sample
+        // (twin::sim::batch::gpu::MAX_VERIFIED_TICKS_PER_SAMPLE).
+        .replace("values = [10, 50]", "values = [10, 20]");
+    assert!(text_spec.contains("values = [10, 20]"));
     std::fs::write(&spec, text_spec).expect("write");
     let (cpu, gpu) = (dir.path().join("cpu"), dir.path().join("gpu"));
     sweep_with(s(&spec), &cpu, &["--engine", "cpu"]);

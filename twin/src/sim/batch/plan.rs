@@ -119,7 +119,8 @@ pub struct Plan {
     /// Whether the plant has white input noise.
     pub plant_noise: bool,
     /// The threshold filter's event gate on `ν²/S` (`0`: off), as `twin
-    /// run` applies it (`thresholds.capacitive.event_gate_nis`).
+    /// run` applies it (`thresholds.capacitive.event_gate_nis`, capacitive
+    /// sensor only, so `0` for every scene the engine covers today).
     pub event_gate_nis: f64,
 }
 
@@ -350,7 +351,7 @@ impl Plan {
             )
             .limit_rad,
             plant_noise,
-            event_gate_nis: s.thresholds.capacitive.event_gate_nis,
+            event_gate_nis: crate::sim::run::event_gate(s).unwrap_or(0.0),
         })
     }
 

@@ -16,6 +16,7 @@ pub use output::{
     AnalogGainEstimate, FilterKind, MAX_READOUT_SAMPLES, PhaseExtra, RunError, RunOutput, RunSpec,
     SensorLog, TraceRow,
 };
+pub(crate) use setup::event_gate;
 
 use crate::model::derived::Derived;
 use crate::scene::{Case, Scene};

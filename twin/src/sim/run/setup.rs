@@ -360,7 +360,7 @@ fn augmented(ask: Ask<'_>) -> Result<LateEventFilter<NA, 1, AugmentedKalman>, Ru
 /// the ideal detector's cannot, and gating them would drop the genuine
 /// events a model mismatch makes improbable (e.g. the perfect update on
 /// exact data), changing results the gate is not meant to touch.
-fn event_gate(s: &Scene) -> Option<f64> {
+pub(crate) fn event_gate(s: &Scene) -> Option<f64> {
     let gate = s.thresholds.capacitive.event_gate_nis;
     (s.thresholds.sensor == ThresholdSensor::Capacitive && gate > 0.0).then_some(gate)
 }
