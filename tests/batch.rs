@@ -273,16 +273,9 @@ fn gpu_equals_cpu_lanes() {
             return;
         }
     }
-    // Where the kernel is verified (twin::sim::batch::gpu::
-    // MAX_VERIFIED_TICKS_PER_SAMPLE): 10 and 20 ticks per sample. Above, it
-    // must refuse by name rather than return figures.
-    let max = twin::sim::batch::gpu::MAX_VERIFIED_TICKS_PER_SAMPLE;
-    let (s, d) = scene(&[
-        "metrics.cycles=30",
-        "metrics.averaged_cycles=10",
-        "timing.ticks_per_sample=50",
-    ]);
-    assert!(50 > max);
+    // With thresholds the GPU back end must refuse by name (its threshold
+    // path is wrong on lavapipe: docs/sweep.md, "Known problem").
+    let (s, d) = scene(&["metrics.cycles=30", "metrics.averaged_cycles=10"]);
     match run_batch(
         &s,
         &d,
@@ -293,24 +286,24 @@ fn gpu_equals_cpu_lanes() {
         1,
     ) {
         Err(twin::sim::batch::BatchError::Unsupported { key, .. }) => {
-            assert_eq!(key, "timing.ticks_per_sample");
+            assert_eq!(key, "thresholds.levels_rad");
         }
-        other => panic!("N = 50 on the GPU: expected a named refusal, got {other:?}"),
+        other => panic!("thresholds on the GPU: expected a named refusal, got {other:?}"),
     }
+    // Without thresholds it must equal the CPU lanes, at two clocks.
     let mut worst = 0.0_f64;
-    for n in [10, max] {
+    for n in [10, 50] {
         let (s, d) = scene(&[
             "metrics.cycles=30",
             "metrics.averaged_cycles=10",
+            "thresholds.levels_rad=[]",
+            "thresholds.updates=[]",
             &format!("timing.ticks_per_sample={n}"),
         ]);
-        let seeds: Vec<u64> = (0..6).collect();
+        let seeds: Vec<u64> = (0..24).collect();
         for case in s.cases.iter().filter(|c| c.id != "5") {
-            for update in [
-                UpdateModel::None,
-                UpdateModel::Perfect,
-                UpdateModel::TimingAware,
-            ] {
+            {
+                let update = UpdateModel::None;
                 let cpu = run_batch(&s, &d, case, update, &seeds, Backend::Cpu, 2).unwrap();
                 let gpu = run_batch(&s, &d, case, update, &seeds, Backend::Gpu, 1).unwrap();
                 for (c, g) in cpu.iter().zip(&gpu) {

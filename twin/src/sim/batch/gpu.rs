@@ -321,13 +321,6 @@ pub fn adapter_name() -> Result<String, BatchError> {
     device().map(|g| g.adapter.clone())
 }
 
-/// The largest `timing.ticks_per_sample` at which the kernel was seen to
-/// equal the CPU lanes with thresholds (lavapipe, Mesa 22.3: 10 and 20 to
-/// ≤ 7e-12 relative; 30 and 40 differ by up to 7e-2, 50 comes back empty).
-/// Above it the back end refuses rather than return figures it cannot
-/// vouch for.
-pub const MAX_VERIFIED_TICKS_PER_SAMPLE: u32 = 20;
-
 /// Runs every seed's lane on the GPU, in chunks that fit its buffers (each
 /// lane keyed by its own [`SeedPlan::base_seed`]).
 ///
@@ -343,15 +336,15 @@ pub fn run(plan: &Plan, seeds: &[SeedPlan]) -> Result<Vec<SlotSums>, BatchError>
             why: "the GPU back end's event gate is not verified (set it to 0, or use the CPU engine, which applies it)".to_owned(),
         });
     }
-    if plan.ticks_per_sample > MAX_VERIFIED_TICKS_PER_SAMPLE && !plan.levels_rad.is_empty() {
+    if !plan.levels_rad.is_empty() {
         return Err(BatchError::Unsupported {
-            key: "timing.ticks_per_sample".to_owned(),
-            why: format!(
-                "the GPU kernel equals the CPU engine (within 1e-11) only up to {MAX_VERIFIED_TICKS_PER_SAMPLE} \
-                 ticks per sample with thresholds; above, on lavapipe, its thresholded lanes \
-                 differ (30, 40) or come back empty (50), cause not found (docs/sweep.md); use \
-                 the CPU engine"
-            ),
+            key: "thresholds.levels_rad".to_owned(),
+            why: "the GPU kernel's threshold path disagrees with the CPU engine on lavapipe \
+                  (a lane in 24 seeds at 20 ticks per sample, up to 7e-2 relative at 30 and 40, \
+                  no results at 50; cause not found, docs/sweep.md): on the GPU only scenes \
+                  without thresholds (thresholds.levels_rad = [], updates = []) run; use the \
+                  CPU engine"
+                .to_owned(),
         });
     }
     let gpu = device()?;
