@@ -15,10 +15,8 @@ use std::path::{Path, PathBuf};
 fn is_sweep_spec(f: &Path) -> bool {
     let text = std::fs::read_to_string(f).unwrap();
     let spec = text.lines().any(|l| l.trim() == "[design]");
-    if spec {
-        if let Err(e) = twin::study::sweep::spec::load(f) {
-            panic!("{}: not a scene and not a sweep spec: {e}", f.display());
-        }
+    if spec && let Err(e) = twin::study::sweep::spec::load(f) {
+        panic!("{}: not a scene and not a sweep spec: {e}", f.display());
     }
     spec
 }
