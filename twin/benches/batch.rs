@@ -101,6 +101,7 @@ fn batched(
     backend: Backend,
     threads: usize,
     show: bool,
+    updates: &[UpdateModel],
 ) -> usize {
     let sel = Selection {
         min_speed_fraction: s.metrics.min_speed_fraction,
@@ -108,7 +109,7 @@ fn batched(
     };
     let mut n = 0;
     for case in modal_cases(s) {
-        for update in UPDATES {
+        for &update in updates {
             let runs = run_batch(s, d, case, update, seeds, backend, threads).unwrap();
             n += runs.len();
             if show {
@@ -148,7 +149,7 @@ fn main() {
     );
     let seeds: Vec<u64> = (0..run_seeds * 8).collect();
     let t = Instant::now();
-    let n_b = batched(&s, &d, &seeds, Backend::Cpu, threads, false);
+    let n_b = batched(&s, &d, &seeds, Backend::Cpu, threads, false, &UPDATES);
     let b_rate = n_b as f64 / t.elapsed().as_secs_f64();
     println!(
         "batched CPU:  {n_b} seed-runs in {:.3} s: {b_rate:.1} seed-runs/s ({:.1}x twin run)",
@@ -157,22 +158,35 @@ fn main() {
     );
     let seeds: Vec<u64> = (0..batch_seeds).collect();
     let t = Instant::now();
-    let n_b = batched(&s, &d, &seeds, Backend::Cpu, threads, true);
+    let n_b = batched(&s, &d, &seeds, Backend::Cpu, threads, true, &UPDATES);
     println!(
         "batched CPU:  {batch_seeds} seeds of Table I ({n_b} seed-runs) in {:.2} s",
         t.elapsed().as_secs_f64()
     );
     #[cfg(feature = "gpu")]
     {
+        // The GPU back end refuses thresholds (docs/sweep.md, "Known
+        // problem"): it is timed on Table I without them, the analog-only
+        // rows, beside the CPU engine on the same seeds.
         let gpu_seeds: Vec<u64> = (0..env("GPU_SEEDS", 256) as u64).collect();
+        let no_thresholds = ["thresholds.levels_rad=[]", "thresholds.updates=[]"].map(String::from);
+        let s0 =
+            load_with_overrides(Path::new("scenes/paper/table1.toml"), &no_thresholds).unwrap();
+        let d0 = Derived::new(&s0).unwrap();
+        let none = [UpdateModel::None];
         match twin::sim::batch::gpu::adapter_name() {
             Ok(name) => {
                 let t = Instant::now();
-                let n_g = batched(&s, &d, &gpu_seeds, Backend::Gpu, threads, false);
-                let rate = n_g as f64 / t.elapsed().as_secs_f64();
+                let n_c = batched(&s0, &d0, &gpu_seeds, Backend::Cpu, threads, false, &none);
+                let cpu_s = t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                let n_g = batched(&s0, &d0, &gpu_seeds, Backend::Gpu, threads, false, &none);
+                let gpu_s = t.elapsed().as_secs_f64();
                 println!(
-                    "batched GPU on {name}: {n_g} seed-runs in {:.3} s: {rate:.1} seed-runs/s",
-                    t.elapsed().as_secs_f64()
+                    "without thresholds: batched CPU {n_c} seed-runs in {cpu_s:.3} s ({:.1}/s), \
+                     GPU on {name} {n_g} in {gpu_s:.3} s ({:.1}/s)",
+                    n_c as f64 / cpu_s,
+                    n_g as f64 / gpu_s
                 );
             }
             Err(e) => println!("GPU: {e}"),
