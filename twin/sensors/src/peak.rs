@@ -460,18 +460,23 @@ impl PeakDetector {
         best
     }
 
-    /// Least-squares polynomial (degree 2 or 3) around `centre` over `±p`
-    /// ticks of raw samples; `(vertex offset [ticks], vertex value [F])`
-    /// if it has a maximum inside the window, else `None`.
-    fn quadratic_vertex(&self, centre: i64, p: i64) -> Option<(f64, f64)> {
-        if self.config.fit_degree == 5 {
-            return self.quintic_vertex(centre, p);
-        }
-        // Normal equations in τ/p (O(1) entries); c scaled by the first
-        // sample.
-        let cubic = self.config.fit_degree == 3;
-        let mut g = nalgebra::Matrix4::<f64>::zeros();
-        let mut t = nalgebra::Vector4::<f64>::zeros();
+    /// The least-squares normal equations `(Σ φφᵀ, Σ φ c/s)` of the raw
+    /// samples at `τ = n − centre ∈ [−p, p]` for the basis `φ(z)`, `z = τ/p`
+    /// (O(1) entries), with `c` scaled by the first sample's `s`; also `s`
+    /// and the number of samples. `None` if the window holds no sample.
+    fn normal_equations<const D: usize>(
+        &self,
+        centre: i64,
+        p: i64,
+        basis: impl Fn(f64) -> nalgebra::SVector<f64, D>,
+    ) -> Option<(
+        nalgebra::SMatrix<f64, D, D>,
+        nalgebra::SVector<f64, D>,
+        f64,
+        usize,
+    )> {
+        let mut g = nalgebra::SMatrix::<f64, D, D>::zeros();
+        let mut t = nalgebra::SVector::<f64, D>::zeros();
         let mut scale = None;
         let mut count = 0_usize;
         let pf = p as f64;
@@ -481,13 +486,26 @@ impl PeakDetector {
                 continue;
             }
             let sc = *scale.get_or_insert(x.c.abs().max(f64::MIN_POSITIVE));
-            let z = tau as f64 / pf;
-            let basis = nalgebra::Vector4::new(1.0, z, z * z, if cubic { z * z * z } else { 0.0 });
-            g += basis * basis.transpose();
-            t += basis * (x.c / sc);
+            let phi = basis(tau as f64 / pf);
+            g += phi * phi.transpose();
+            t += phi * (x.c / sc);
             count += 1;
         }
-        let sc = scale?;
+        Some((g, t, scale?, count))
+    }
+
+    /// Least-squares polynomial (degree 2 or 3; 5 in [`Self::quintic_vertex`]) around `centre` over `±p`
+    /// ticks of raw samples; `(vertex offset [ticks], vertex value [F])`
+    /// if it has a maximum inside the window, else `None`.
+    fn quadratic_vertex(&self, centre: i64, p: i64) -> Option<(f64, f64)> {
+        if self.config.fit_degree == 5 {
+            return self.quintic_vertex(centre, p);
+        }
+        let cubic = self.config.fit_degree == 3;
+        let pf = p as f64;
+        let (mut g, t, sc, count) = self.normal_equations(centre, p, |z| {
+            nalgebra::Vector4::new(1.0, z, z * z, if cubic { z * z * z } else { 0.0 })
+        })?;
         if count < 3 + usize::from(cubic) {
             return None;
         }
@@ -514,26 +532,11 @@ impl PeakDetector {
     /// parabola's vertex `−c₁/(2c₂)`; `None` unless it is a maximum inside
     /// the window.
     fn quintic_vertex(&self, centre: i64, p: i64) -> Option<(f64, f64)> {
-        let mut g = nalgebra::SMatrix::<f64, 6, 6>::zeros();
-        let mut t = nalgebra::SVector::<f64, 6>::zeros();
-        let mut scale = None;
-        let mut count = 0_usize;
         let pf = p as f64;
-        for x in &self.raw {
-            let tau = x.tick as i64 - centre;
-            if tau.abs() > p {
-                continue;
-            }
-            let sc = *scale.get_or_insert(x.c.abs().max(f64::MIN_POSITIVE));
-            let z = tau as f64 / pf;
+        let (g, t, sc, count) = self.normal_equations(centre, p, |z| {
             let z2 = z * z;
-            let basis =
-                nalgebra::SVector::<f64, 6>::from([1.0, z, z2, z2 * z, z2 * z2, z2 * z2 * z]);
-            g += basis * basis.transpose();
-            t += basis * (x.c / sc);
-            count += 1;
-        }
-        let sc = scale?;
+            nalgebra::SVector::<f64, 6>::from([1.0, z, z2, z2 * z, z2 * z2, z2 * z2 * z])
+        })?;
         if count < 6 {
             return None;
         }
