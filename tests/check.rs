@@ -218,3 +218,92 @@ fn baseline_then_check_round_trips_and_bad_baselines_exit_2() {
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
 }
+
+/// The power the issue asks of the suite, measured on the batched Table I
+/// baseline (tests/baselines/table1_batched.json, `--engine cpu`, 1000 + 1000
+/// seeds; docs/regression.md "Seed counts" has the computation): on fresh
+/// seeds (`base_seed` 1 and 2, Welch's test; the held-out seeds evaluated at
+/// the baseline's phases, as `twin check --engine cpu` does), the code as it
+/// is raises no alarm, and every row's held-out best error grown 1.5× and
+/// best error grown 2× (one row and metric at a time, every other series
+/// unchanged, Holm over all 144) is flagged. The computation predicts power ≥ 0.99 for the
+/// noisiest row (σ of ln|x| 1.22 held-out, 1.69 best), so over the 72 trials
+/// at most 3 misses are allowed (P(> 3 misses) ≈ 0.5 % at power 0.99; a
+/// power of 0.9 would miss ≈ 7).
+#[test]
+fn the_batched_baseline_detects_a_1_5x_heldout_and_2x_best_degradation() {
+    use twin::study::compare::{Baseline, CompareOptions, Verdict, compare};
+    let path = root().join("tests/baselines/table1_batched.json");
+    let base: Baseline =
+        serde_json::from_str(&std::fs::read_to_string(&path).expect("readable")).expect("baseline");
+    assert_eq!(base.engine.as_deref(), Some("cpu"));
+    let opts = CompareOptions {
+        alpha: 1e-3,
+        margin: 1.0,
+        two_sided: false,
+    };
+    let (mut trials, mut missed) = (0usize, Vec::new());
+    // TWIN_POWER_SETS=K measures over K fresh seed sets (docs/regression.md).
+    let sets: u64 = std::env::var("TWIN_POWER_SETS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2);
+    for fresh in 1..=sets {
+        let mut overrides = base.overrides.clone();
+        overrides.push(format!("base_seed={fresh}"));
+        let scene = twin::scene::load_with_overrides(&root().join(&base.scene_file), &overrides)
+            .expect("scene");
+        let derived = twin::model::derived::Derived::new(&scene).expect("derived");
+        let model = twin::study::sweep::item::PointModel { scene, derived };
+        let (now, _) = twin::study::sweep::batched::scene_seeds(
+            &model,
+            base.seeds.seeds,
+            twin::sim::batch::Backend::Cpu,
+            2,
+            Some(&base.seeds),
+        )
+        .expect("batched run");
+        let clean = compare(&base.seeds, &now, &opts);
+        assert!(
+            !clean.failed(),
+            "false alarm on base_seed {fresh}: {clean:?}"
+        );
+        for (r, row) in now.rows.iter().enumerate() {
+            for (metric, factor) in [("heldout_best_ppm", 1.5), ("best_ppm", 2.0)] {
+                let mut worse = now.clone();
+                let Some(s) = worse.rows[r].series.iter_mut().find(|s| s.metric == metric) else {
+                    panic!("{}: no {metric}", row.row);
+                };
+                for v in s.values.iter_mut().flatten() {
+                    *v *= factor;
+                }
+                let rep = compare(&base.seeds, &worse, &opts);
+                trials += 1;
+                let c = rep
+                    .rows
+                    .iter()
+                    .find(|c| c.row == row.row && c.metric == metric)
+                    .expect("compared");
+                if c.verdict != Verdict::Regression {
+                    missed.push(format!(
+                        "{} {metric} x{factor} (base_seed {fresh}): {:?}, ratio {:.3}, p {:.2e}",
+                        row.row, c.verdict, c.ratio, c.p
+                    ));
+                }
+            }
+        }
+    }
+    assert_eq!(trials, 36 * sets as usize);
+    // At power 0.99: 0.72 misses expected of 72, P(> 3) ≈ 0.5 %; for more
+    // sets 2 % of the trials (P(> 8 of 360) ≈ 1 %).
+    let allowed = 3.max((trials as f64 * 0.02).ceil() as usize);
+    assert!(
+        missed.len() <= allowed,
+        "{} of {trials} missed: {missed:?}",
+        missed.len()
+    );
+    eprintln!(
+        "power: {} of {trials} degradations flagged; missed {missed:?}",
+        trials - missed.len()
+    );
+}

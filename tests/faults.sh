@@ -22,6 +22,10 @@ faults=(
   "linear gyro interpolation, 10 kHz gyro|calibrate_gyro10k|--set fault.gyro_linear_interpolation=true"
   "linear gyro interpolation|calibrate|--set fault.gyro_linear_interpolation=true"
   "analog noise 1.5x (0.17 -> 0.255)|table1|--set analog.noise_fraction=0.255"
+  "Q 10x too large, batched engine|table1_batched|--set filter.input_noise_fraction=0.06324555320336758"
+  "Q 10x too small, batched engine|table1_batched|--set filter.input_noise_fraction=0.006324555320336758"
+  "analog noise 1.5x, batched engine|table1_batched|--set analog.noise_fraction=0.255"
+  "analog noise 1.1x, batched engine|table1_batched|--set analog.noise_fraction=0.187"
 )
 printf '%-44s %-14s %3s %8s %10s\n' fault baseline rc failing min_p
 for f in "${faults[@]}"; do

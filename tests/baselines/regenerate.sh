@@ -21,6 +21,10 @@ B=tests/baselines
 "$BIN" baseline scenes/twin/calibrate.toml --seeds 45 --out "$B/calibrate.json"
 "$BIN" baseline scenes/twin/stage.toml --seeds 30 --out "$B/stage.json"
 "$BIN" baseline scenes/twin/sixaxis.toml --seeds 16 --out "$B/sixaxis.json"
+# Table I on the batched engine (--engine cpu: the 2-state rows of cases 1-3),
+# 1000 + 1000 seeds in ~10 s: the seed count that gives the power target of
+# docs/regression.md ("Seed counts"; tests/check.rs measures it).
+"$BIN" baseline scenes/paper/table1.toml --engine cpu --seeds 1000 --out "$B/table1_batched.json"
 # calibrate with a 10 kHz gyro clock: there linear interpolation of the gyro
 # (a [fault]) is a large degradation; at the scene's 40 kHz it shrinks the
 # readings by ~(ωh)²/12 = 2e-3 and partly cancels an opposite bias.

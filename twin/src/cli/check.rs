@@ -10,10 +10,13 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
+use twin::sim::batch::Backend;
 use twin::study::compare::{Baseline, CompareOptions, Report, Verdict, compare, fnv1a64};
 use twin::study::experiment::run_scene_with;
 use twin::study::runner::RunOptions;
 use twin::study::seeds::SceneSeeds;
+use twin::study::sweep::batched::scene_seeds;
+use twin::study::sweep::item::PointModel;
 
 use crate::cli::{print_stdout, write_json};
 
@@ -34,6 +37,11 @@ pub(crate) struct BaselineArgs {
     /// Override a scene key (repeatable), as for `twin run`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     overrides: Vec<String>,
+    /// The engine: `run` (`twin run`'s, every row) or `cpu` (the batched
+    /// engine: the 2-state rows of the modal cases it covers, ~10x faster,
+    /// for baselines of hundreds of seeds; docs/regression.md).
+    #[arg(long, value_enum, default_value_t = CheckEngine::Run)]
+    engine: CheckEngine,
 }
 
 /// The arguments of `twin check`.
@@ -69,6 +77,40 @@ pub(crate) struct CheckArgs {
     /// Print every comparison, not only failures and the closest passes.
     #[arg(long)]
     all: bool,
+    /// The engine [default: the baseline's]; see `twin baseline --engine`.
+    #[arg(long, value_enum)]
+    engine: Option<CheckEngine>,
+}
+
+/// The engine of `twin baseline` / `twin check`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum CheckEngine {
+    /// `twin run`'s per-seed engine.
+    Run,
+    /// The batched engine on CPU threads.
+    Cpu,
+}
+
+impl CheckEngine {
+    /// What a baseline records (`None` for `twin run`'s engine).
+    fn record(self) -> Option<String> {
+        match self {
+            Self::Run => None,
+            Self::Cpu => Some("cpu".to_owned()),
+        }
+    }
+
+    /// The engine a baseline's `engine` field names.
+    fn of_baseline(path: &Path, engine: Option<&str>) -> anyhow::Result<Self> {
+        match engine {
+            None => Ok(Self::Run),
+            Some("cpu") => Ok(Self::Cpu),
+            Some(other) => anyhow::bail!(
+                "{}: key `engine` is `{other}`; this twin checks `cpu` or no engine (twin run's)",
+                path.display()
+            ),
+        }
+    }
 }
 
 fn default_threads() -> u32 {
@@ -98,9 +140,28 @@ fn run_seeds(
     overrides: &[String],
     seeds: Option<u32>,
     threads: u32,
+    engine: CheckEngine,
+    heldout_at: Option<&SceneSeeds>,
 ) -> anyhow::Result<(SceneSeeds, Vec<u8>)> {
     let bytes = std::fs::read(scene).with_context(|| format!("reading {}", scene.display()))?;
     let (s, d) = crate::cli::run::load_scene(scene, overrides)?;
+    if engine == CheckEngine::Cpu {
+        let seeds = seeds.unwrap_or(s.seeds).max(1);
+        let model = PointModel {
+            scene: s,
+            derived: d,
+        };
+        let (result, skipped) =
+            scene_seeds(&model, seeds, Backend::Cpu, threads as usize, heldout_at)
+                .with_context(|| format!("{}: on the batched engine", scene.display()))?;
+        for (what, why) in skipped {
+            eprintln!(
+                "note: {}: {what} not run by the batched engine: {why}",
+                scene.display()
+            );
+        }
+        return Ok((result, bytes));
+    }
     let opts = RunOptions {
         threads: threads as usize,
         seeds,
@@ -113,7 +174,14 @@ fn run_seeds(
 
 /// `twin baseline`: run the scene and write its per-seed metrics.
 pub(crate) fn baseline(args: &BaselineArgs) -> anyhow::Result<()> {
-    let (seeds, bytes) = run_seeds(&args.scene, &args.overrides, args.seeds, args.threads)?;
+    let (seeds, bytes) = run_seeds(
+        &args.scene,
+        &args.overrides,
+        args.seeds,
+        args.threads,
+        args.engine,
+        None,
+    )?;
     let b = Baseline {
         format: Baseline::FORMAT.to_owned(),
         twin_version: env!("CARGO_PKG_VERSION").to_owned(),
@@ -121,6 +189,7 @@ pub(crate) fn baseline(args: &BaselineArgs) -> anyhow::Result<()> {
         scene_file: args.scene.display().to_string(),
         scene_fnv1a64: fnv1a64(&bytes),
         overrides: args.overrides.clone(),
+        engine: args.engine.record(),
         seeds,
     };
     write_json(&args.out, &b)?;
@@ -179,7 +248,25 @@ pub(crate) fn check(args: &CheckArgs) -> anyhow::Result<()> {
 fn check_inner(args: &CheckArgs) -> anyhow::Result<bool> {
     let base = read_baseline(&args.baseline)?;
     let seeds = Some(args.seeds.unwrap_or(base.seeds.seeds));
-    let (now, bytes) = run_seeds(&args.scene, &args.overrides, seeds, args.threads)?;
+    let base_engine = CheckEngine::of_baseline(&args.baseline, base.engine.as_deref())?;
+    let engine = args.engine.unwrap_or(base_engine);
+    if engine != base_engine {
+        anyhow::bail!(
+            "{}: the baseline was made on engine `{}`, not `{}` (their values are draws of the same model, not the same numbers); check it with --engine {}",
+            args.baseline.display(),
+            base.engine.as_deref().unwrap_or("run"),
+            engine.record().as_deref().unwrap_or("run"),
+            base.engine.as_deref().unwrap_or("run"),
+        );
+    }
+    let (now, bytes) = run_seeds(
+        &args.scene,
+        &args.overrides,
+        seeds,
+        args.threads,
+        engine,
+        Some(&base.seeds),
+    )?;
     if now.scene != base.seeds.scene {
         anyhow::bail!(
             "{}: the baseline is of scene `{}`, {} is scene `{}`",
@@ -210,6 +297,7 @@ fn check_inner(args: &CheckArgs) -> anyhow::Result<bool> {
         "twin_version": env!("CARGO_PKG_VERSION"),
         "git_commit": option_env!("TWIN_GIT_COMMIT"),
         "overrides": args.overrides,
+        "engine": engine.record(),
         "base_seed": now.base_seed,
         "seeds": now.seeds,
         "baseline_base_seed": base.seeds.base_seed,

@@ -33,6 +33,13 @@ pub struct Baseline {
     pub scene_fnv1a64: String,
     /// The `--set` overrides the baseline was made with.
     pub overrides: Vec<String>,
+    /// The engine that ran the seeds when not `twin run`'s (`cpu`: the
+    /// batched engine, [`crate::study::sweep::batched::scene_seeds`]);
+    /// absent for `twin run`'s. Values of different engines are draws of the
+    /// same model but not the same numbers, so `twin check` compares a
+    /// baseline only with a run on its own engine.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub engine: Option<String>,
     /// The per-seed metrics.
     pub seeds: SceneSeeds,
 }

@@ -98,8 +98,32 @@ pub fn best_two_series(
     sel: &Selection,
     phase_name: &dyn Fn(&PhaseKey) -> String,
 ) -> Vec<Series> {
+    best_two_series_at(main, held, sel, phase_name, None)
+}
+
+/// [`best_two_series`], its held-out seeds evaluated at the phases named
+/// `at` (e.g. a baseline's, so that a check on fresh seeds compares the
+/// held-out error at the same two phases) instead of at the phases chosen
+/// on `main`; a name that is not a phase of the first main seed falls back
+/// to the selection on `main`.
+pub fn best_two_series_at(
+    main: &[Vec<PhaseStat>],
+    held: &[Vec<PhaseStat>],
+    sel: &Selection,
+    phase_name: &dyn Fn(&PhaseKey) -> String,
+    at: Option<[&str; 2]>,
+) -> Vec<Series> {
     let per: Vec<Option<BestTwo>> = main.iter().map(|st| best_two(st, sel)).collect();
-    let chosen = select_phases(main, sel);
+    let named = at.and_then(|[a, b]| {
+        let key = |name: &str| {
+            main.first()?
+                .iter()
+                .map(|p| p.key)
+                .find(|k| phase_name(k) == name)
+        };
+        Some((key(a)?, key(b)?))
+    });
+    let chosen = named.or_else(|| select_phases(main, sel));
     let heldout: Vec<Option<BestTwo>> = match chosen {
         Some((k1, k2)) => held.iter().map(|st| evaluate(st, k1, k2)).collect(),
         None => vec![None; held.len()],

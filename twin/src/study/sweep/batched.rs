@@ -30,7 +30,9 @@ use crate::scene::UpdateModel;
 use crate::sim::batch::{Backend, BatchError, Lane, SeedMetrics, run_batch_lanes};
 use crate::study::estimator::Estimator;
 use crate::study::reduce::phase_name;
-use crate::study::seeds::{SeedSet, Series, best_two_series};
+use crate::study::seeds::{
+    RowSeeds, SceneSeeds, SeedSet, Series, all, best_two_series, best_two_series_at,
+};
 use crate::study::sweep::error::SweepError;
 use crate::study::sweep::item::{ItemResult, ItemRow, MetricBits, PointModel};
 use crate::study::sweep::shard::Item;
@@ -156,7 +158,7 @@ pub fn run_point(
         .iter()
         .zip(rows)
         .map(|(it, mut rows)| {
-            dedup_keys(&mut rows);
+            dedup_keys(rows.iter_mut().map(|r| &mut r.row));
             ItemResult {
                 item: it.index,
                 point: it.point,
@@ -165,6 +167,111 @@ pub fn run_point(
             }
         })
         .collect())
+}
+
+/// A scene's per-seed metrics (the layout of `seeds.json`) from the batched
+/// engine, for `twin baseline` / `twin check --engine cpu`
+/// (docs/regression.md): `seeds` main seeds and as many held out, lane
+/// `(base_seed, i)` for seed `i` of `0..2S`, the seeds `twin run --seeds S`
+/// draws, reduced as `twin run` reduces them ([`best_two_series`]: phases
+/// chosen on all main seeds, evaluated on every held-out seed).
+///
+/// It holds the rows of the 2-state filter and smoother of every case the
+/// engine covers; the second value lists what it leaves out, as
+/// `(what, why)`: a case outside [`crate::sim::batch::coverage`] (e.g.
+/// ILC), and the input-bias and gain-augmented rows, which the engine does
+/// not run. A scene of which nothing is covered is an error.
+///
+/// With `heldout_at` (a baseline's seeds), each row's held-out seeds are
+/// evaluated at the two phases that row's held-out series of `heldout_at`
+/// names, where it names them, instead of at the phases chosen on this
+/// run's main seeds: on fresh seeds the selection of a row whose phases
+/// nearly tie can differ, and the held-out error at other phases is not the
+/// same quantity (`twin check` skips such a comparison; measured at 1000
+/// seeds: 4 of 36 held-out comparisons on two fresh seed sets).
+///
+/// # Errors
+/// [`BatchError::Unsupported`] when no case is covered (naming the first
+/// case's key), or a failed batch.
+pub fn scene_seeds(
+    m: &PointModel,
+    seeds: u32,
+    backend: Backend,
+    threads: usize,
+    heldout_at: Option<&SceneSeeds>,
+) -> Result<(SceneSeeds, Vec<(String, String)>), BatchError> {
+    let s = &m.scene;
+    let lanes: Vec<Lane> = (0..2 * seeds)
+        .map(|seed_index| Lane {
+            base_seed: s.base_seed,
+            seed_index: u64::from(seed_index),
+        })
+        .collect();
+    let sel = Selection {
+        min_speed_fraction: s.metrics.min_speed_fraction,
+        min_separation_fraction: s.metrics.min_separation_fraction,
+    };
+    let mut skipped = Vec::new();
+    if let Err(e) = filters_covered(m) {
+        skipped.push(("input-bias / gain-augmented rows".to_owned(), e.to_string()));
+    }
+    let mut rows = Vec::new();
+    let mut first_uncovered = None;
+    for case in &s.cases {
+        if let Err(e) = crate::sim::batch::coverage(s, &m.derived, case) {
+            skipped.push((format!("case {}", case.id), e.to_string()));
+            first_uncovered.get_or_insert(e);
+            continue;
+        }
+        for update in s.update_models() {
+            let runs = run_batch_lanes(s, &m.derived, case, update, &lanes, backend, threads)?;
+            let (main, held) = runs.split_at(seeds as usize);
+            for e in Estimator::PLAIN {
+                let main_phases: Vec<Vec<PhaseStat>> =
+                    main.iter().map(|r| phases_of(e, r)).collect();
+                let held_phases: Vec<Vec<PhaseStat>> =
+                    held.iter().map(|r| phases_of(e, r)).collect();
+                let row = format!("rows/{}/{}/{}", case.id, update.name(), e.name());
+                let at = heldout_at.and_then(|b| {
+                    let s = b
+                        .rows
+                        .iter()
+                        .find(|r| r.row == row)?
+                        .series
+                        .iter()
+                        .find(|s| s.set == SeedSet::Heldout)?;
+                    match s.phases.as_slice() {
+                        [a, b] => Some([a.as_str(), b.as_str()]),
+                        _ => None,
+                    }
+                });
+                let mut series =
+                    best_two_series_at(&main_phases, &held_phases, &sel, &phase_name, at);
+                series.push(Series::new(
+                    "tracking_rms_rad",
+                    SeedSet::Main,
+                    all(main.iter().map(|r| r.tracking_rms_rad)),
+                ));
+                rows.push(RowSeeds { row, series });
+            }
+        }
+    }
+    if rows.is_empty() {
+        if let Some(e) = first_uncovered {
+            return Err(e);
+        }
+    }
+    dedup_keys(rows.iter_mut().map(|r| &mut r.row));
+    Ok((
+        SceneSeeds {
+            format: SceneSeeds::FORMAT.to_owned(),
+            scene: s.name.clone(),
+            base_seed: s.base_seed,
+            seeds,
+            rows,
+        },
+        skipped,
+    ))
 }
 
 /// One seed's rows of one (case, update): filter, then smoother, each with
@@ -179,14 +286,12 @@ fn item_rows(
     Estimator::PLAIN
         .iter()
         .map(|e| {
-            let pick = |r: &SeedMetrics| -> Vec<PhaseStat> {
-                if e.is_filter() {
-                    r.filter_phases.clone()
-                } else {
-                    r.smoother_phases.clone()
-                }
-            };
-            let mut series = best_two_series(&[pick(main)], &[pick(held)], sel, &phase_name);
+            let mut series = best_two_series(
+                &[phases_of(*e, main)],
+                &[phases_of(*e, held)],
+                sel,
+                &phase_name,
+            );
             series.push(Series::new(
                 "tracking_rms_rad",
                 SeedSet::Main,
@@ -208,13 +313,22 @@ fn item_rows(
 
 /// Repeated row keys get `#2`, `#3`, … as in `seeds.json`
 /// ([`crate::study::summary::Summary::seeds`]).
-fn dedup_keys(rows: &mut [ItemRow]) {
-    let mut seen = std::collections::BTreeMap::<String, usize>::new();
-    for r in rows {
-        let n = seen.entry(r.row.clone()).or_insert(0);
+fn dedup_keys<'a>(keys: impl Iterator<Item = &'a mut String>) {
+    let mut seen = BTreeMap::<String, usize>::new();
+    for key in keys {
+        let n = seen.entry(key.clone()).or_insert(0);
         *n += 1;
         if *n > 1 {
-            r.row = format!("{}#{n}", r.row);
+            *key = format!("{key}#{n}");
         }
+    }
+}
+
+/// The per-phase statistics of estimator `e` (filter or smoother) of a run.
+fn phases_of(e: Estimator, r: &SeedMetrics) -> Vec<PhaseStat> {
+    if e.is_filter() {
+        r.filter_phases.clone()
+    } else {
+        r.smoother_phases.clone()
     }
 }
