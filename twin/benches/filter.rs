@@ -38,6 +38,15 @@ use twin_estimation::threshold::{
     AxisFilterConfig, Node, ThresholdEvent, ThresholdKalman, ThresholdUpdate,
 };
 
+/// `(i + 1) mod n` for `i < n`, without the integer division `%` would cost:
+/// a loop-carried division is ~15–40 cycles on this CPU, longer than the
+/// filter step being measured (it made the 8-filter batch look throughput
+/// bound on the divisions, not the filter).
+#[inline]
+fn wrap_next(i: usize, n: usize) -> usize {
+    if i + 1 == n { 0 } else { i + 1 }
+}
+
 /// Plant of the paper's Table I (section IV).
 const FN_HZ: f64 = 1200.0;
 const ZETA: f64 = 0.05;
@@ -150,7 +159,7 @@ fn bench_periods<const NX: usize, F: PeriodFilter<NX, 1>>(
                 f.restore(start, 0);
             }
             let p = &seq[i];
-            i = (i + 1) % seq.len();
+            i = wrap_next(i, seq.len());
             out.clear();
             let (_, tick) = f.posterior();
             let ev = [ThresholdEvent {
@@ -204,7 +213,7 @@ fn benches(c: &mut Criterion) {
         g.bench_function("no_event", |b| {
             b.iter(|| {
                 let p = &seq[i];
-                i = (i + 1) % seq.len();
+                i = wrap_next(i, seq.len());
                 let prior = kalman::predict(black_box(&state), black_box(&d), black_box(&p.u));
                 let (post, innov) = kalman::update(
                     &prior,
@@ -278,7 +287,7 @@ fn benches(c: &mut Criterion) {
             b.iter(|| {
                 let z = &nodes[k].posterior.p;
                 let p_next = &nodes[k + 1].prior.p;
-                k = (k + 1) % (nodes.len() - 1);
+                k = wrap_next(k, nodes.len() - 1);
                 smoother_gain(black_box(z), black_box(&a), black_box(p_next)).expect("gain")
             });
         });

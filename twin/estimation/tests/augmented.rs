@@ -183,3 +183,82 @@ fn augmented_late_events_equal_on_time_bit_for_bit() {
         assert_eq!(on_time.filter().posterior(), late.filter().posterior());
     }
 }
+
+/// With the gain and offset known exactly (their variance and walks zero, the
+/// sensor exactly `y = θ + v`), the augmented filter is the 2-state filter:
+/// its angle and rate posterior equal `ThresholdKalman`'s (a separate
+/// implementation) at every period, for every update model, the
+/// timing-aware one's `R = (θ̇ T_t)²/12` included.
+#[test]
+fn with_the_gain_known_it_is_the_two_state_filter() {
+    for update in [
+        ThresholdUpdate::None,
+        ThresholdUpdate::Perfect,
+        ThresholdUpdate::TimingAware,
+    ] {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let x0 = SVector::<f64, 2>::new(8e-3, 0.0);
+        let periods = common::simulate(
+            &mut rng,
+            &model(Q),
+            N,
+            &row(1.0, 0.0),
+            &LEVELS,
+            1200,
+            x0,
+            common::drive_v,
+        );
+        let cfg = AugmentedConfig {
+            axis: model(Q),
+            gain_walk_psd_per_s: 0.0,
+            offset_walk_psd_rad2_per_s: 0.0,
+            tick_s: common::TS / f64::from(N),
+            ticks_per_sample: N,
+            r_analog: R_ANALOG,
+            update,
+        };
+        let mut p0 = SMatrix::<f64, NA, NA>::zeros();
+        p0[(0, 0)] = 4e-6;
+        p0[(1, 1)] = 400.0;
+        let init = Gaussian {
+            x: SVector::<f64, NA>::new(8e-3, 0.0, 1.0, 0.0),
+            p: p0,
+        };
+        let mut aug = AugmentedKalman::new(cfg, init, 0).unwrap();
+        let mut plain = ThresholdKalman::new(
+            common::config(Q, N, row(1.0, 0.0), update),
+            Gaussian {
+                x: x0,
+                p: nalgebra::Matrix2::new(4e-6, 0.0, 0.0, 400.0),
+            },
+            0,
+        )
+        .unwrap();
+        let (mut na, mut np) = (Vec::new(), Vec::new());
+        let mut events = 0;
+        for p in &periods {
+            events += p.events.len();
+            aug.step(p.u, &p.events, p.y, &mut na).unwrap();
+            plain
+                .step(&SVector::<f64, 1>::new(p.u), &p.events, p.y, &mut np)
+                .unwrap();
+            let (a, b) = (aug.posterior().0, plain.posterior().0);
+            for i in 0..2 {
+                let scale = b.x[i].abs().max(if i == 0 { 1e-6 } else { 1e-3 });
+                assert!(
+                    (a.x[i] - b.x[i]).abs() < 1e-9 * scale,
+                    "{update:?} x[{i}]: {} vs {}",
+                    a.x[i],
+                    b.x[i]
+                );
+                assert!(
+                    (a.p[(i, i)] - b.p[(i, i)]).abs() <= 1e-9 * b.p[(i, i)],
+                    "{update:?} P[{i}][{i}]: {} vs {}",
+                    a.p[(i, i)],
+                    b.p[(i, i)]
+                );
+            }
+        }
+        assert!(events > 100, "{update:?}: {events} events");
+    }
+}

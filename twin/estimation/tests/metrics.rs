@@ -7,12 +7,107 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use twin_estimation::EstimationError;
-use twin_estimation::calibration::{LinearGyro, implied_scale_error, two_point};
+use twin_estimation::calibration::{LinearGyro, implied_scale_error, least_squares_hac, two_point};
 use twin_estimation::metrics::{
     PhaseAccumulator, PhaseClock, PhaseKey, PhaseStat, Selection, best_two, evaluate, select_phases,
 };
 
 // ---------------------------------------------------------------- calibration
+
+/// `least_squares_hac` against the textbook Newey–West estimator written out
+/// here with plain loops (Newey & West 1987, Bartlett weights
+/// `1 − l/(L+1)`): a straight line through serially correlated residuals
+/// (an AR(1) with coefficient 0.8), lag 4. The coefficients, standard errors
+/// and RMS residual agree to 1e-10 relative; and the HAC standard error of
+/// the slope is larger than the i.i.d. one here, as positively correlated
+/// residuals require.
+#[test]
+fn least_squares_hac_equals_a_hand_written_newey_west() {
+    let n = 400;
+    let lag = 4;
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let x: Vec<f64> = (0..n)
+        .map(|t| (t as f64 * 0.37).sin() + 0.01 * t as f64)
+        .collect();
+    let mut ar = 0.0;
+    let y: Vec<f64> = x
+        .iter()
+        .map(|xi| {
+            let w: f64 = rng.sample(StandardNormal);
+            ar = 0.8 * ar + 0.05 * w;
+            0.3 + 2.0 * xi + ar
+        })
+        .collect();
+    let one = vec![1.0; n];
+    let fit = least_squares_hac(&[&one, &x], &y, lag).unwrap();
+    // Normal equations of [1, x] and their 2x2 inverse.
+    let (sx, sxx) = (x.iter().sum::<f64>(), x.iter().map(|v| v * v).sum::<f64>());
+    let (sy, sxy) = (
+        y.iter().sum::<f64>(),
+        x.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>(),
+    );
+    let nn = n as f64;
+    let det = nn * sxx - sx * sx;
+    let inv = [[sxx / det, -sx / det], [-sx / det, nn / det]];
+    let b0 = inv[0][0] * sy + inv[0][1] * sxy;
+    let b1 = inv[1][0] * sy + inv[1][1] * sxy;
+    let e: Vec<f64> = x.iter().zip(&y).map(|(a, b)| b - b0 - b1 * a).collect();
+    let g: Vec<[f64; 2]> = x.iter().zip(&e).map(|(a, r)| [*r, a * r]).collect();
+    let mut s = [[0.0; 2]; 2];
+    for l in 0..=lag {
+        let w = if l == 0 {
+            1.0
+        } else {
+            1.0 - l as f64 / (lag as f64 + 1.0)
+        };
+        for t in l..n {
+            for i in 0..2 {
+                for j in 0..2 {
+                    let term = g[t][i] * g[t - l][j];
+                    // l > 0 adds the lag and its transpose.
+                    let both = if l == 0 {
+                        term
+                    } else {
+                        term + g[t - l][i] * g[t][j]
+                    };
+                    s[i][j] += w * both;
+                }
+            }
+        }
+    }
+    let mut cov = [[0.0; 2]; 2];
+    for i in 0..2 {
+        for j in 0..2 {
+            for a in 0..2 {
+                for b in 0..2 {
+                    cov[i][j] += inv[i][a] * s[a][b] * inv[b][j];
+                }
+            }
+        }
+    }
+    let rel = |a: f64, b: f64| ((a - b) / b).abs();
+    assert!(rel(fit.coef[0], b0) < 1e-10, "{} vs {b0}", fit.coef[0]);
+    assert!(rel(fit.coef[1], b1) < 1e-10, "{} vs {b1}", fit.coef[1]);
+    for k in 0..2 {
+        assert!(
+            rel(fit.std[k], cov[k][k].sqrt()) < 1e-10,
+            "std[{k}] {} vs {}",
+            fit.std[k],
+            cov[k][k].sqrt()
+        );
+    }
+    let rms = (e.iter().map(|r| r * r).sum::<f64>() / nn).sqrt();
+    assert!(rel(fit.residual_rms, rms) < 1e-10);
+    assert_eq!(fit.points, n);
+    // The lag-0 (White) slope error, for the direction of the correction.
+    let iid = least_squares_hac(&[&one, &x], &y, 0).unwrap();
+    assert!(
+        fit.std[1] > 1.5 * iid.std[1],
+        "{} vs {}",
+        fit.std[1],
+        iid.std[1]
+    );
+}
 
 #[test]
 fn two_point_recovers_gain_and_bias_from_exact_rates() {

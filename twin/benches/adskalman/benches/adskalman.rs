@@ -35,6 +35,22 @@ use twin_estimation::kalman::{self, Gaussian, Row};
 use twin_estimation::threshold::{AxisFilterConfig, Node, ThresholdKalman, ThresholdUpdate};
 use twin_estimation::two_state;
 
+/// `(i + 1) mod n` for `i < n`, without the integer division `%` would cost:
+/// a loop-carried division is ~15–40 cycles on this CPU, longer than the
+/// filter step being measured (it made the 8-filter batch look throughput
+/// bound on the divisions, not the filter).
+#[inline]
+fn wrap_next(i: usize, n: usize) -> usize {
+    if i + 1 == n { 0 } else { i + 1 }
+}
+
+/// `(i + o) mod n` for `i, o < n`, without a division.
+#[inline]
+fn wrap_add(i: usize, o: usize, n: usize) -> usize {
+    let s = i + o;
+    if s >= n { s - n } else { s }
+}
+
 /// Plant of the paper's Table I (section IV).
 const FN_HZ: f64 = 1200.0;
 const ZETA: f64 = 0.05;
@@ -187,7 +203,7 @@ fn benches(c: &mut Criterion) {
         g.bench_function("no_event", |b| {
             b.iter(|| {
                 let p = &seq[i];
-                i = (i + 1) % seq.len();
+                i = wrap_next(i, seq.len());
                 let prior = kalman::predict(black_box(&state), black_box(&d), black_box(&p.u));
                 let (post, innov) = kalman::update(
                     &prior,
@@ -212,7 +228,7 @@ fn benches(c: &mut Criterion) {
         g.bench_function("two_state", |b| {
             b.iter(|| {
                 let p = &seq[i];
-                i = (i + 1) % seq.len();
+                i = wrap_next(i, seq.len());
                 let innov = two_state::step(
                     black_box(&mut state),
                     black_box(&m2),
@@ -248,7 +264,7 @@ fn benches(c: &mut Criterion) {
         g.bench_function("step", |b| {
             b.iter(|| {
                 let y = &ys[i];
-                i = (i + 1) % ys.len();
+                i = wrap_next(i, ys.len());
                 state = kf
                     .step(black_box(&state), black_box(y))
                     .expect("adskalman step");
@@ -280,9 +296,9 @@ fn batch_benches(c: &mut Criterion) {
         let mut i = 0usize;
         g.bench_function("no_event", |b| {
             b.iter(|| {
-                i = (i + 1) % seq.len();
+                i = wrap_next(i, seq.len());
                 for (k, state) in states.iter_mut().enumerate() {
-                    let p = &seq[(i + offset(k)) % seq.len()];
+                    let p = &seq[wrap_add(i, offset(k), seq.len())];
                     let prior = kalman::predict(state, black_box(&d), black_box(&p.u));
                     let (post, innov) = kalman::update(
                         &prior,
@@ -305,9 +321,9 @@ fn batch_benches(c: &mut Criterion) {
         let mut i = 0usize;
         g.bench_function("two_state", |b| {
             b.iter(|| {
-                i = (i + 1) % seq.len();
+                i = wrap_next(i, seq.len());
                 for (k, state) in states.iter_mut().enumerate() {
-                    let p = &seq[(i + offset(k)) % seq.len()];
+                    let p = &seq[wrap_add(i, offset(k), seq.len())];
                     let innov = two_state::step(
                         state,
                         black_box(&m2),
@@ -340,9 +356,9 @@ fn batch_benches(c: &mut Criterion) {
         let mut i = 0usize;
         g.bench_function("adskalman", |b| {
             b.iter(|| {
-                i = (i + 1) % ys.len();
+                i = wrap_next(i, ys.len());
                 for (k, state) in states.iter_mut().enumerate() {
-                    let y = &ys[(i + offset(k)) % ys.len()];
+                    let y = &ys[wrap_add(i, offset(k), ys.len())];
                     *state = kf.step(state, black_box(y)).expect("adskalman step");
                     black_box(state.state()[0]);
                 }
