@@ -256,10 +256,10 @@ pub fn scene_seeds(
             }
         }
     }
-    if rows.is_empty() {
-        if let Some(e) = first_uncovered {
-            return Err(e);
-        }
+    if rows.is_empty()
+        && let Some(e) = first_uncovered
+    {
+        return Err(e);
     }
     dedup_keys(rows.iter_mut().map(|r| &mut r.row));
     Ok((
