@@ -88,12 +88,11 @@ fn least_squares_hac_equals_a_hand_written_newey_west() {
     let rel = |a: f64, b: f64| ((a - b) / b).abs();
     assert!(rel(fit.coef[0], b0) < 1e-10, "{} vs {b0}", fit.coef[0]);
     assert!(rel(fit.coef[1], b1) < 1e-10, "{} vs {b1}", fit.coef[1]);
-    for k in 0..2 {
+    for (k, (std, row)) in fit.std.iter().zip(&cov).enumerate() {
         assert!(
-            rel(fit.std[k], cov[k][k].sqrt()) < 1e-10,
-            "std[{k}] {} vs {}",
-            fit.std[k],
-            cov[k][k].sqrt()
+            rel(*std, row[k].sqrt()) < 1e-10,
+            "std[{k}] {std} vs {}",
+            row[k].sqrt()
         );
     }
     let rms = (e.iter().map(|r| r * r).sum::<f64>() / nn).sqrt();
