@@ -549,3 +549,65 @@ fn bad_inputs_give_typed_errors() {
         "lengths",
     );
 }
+
+/// Lag and clock error fitted together (a lagged 20 kHz gyro on a clock
+/// 50 ppm fast): both are found, and K is exact, as when each is fitted alone.
+#[test]
+fn a_lag_and_a_clock_error_are_fitted_together() {
+    let sine = Sine::default();
+    let c = crossings(&sine, [0.0; 2], 0.0, 1e-9);
+    let tau_s = 1.0 / (2.0 * PI * 20e3);
+    let eps = 50e-6;
+    let wt = sine.omega * tau_s;
+    let t = sample_times();
+    let v = t
+        .iter()
+        .map(|&tg| {
+            let ts = tg / (1.0 + eps);
+            B + K * sine.amplitude_rad * sine.omega / (1.0 + wt * wt).sqrt()
+                * (sine.omega * ts + sine.phase - wt.atan()).cos()
+        })
+        .collect();
+    let g = GyroRecord::new(t, v, SamplingModel::PointCubic, 0.0).unwrap();
+    let fit = calibrate_intervals(
+        &c,
+        &g,
+        &IntervalConfig {
+            lag: Lag::Fitted,
+            clock: Clock::Fitted,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let ek = fit.gain_v_per_rad_s / K - 1.0;
+    assert!(ek.abs() < 1e-7, "K error {ek:e}");
+    assert!(
+        (fit.lag_s / tau_s - 1.0).abs() < 1e-3,
+        "fitted τ {} vs {tau_s}",
+        fit.lag_s
+    );
+    assert!(
+        (fit.clock_error_ppm - 50.0).abs() < 1e-2,
+        "fitted ε {} ppm",
+        fit.clock_error_ppm
+    );
+}
+
+/// `GyroRecord::integral_v_s` against the closed form
+/// `∫ₐᵇ (K θ̇ + b) dt = K (θ(b) − θ(a)) + b (b − a)`, on both sampling
+/// models, over spans that start and end between samples.
+#[test]
+fn the_gyro_integral_is_the_closed_form() {
+    let sine = Sine::default();
+    for model in [SamplingModel::PointCubic, SamplingModel::IntegratingAdc] {
+        let g = gyro(&sine, model, &[], 0.0);
+        for (a, b) in [(1.3e-3, 4.71e-3), (2.05e-3, 2.2e-3), (0.7e-3, 9.1e-3)] {
+            let exact = K * (sine.angle(b) - sine.angle(a)) + B * (b - a);
+            let got = g.integral_v_s(a, b).unwrap();
+            assert!(
+                (got - exact).abs() < 1e-9 * exact.abs(),
+                "{model:?} [{a}, {b}]: {got:e} vs {exact:e}"
+            );
+        }
+    }
+}
