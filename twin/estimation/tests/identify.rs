@@ -71,6 +71,15 @@ fn noiseless_sweep_is_recovered_exactly_by_both_methods() {
             "{}: gain {g} vs {GAIN}",
             id.method
         );
+        // The model's residual against noiseless data is nil (it is what
+        // the uncertainties are scaled by).
+        let peak = pts.iter().map(|p| p.h_rad_per_v.norm()).fold(0.0, f64::max);
+        assert!(
+            id.residual_rms < 1e-6 * peak,
+            "{}: residual {} vs peak {peak}",
+            id.method,
+            id.residual_rms
+        );
     }
 }
 
