@@ -103,6 +103,8 @@ struct Lane<'p, N> {
     hyst_prev: Option<f64>,
     hyst_sign: f64,
     phasors: Vec<[f64; 2]>,
+    /// Scratch for [`Lane::search`]'s per-tick phasors.
+    scratch: Vec<[f64; 2]>,
     g: Est,
     nodes: Vec<BNode>,
     events: Vec<Event>,
@@ -127,6 +129,7 @@ pub fn run_seed<N: Noise>(plan: &Plan, seed: &SeedPlan, noise: N) -> Result<Slot
         hyst_prev: None,
         hyst_sign: 0.0,
         phasors: seed.tones.iter().map(|t| t.start).collect(),
+        scratch: Vec::with_capacity(seed.tones.len()),
         g: Est {
             x: plan.x0,
             p: [plan.p0[0][0], plan.p0[1][0], plan.p0[1][1]],
@@ -204,6 +207,11 @@ impl<N: Noise> Lane<'_, N> {
         } else {
             [0.0; 2]
         };
+        // Drawn here, next to the plant's, though used at the period's end:
+        // the two normals are independent long dependency chains (Philox,
+        // then ln and sin/cos polynomials), and adjacent they overlap in the
+        // CPU (the same numbers in the same stream order).
+        let analog_z = self.noise.analog(m);
         let free = mat_vec(&p.phi_period, &self.x);
         let mut end = [
             free[0] + p.gamma_period[0] * u_act,
@@ -232,7 +240,7 @@ impl<N: Noise> Lane<'_, N> {
                 limit_rad: p.limit_rad,
             });
         }
-        let y = p.analog_gain * angle + p.analog_noise_std_rad * self.noise.analog(m);
+        let y = p.analog_gain * angle + p.analog_noise_std_rad * analog_z;
         self.filter_period(u_nom, y)?;
         let cycle = self.tick / (u64::from(p.ticks_per_sample) * u64::from(p.samples_per_cycle));
         if cycle >= u64::from(p.first_kept_cycle) && cycle < u64::from(p.cycles) {
@@ -265,7 +273,11 @@ impl<N: Noise> Lane<'_, N> {
         let p = self.plan;
         let n = p.ticks_per_sample;
         let mut det = self.x;
-        let mut w: Vec<[f64; 2]> = self.phasors.clone();
+        // The tones' per-tick phasors, in a buffer kept across periods (no
+        // allocation per searched period).
+        let mut w = std::mem::take(&mut self.scratch);
+        w.clear();
+        w.extend_from_slice(&self.phasors);
         let mut prev = self.x[0];
         for j in 1..=n {
             let mut d = 0.0;
@@ -298,6 +310,7 @@ impl<N: Noise> Lane<'_, N> {
             }
             prev = x[0];
         }
+        self.scratch = w;
     }
 
     /// The filter over the period: its events in time order, then the
