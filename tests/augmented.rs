@@ -92,6 +92,24 @@ fn gain_converges_to_the_true_gain_within_its_uncertainty() {
             "{update:?}: mean γ̂ {} is not distinguishable from the nominal 1 (σ_γ {sigma})",
             g.mean_gain
         );
+        // seeds.json holds the per-run values the row summarises.
+        let key = format!(
+            "analog_gain/{}/{}/augmented_filter",
+            row.case,
+            update.name()
+        );
+        let per = sum.seeds(s.base_seed);
+        let series = &per
+            .rows
+            .iter()
+            .find(|r| r.row == key)
+            .expect("analog_gain row in seeds.json")
+            .series;
+        let errs: Vec<f64> = series[0].values.iter().flatten().copied().collect();
+        assert_eq!(series[0].metric, "gain_error_ppm");
+        assert_eq!(errs.len(), g.runs as usize);
+        let mean_err = errs.iter().sum::<f64>() / n;
+        assert!((mean_err - g.mean_gain_error_ppm).abs() < 1e-9 * g.mean_gain_error_ppm.abs());
         eprintln!(
             "{update:?}: mean γ̂ {} (true {}), σ_γ {sigma:.3e} (bound {bound:.3e}), NEES {}, {}/{} within 3σ",
             g.mean_gain, g.true_gain, g.gain_nees, g.gain_within_3sigma, g.runs

@@ -66,6 +66,18 @@ pub fn gain_row(runs: &[RunOutput]) -> Option<GainRow> {
         rms_offset_rad: mean(g.iter().map(|e| e.offset_rad.powi(2))).sqrt(),
         mean_offset_std_rad: mean(g.iter().map(|e| e.offset_std_rad)),
         offset_nees: mean(g.iter().map(|e| (e.offset_rad / e.offset_std_rad).powi(2))),
+        per_seed: vec![
+            Series::new(
+                "gain_error_ppm",
+                SeedSet::Fits,
+                all(g.iter().map(|e| 1e6 * err(e))),
+            ),
+            Series::new(
+                "offset_rad",
+                SeedSet::Fits,
+                all(g.iter().map(|e| e.offset_rad)),
+            ),
+        ],
     })
 }
 

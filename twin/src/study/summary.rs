@@ -97,6 +97,11 @@ pub struct GainRow {
     pub mean_offset_std_rad: f64,
     /// Mean of `(β̂/σ_β)²`.
     pub offset_nees: f64,
+    /// Per-run values (`seeds.json`, not in `summary.json`): `gain_error_ppm`
+    /// (`γ̂ − γ`) and `offset_rad` (`β̂`, the true offset being 0), over the
+    /// runs in seed order (main seeds, then held-out).
+    #[serde(skip)]
+    pub per_seed: Vec<crate::study::seeds::Series>,
 }
 
 /// The error at one named phase.
@@ -192,6 +197,20 @@ impl Summary {
                 }
             }
             rows.push(RowSeeds { row, series });
+        }
+        // The gain-augmented filter's online gain and offset estimates.
+        for r in &self.rows {
+            if let Some(g) = &r.analog_gain {
+                rows.push(RowSeeds {
+                    row: format!(
+                        "analog_gain/{}/{}/{}",
+                        r.case,
+                        r.update.name(),
+                        r.estimator.name()
+                    ),
+                    series: g.per_seed.clone(),
+                });
+            }
         }
         if let Some(x) = &self.six_axis {
             for a in &x.axes {
