@@ -233,3 +233,44 @@ fn rotation_drives_at_one_frequency_are_refused_with_the_gyro_on() {
     .to_string();
     assert!(e.contains("gyro.bandwidth_hz"), "{e}");
 }
+
+/// The per-seed values `seeds.json` carries for each rate source are the
+/// values its means summarise: the mean of `k_<i><j>_error_ppm` is the row's
+/// `k_error_ppm[i][j]` for every identifiable entry, and the bias series the
+/// row's `bias_error_v`.
+#[test]
+fn per_seed_series_are_what_the_row_averages() {
+    let x = study(&SHORT, 3, 2);
+    let c = x.calibration3.as_ref().unwrap();
+    let xyz = ["x", "y", "z"];
+    for r in &c.rows {
+        let get = |name: &str| {
+            let s = r
+                .per_seed
+                .iter()
+                .find(|s| s.metric == name)
+                .unwrap_or_else(|| panic!("{}: no {name}", r.filter));
+            let v: Vec<f64> = s.values.iter().flatten().copied().collect();
+            assert_eq!(v.len(), r.seeds, "{} {name}", r.filter);
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        for i in 0..3 {
+            for j in 0..3 {
+                let name = format!("k_{}{}_error_ppm", xyz[i], xyz[j]);
+                if r.identifiable[i][j] {
+                    let m = get(&name);
+                    assert!(
+                        (m - r.k_error_ppm[i][j]).abs() <= 1e-9 * r.k_error_ppm[i][j].abs(),
+                        "{} {name}: {m} vs {}",
+                        r.filter,
+                        r.k_error_ppm[i][j]
+                    );
+                } else {
+                    assert!(r.per_seed.iter().all(|s| s.metric != name), "{name}");
+                }
+            }
+            let m = get(&format!("bias_{}_error_v", xyz[i]));
+            assert!((m - r.bias_error_v[i]).abs() <= 1e-9 * r.bias_error_v[i].abs() + 1e-18);
+        }
+    }
+}

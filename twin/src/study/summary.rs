@@ -212,6 +212,15 @@ impl Summary {
                 });
             }
         }
+        if let Some(c) = self.six_axis.as_ref().and_then(|x| x.calibration3.as_ref()) {
+            for r in &c.rows {
+                let update = r.update.map_or("none", UpdateModel::name);
+                rows.push(RowSeeds {
+                    row: format!("calibration3/{}/{update}", r.filter),
+                    series: r.per_seed.clone(),
+                });
+            }
+        }
         if let Some(x) = &self.six_axis {
             for a in &x.axes {
                 rows.extend(a.results.iter().map(|r| RowSeeds {

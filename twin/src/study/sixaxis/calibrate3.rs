@@ -333,6 +333,45 @@ pub struct Calibration3Row {
     pub bias_rms_error_v: [f64; 3],
     /// Seeds.
     pub seeds: usize,
+    /// Per-seed values (`seeds.json`, not in `summary.json`), in seed
+    /// order: `k_<out><rate>_error_ppm` (e.g. `k_xy_error_ppm`, signed
+    /// `K̂ − K` in ppm of the output's scale) for every identifiable entry,
+    /// and `bias_<out>_error_v`.
+    #[serde(skip)]
+    pub per_seed: Vec<crate::study::seeds::Series>,
+}
+
+/// The per-seed errors of rate source `r` (see [`Calibration3Row::per_seed`]).
+fn per_seed_series(
+    seeds: &[&[Cal3Seed]],
+    r: usize,
+    k_true: &[[f64; 3]; 3],
+    bias_true_v: &[f64; 3],
+    identifiable: &[[bool; 3]; 3],
+    scale: &[f64; 3],
+) -> Vec<crate::study::seeds::Series> {
+    use crate::study::seeds::{SeedSet, Series, all};
+    const XYZ: [&str; 3] = ["x", "y", "z"];
+    let mut out = Vec::new();
+    for i in 0..3 {
+        for j in (0..3).filter(|&j| identifiable[i][j]) {
+            out.push(Series::new(
+                &format!("k_{}{}_error_ppm", XYZ[i], XYZ[j]),
+                SeedSet::Fits,
+                all(seeds
+                    .iter()
+                    .map(|sd| (sd[r].k[i][j] - k_true[i][j]) * 1e6 / scale[i].abs())),
+            ));
+        }
+    }
+    for i in 0..3 {
+        out.push(Series::new(
+            &format!("bias_{}_error_v", XYZ[i]),
+            SeedSet::Fits,
+            all(seeds.iter().map(|sd| sd[r].b[i] - bias_true_v[i])),
+        ));
+    }
+    out
 }
 
 pub fn summarise3(
@@ -401,6 +440,7 @@ pub fn summarise3(
             bias_error_v: m1(&|i| mean_of(&|x| x.b[i] - g.bias_v[i], r)),
             bias_rms_error_v: m1(&|i| mean_of(&|x| (x.b[i] - g.bias_v[i]).powi(2), r).sqrt()),
             seeds: n,
+            per_seed: per_seed_series(seeds, r, &k_true, &g.bias_v, &identifiable, &scale),
         });
     }
     let leaks: Vec<&Leak> = seeds
