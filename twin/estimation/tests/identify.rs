@@ -151,6 +151,13 @@ fn free_decay_recovers_frequency_and_damping() {
             .collect();
         let id = free_decay(&y, dt).unwrap();
         assert!(id.gain_rad_per_v.is_none(), "a decay has no gain");
+        // The residual is the noise: 800 samples, 5 parameters, so its RMS
+        // estimates σ to ±3 % (1σ).
+        assert!(
+            (id.residual_rms / sigma_noise - 1.0).abs() < 0.15,
+            "seed {seed}: residual {} vs noise {sigma_noise}",
+            id.residual_rms
+        );
         let zf = (id.natural_freq_hz.value - F_N) / id.natural_freq_hz.std;
         let zz = (id.damping_ratio.value - ZETA) / id.damping_ratio.std;
         assert!(
@@ -190,4 +197,18 @@ fn bad_input_is_an_error_not_a_panic() {
     assert!(least_squares_frf(&pts).is_err(), "non-increasing frequency");
     assert!(free_decay(&[1.0; 10], 1e-4).is_err(), "too short");
     assert!(free_decay(&[0.0; 100], 1e-4).is_err(), "no oscillation");
+}
+
+/// An overdamped record (two real exponentials, no oscillation) has no
+/// complex pole pair: a typed error, not a fit.
+#[test]
+fn an_overdamped_decay_is_an_error() {
+    let dt = 1.0 / 20e3;
+    let y: Vec<f64> = (0..800)
+        .map(|k| {
+            let t = k as f64 * dt;
+            1e-2 * (-300.0 * t).exp() - 4e-3 * (-2000.0 * t).exp()
+        })
+        .collect();
+    assert!(free_decay(&y, dt).is_err());
 }
