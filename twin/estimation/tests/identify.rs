@@ -212,3 +212,51 @@ fn an_overdamped_decay_is_an_error() {
         .collect();
     assert!(free_decay(&y, dt).is_err());
 }
+
+/// A sensor of the opposite sign (`h → −h`: the phase runs through ±π
+/// instead of −π/2, so the circle fit's phase unwrapping is exercised) and a
+/// sweep sampled unevenly, densely on one flank: both fits recover f_n and ζ
+/// exactly (noiseless), and the gain's magnitude with its sign.
+#[test]
+fn an_inverted_unevenly_sampled_sweep_is_recovered_exactly() {
+    let wn = 2.0 * std::f64::consts::PI * F_N;
+    let pts: Vec<FrfPoint> = (0..=300)
+        .map(|i| {
+            // 560–800 Hz, points crowded towards the low end.
+            let x = f64::from(i) / 300.0;
+            let f = 560.0 + 240.0 * x * x;
+            let w = 2.0 * std::f64::consts::PI * f;
+            FrfPoint {
+                freq_hz: f,
+                h_rad_per_v: -receptance(wn, ZETA, GAIN, w),
+            }
+        })
+        .collect();
+    for id in [circle_fit(&pts).unwrap(), least_squares_frf(&pts).unwrap()] {
+        assert!(
+            ((id.natural_freq_hz.value - F_N) / F_N).abs() < 1e-6,
+            "{}: f_n {}",
+            id.method,
+            id.natural_freq_hz.value
+        );
+        assert!(
+            ((id.damping_ratio.value - ZETA) / ZETA).abs() < 1e-5,
+            "{}: zeta {}",
+            id.method,
+            id.damping_ratio.value
+        );
+        let g = id.gain_rad_per_v.unwrap().value;
+        assert!(
+            ((g.abs() - GAIN) / GAIN).abs() < 1e-5,
+            "{}: gain {g} vs ±{GAIN}",
+            id.method
+        );
+        let peak = pts.iter().map(|p| p.h_rad_per_v.norm()).fold(0.0, f64::max);
+        assert!(
+            id.residual_rms < 1e-6 * peak,
+            "{}: residual {}",
+            id.method,
+            id.residual_rms
+        );
+    }
+}
