@@ -575,7 +575,6 @@ fn a_lag_and_a_clock_error_are_fitted_together() {
         &IntervalConfig {
             lag: Lag::Fitted,
             clock: Clock::Fitted,
-            ..Default::default()
         },
     )
     .unwrap();
