@@ -19,16 +19,25 @@ const Q: f64 = 1e-4;
 const GAMMA: f64 = 1.01;
 const BETA_RAD: f64 = 2e-4;
 
-fn run(update: ThresholdUpdate, seed: u64) -> (Gaussian<NA>, f64, f64) {
+/// A simulated record of `periods` slow periods (seed `seed`) and the two
+/// filters on it: the gain-augmented one (its gain and offset prior std
+/// `gain_prior`, zero walks) and the 2-state `ThresholdKalman`, started
+/// alike.
+fn setup(
+    update: ThresholdUpdate,
+    seed: u64,
+    periods: usize,
+    gain_prior: (f64, f64),
+) -> (Vec<common::Period>, AugmentedKalman, ThresholdKalman<2, 1>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let x0 = SVector::<f64, 2>::new(8e-3, 0.0);
-    let periods = common::simulate(
+    let record = common::simulate(
         &mut rng,
         &model(Q),
         N,
         &row(1.0, 0.0),
         &LEVELS,
-        1200,
+        periods,
         x0,
         common::drive_v,
     );
@@ -44,22 +53,27 @@ fn run(update: ThresholdUpdate, seed: u64) -> (Gaussian<NA>, f64, f64) {
     let mut p0 = SMatrix::<f64, NA, NA>::zeros();
     p0[(0, 0)] = 4e-6;
     p0[(1, 1)] = 400.0;
-    p0[(2, 2)] = 0.05 * 0.05;
-    p0[(3, 3)] = 1e-3 * 1e-3;
+    p0[(2, 2)] = gain_prior.0 * gain_prior.0;
+    p0[(3, 3)] = gain_prior.1 * gain_prior.1;
     let init = Gaussian {
         x: SVector::<f64, NA>::new(8e-3, 0.0, 1.0, 0.0),
         p: p0,
     };
-    let mut aug = AugmentedKalman::new(cfg, init, 0).unwrap();
-    let mut plain = ThresholdKalman::new(
+    let aug = AugmentedKalman::new(cfg, init, 0).unwrap();
+    let plain = ThresholdKalman::new(
         common::config(Q, N, row(1.0, 0.0), update),
         Gaussian {
-            x: SVector::<f64, 2>::new(8e-3, 0.0),
+            x: x0,
             p: nalgebra::Matrix2::new(4e-6, 0.0, 0.0, 400.0),
         },
         0,
     )
     .unwrap();
+    (record, aug, plain)
+}
+
+fn run(update: ThresholdUpdate, seed: u64) -> (Gaussian<NA>, f64, f64) {
+    let (periods, mut aug, mut plain) = setup(update, seed, 1200, (0.05, 1e-3));
     let (mut na, mut np) = (Vec::new(), Vec::new());
     let (mut ea, mut ep, mut n) = (0.0, 0.0, 0.0);
     for (k, p) in periods.iter().enumerate() {
@@ -196,44 +210,7 @@ fn with_the_gain_known_it_is_the_two_state_filter() {
         ThresholdUpdate::Perfect,
         ThresholdUpdate::TimingAware,
     ] {
-        let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let x0 = SVector::<f64, 2>::new(8e-3, 0.0);
-        let periods = common::simulate(
-            &mut rng,
-            &model(Q),
-            N,
-            &row(1.0, 0.0),
-            &LEVELS,
-            1200,
-            x0,
-            common::drive_v,
-        );
-        let cfg = AugmentedConfig {
-            axis: model(Q),
-            gain_walk_psd_per_s: 0.0,
-            offset_walk_psd_rad2_per_s: 0.0,
-            tick_s: common::TS / f64::from(N),
-            ticks_per_sample: N,
-            r_analog: R_ANALOG,
-            update,
-        };
-        let mut p0 = SMatrix::<f64, NA, NA>::zeros();
-        p0[(0, 0)] = 4e-6;
-        p0[(1, 1)] = 400.0;
-        let init = Gaussian {
-            x: SVector::<f64, NA>::new(8e-3, 0.0, 1.0, 0.0),
-            p: p0,
-        };
-        let mut aug = AugmentedKalman::new(cfg, init, 0).unwrap();
-        let mut plain = ThresholdKalman::new(
-            common::config(Q, N, row(1.0, 0.0), update),
-            Gaussian {
-                x: x0,
-                p: nalgebra::Matrix2::new(4e-6, 0.0, 0.0, 400.0),
-            },
-            0,
-        )
-        .unwrap();
+        let (periods, mut aug, mut plain) = setup(update, 5, 1200, (0.0, 0.0));
         let (mut na, mut np) = (Vec::new(), Vec::new());
         let mut events = 0;
         for p in &periods {
