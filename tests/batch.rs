@@ -66,6 +66,23 @@ fn assert_phases_close(what: &str, a: &[PhaseStat], b: &[PhaseStat], tol: f64) {
     }
 }
 
+/// One run's metrics as `(filter phases, smoother phases, tracking RMS)`,
+/// whichever engine made them.
+type Metrics<'a> = (&'a [PhaseStat], &'a [PhaseStat], f64);
+
+/// Two runs' filter and smoother phases and tracking RMS equal within `tol`
+/// relative.
+fn assert_runs_close(what: &str, a: Metrics<'_>, b: Metrics<'_>, tol: f64) {
+    assert_phases_close(&format!("{what} filter"), a.0, b.0, tol);
+    assert_phases_close(&format!("{what} smoother"), a.1, b.1, tol);
+    assert!(
+        rel_close(a.2, b.2, tol),
+        "{what}: tracking {} vs {}",
+        a.2,
+        b.2
+    );
+}
+
 /// Per seed, case (no control, perturbed C, PD) and update model, the
 /// batched engine equals `twin run` within 1e-9 relative in every phase's
 /// mean rate error (filter and smoother), mean rate and cycle count, and
@@ -105,23 +122,11 @@ fn batched_cpu_equals_twin_run_where_the_models_coincide() {
                 };
                 let r = run_one(&s, &d, case, &spec).unwrap();
                 let what = format!("case {} {update:?} seed {}", case.id, sp.seed_index);
-                assert_phases_close(
-                    &format!("{what} filter"),
-                    &b.filter_phases,
-                    &r.filter_phases,
+                assert_runs_close(
+                    &what,
+                    (&b.filter_phases, &b.smoother_phases, b.tracking_rms_rad),
+                    (&r.filter_phases, &r.smoother_phases, r.tracking_rms_rad),
                     1e-9,
-                );
-                assert_phases_close(
-                    &format!("{what} smoother"),
-                    &b.smoother_phases,
-                    &r.smoother_phases,
-                    1e-9,
-                );
-                assert!(
-                    rel_close(b.tracking_rms_rad, r.tracking_rms_rad, 1e-9),
-                    "{what}: tracking {} vs {}",
-                    b.tracking_rms_rad,
-                    r.tracking_rms_rad
                 );
                 events += b.filter_phases.len();
             }
@@ -308,21 +313,11 @@ fn gpu_equals_cpu_lanes() {
                 let gpu = run_batch(&s, &d, case, update, &seeds, Backend::Gpu, 1).unwrap();
                 for (c, g) in cpu.iter().zip(&gpu) {
                     let what = format!("case {} {update:?} seed {}", case.id, c.seed_index);
-                    assert_phases_close(
-                        &format!("{what} filter"),
-                        &g.filter_phases,
-                        &c.filter_phases,
+                    assert_runs_close(
+                        &what,
+                        (&g.filter_phases, &g.smoother_phases, g.tracking_rms_rad),
+                        (&c.filter_phases, &c.smoother_phases, c.tracking_rms_rad),
                         1e-9,
-                    );
-                    assert_phases_close(
-                        &format!("{what} smoother"),
-                        &g.smoother_phases,
-                        &c.smoother_phases,
-                        1e-9,
-                    );
-                    assert!(
-                        rel_close(g.tracking_rms_rad, c.tracking_rms_rad, 1e-9),
-                        "{what}"
                     );
                     worst = worst
                         .max(max_rel_diff(&g.filter_phases, &c.filter_phases))
