@@ -490,6 +490,16 @@ pub struct Metrics {
     pub min_separation_fraction: f64,
 }
 
+impl Metrics {
+    /// The phase-selection rules of section IV-A these keys set.
+    pub fn selection(&self) -> twin_estimation::metrics::Selection {
+        twin_estimation::metrics::Selection {
+            min_speed_fraction: self.min_speed_fraction,
+            min_separation_fraction: self.min_separation_fraction,
+        }
+    }
+}
+
 impl Default for Metrics {
     fn default() -> Self {
         Self {

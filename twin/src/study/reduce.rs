@@ -7,7 +7,7 @@ use twin_estimation::metrics::{PhaseKey, PhaseStat, Selection};
 use crate::scene::{Case, UpdateModel};
 use crate::sim::run::{AnalogGainEstimate, RunOutput};
 use crate::study::estimator::Estimator;
-use crate::study::seeds::{SeedSet, Series, all, best_two_series};
+use crate::study::seeds::{SeedSet, Series, all};
 use crate::study::stats::{SeedReduction, mean};
 use crate::study::summary::{GainRow, PhaseError, Profile, Row};
 
@@ -186,13 +186,14 @@ fn row_series(
     main_runs: &[RunOutput],
     sel: &Selection,
 ) -> Vec<Series> {
-    let mut v = best_two_series(main, held, sel, &phase_name);
-    v.push(Series::new(
-        "tracking_rms_rad",
-        SeedSet::Main,
-        all(main_runs.iter().map(|r| r.tracking_rms_rad)),
-    ));
-    v
+    crate::study::seeds::row_series(
+        main,
+        held,
+        sel,
+        &phase_name,
+        None,
+        main_runs.iter().map(|r| r.tracking_rms_rad),
+    )
 }
 
 /// The per-phase mean profile of a row's main seeds (angles from the first

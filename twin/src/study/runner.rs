@@ -370,10 +370,7 @@ pub fn run_cases(s: &Scene, d: &Derived, opts: &RunOptions) -> Result<SceneResul
         record_seed,
     };
     let outputs = run_jobs(s, d, &jobs(s, &vars, seeds), &ctx, opts.threads)?;
-    let sel = Selection {
-        min_speed_fraction: s.metrics.min_speed_fraction,
-        min_separation_fraction: s.metrics.min_separation_fraction,
-    };
+    let sel = s.metrics.selection();
     let reduced = reduce_outputs(s, &vars, seeds, record_seed, outputs, &sel);
     Ok(SceneResult {
         summary: Summary {

@@ -159,6 +159,39 @@ pub fn best_two_series_at(
     ]
 }
 
+/// Repeated row keys get `#2`, `#3`, … (none is expected), so that every
+/// key of `seeds.json` and of a sweep's rows is unique.
+pub fn dedup_row_keys<'a>(keys: impl Iterator<Item = &'a mut String>) {
+    let mut seen = std::collections::BTreeMap::<String, usize>::new();
+    for key in keys {
+        let n = seen.entry(key.clone()).or_insert(0);
+        *n += 1;
+        if *n > 1 {
+            *key = format!("{key}#{n}");
+        }
+    }
+}
+
+/// A Table I row's per-seed series (`seeds.json`): the best-two figures of
+/// [`best_two_series_at`] and `tracking_rms_rad` over the main seeds
+/// (`tracking`, one per main seed).
+pub fn row_series(
+    main: &[Vec<PhaseStat>],
+    held: &[Vec<PhaseStat>],
+    sel: &Selection,
+    phase_name: &dyn Fn(&PhaseKey) -> String,
+    at: Option<[&str; 2]>,
+    tracking: impl IntoIterator<Item = f64>,
+) -> Vec<Series> {
+    let mut v = best_two_series_at(main, held, sel, phase_name, at);
+    v.push(Series::new(
+        "tracking_rms_rad",
+        SeedSet::Main,
+        all(tracking),
+    ));
+    v
+}
+
 /// Every value of `v` as a present value.
 pub fn all(v: impl IntoIterator<Item = f64>) -> Vec<Option<f64>> {
     v.into_iter().map(Some).collect()

@@ -235,15 +235,7 @@ impl Summary {
                 }));
             }
         }
-        // Keys are unique: a repeated key (none is expected) gets `#2`, `#3`, …
-        let mut seen = std::collections::BTreeMap::<String, usize>::new();
-        for r in &mut rows {
-            let n = seen.entry(r.row.clone()).or_insert(0);
-            *n += 1;
-            if *n > 1 {
-                r.row = format!("{}#{n}", r.row);
-            }
-        }
+        crate::study::seeds::dedup_row_keys(rows.iter_mut().map(|r| &mut r.row));
         SceneSeeds {
             format: SceneSeeds::FORMAT.to_owned(),
             scene: self.scene.clone(),

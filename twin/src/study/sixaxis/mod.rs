@@ -228,10 +228,7 @@ pub fn run(
         variants: &variants,
         outs: &outs,
         main_n: seeds as usize,
-        sel: Selection {
-            min_speed_fraction: s.metrics.min_speed_fraction,
-            min_separation_fraction: s.metrics.min_separation_fraction,
-        },
+        sel: s.metrics.selection(),
     };
     let axes = plan
         .axes

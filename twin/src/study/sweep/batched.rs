@@ -10,7 +10,7 @@
 //! its smoother, with the metrics of `seeds.json` under their names
 //! (`best_ppm`, `second_ppm`, `implied_scale_ppm`, `quadrature_ppm`, the
 //! three `heldout_*` and `tracking_rms_rad`), reduced by the study layer's
-//! own [`best_two_series`] from the engine's per-phase statistics. The
+//! own [`crate::study::seeds::best_two_series`] from the engine's per-phase statistics. The
 //! engine computes every one of them; what it does not run is an error, not
 //! a missing row: a scene outside its coverage
 //! ([`crate::sim::batch::coverage`]), and the input-bias and gain-augmented
@@ -30,9 +30,7 @@ use crate::scene::UpdateModel;
 use crate::sim::batch::{Backend, BatchError, Lane, SeedMetrics, run_batch_lanes};
 use crate::study::estimator::Estimator;
 use crate::study::reduce::phase_name;
-use crate::study::seeds::{
-    RowSeeds, SceneSeeds, SeedSet, Series, all, best_two_series, best_two_series_at,
-};
+use crate::study::seeds::{RowSeeds, SceneSeeds, SeedSet, dedup_row_keys, row_series};
 use crate::study::sweep::error::SweepError;
 use crate::study::sweep::item::{ItemResult, ItemRow, MetricBits, PointModel};
 use crate::study::sweep::shard::Item;
@@ -138,10 +136,7 @@ pub fn run_point(
             })
         })
         .collect();
-    let sel = Selection {
-        min_speed_fraction: s.metrics.min_speed_fraction,
-        min_separation_fraction: s.metrics.min_separation_fraction,
-    };
+    let sel = s.metrics.selection();
     let mut rows: Vec<Vec<ItemRow>> = vec![Vec::new(); items.len()];
     for case in &s.cases {
         for update in s.update_models() {
@@ -158,7 +153,7 @@ pub fn run_point(
         .iter()
         .zip(rows)
         .map(|(it, mut rows)| {
-            dedup_keys(rows.iter_mut().map(|r| &mut r.row));
+            dedup_row_keys(rows.iter_mut().map(|r| &mut r.row));
             ItemResult {
                 item: it.index,
                 point: it.point,
@@ -173,7 +168,7 @@ pub fn run_point(
 /// engine, for `twin baseline` / `twin check --engine cpu`
 /// (docs/regression.md): `seeds` main seeds and as many held out, lane
 /// `(base_seed, i)` for seed `i` of `0..2S`, the seeds `twin run --seeds S`
-/// draws, reduced as `twin run` reduces them ([`best_two_series`]: phases
+/// draws, reduced as `twin run` reduces them ([`crate::study::seeds::best_two_series`]: phases
 /// chosen on all main seeds, evaluated on every held-out seed).
 ///
 /// It holds the rows of the 2-state filter and smoother of every case the
@@ -207,10 +202,7 @@ pub fn scene_seeds(
             seed_index: u64::from(seed_index),
         })
         .collect();
-    let sel = Selection {
-        min_speed_fraction: s.metrics.min_speed_fraction,
-        min_separation_fraction: s.metrics.min_separation_fraction,
-    };
+    let sel = s.metrics.selection();
     let mut skipped = Vec::new();
     if let Err(e) = filters_covered(m) {
         skipped.push(("input-bias / gain-augmented rows".to_owned(), e.to_string()));
@@ -245,13 +237,14 @@ pub fn scene_seeds(
                         _ => None,
                     }
                 });
-                let mut series =
-                    best_two_series_at(&main_phases, &held_phases, &sel, &phase_name, at);
-                series.push(Series::new(
-                    "tracking_rms_rad",
-                    SeedSet::Main,
-                    all(main.iter().map(|r| r.tracking_rms_rad)),
-                ));
+                let series = row_series(
+                    &main_phases,
+                    &held_phases,
+                    &sel,
+                    &phase_name,
+                    at,
+                    main.iter().map(|r| r.tracking_rms_rad),
+                );
                 rows.push(RowSeeds { row, series });
             }
         }
@@ -261,7 +254,7 @@ pub fn scene_seeds(
     {
         return Err(e);
     }
-    dedup_keys(rows.iter_mut().map(|r| &mut r.row));
+    dedup_row_keys(rows.iter_mut().map(|r| &mut r.row));
     Ok((
         SceneSeeds {
             format: SceneSeeds::FORMAT.to_owned(),
@@ -286,17 +279,14 @@ fn item_rows(
     Estimator::PLAIN
         .iter()
         .map(|e| {
-            let mut series = best_two_series(
+            let series = row_series(
                 &[phases_of(*e, main)],
                 &[phases_of(*e, held)],
                 sel,
                 &phase_name,
+                None,
+                [main.tracking_rms_rad],
             );
-            series.push(Series::new(
-                "tracking_rms_rad",
-                SeedSet::Main,
-                vec![Some(main.tracking_rms_rad)],
-            ));
             ItemRow {
                 row: format!("rows/{case}/{}/{}", update.name(), e.name()),
                 metrics: series
@@ -309,19 +299,6 @@ fn item_rows(
             }
         })
         .collect()
-}
-
-/// Repeated row keys get `#2`, `#3`, … as in `seeds.json`
-/// ([`crate::study::summary::Summary::seeds`]).
-fn dedup_keys<'a>(keys: impl Iterator<Item = &'a mut String>) {
-    let mut seen = BTreeMap::<String, usize>::new();
-    for key in keys {
-        let n = seen.entry(key.clone()).or_insert(0);
-        *n += 1;
-        if *n > 1 {
-            *key = format!("{key}#{n}");
-        }
-    }
 }
 
 /// The per-phase statistics of estimator `e` (filter or smoother) of a run.
