@@ -260,3 +260,91 @@ fn an_inverted_unevenly_sampled_sweep_is_recovered_exactly() {
         );
     }
 }
+
+/// Coarse sweeps that start, or end, at the resonance: the peak is the first
+/// (last) point and fewer than the circle fit's 6 points lie above half the
+/// peak, so the band is widened from its edge, upwards (downwards) only.
+/// Both fits stay exact.
+#[test]
+fn a_sweep_starting_or_ending_at_the_resonance_is_recovered_exactly() {
+    let wn = 2.0 * std::f64::consts::PI * F_N;
+    // 10 Hz steps: |H| ≥ half the peak only within √3·ζ·f_n ≈ 21 Hz of it.
+    for step_hz in [10.0, -10.0] {
+        let mut pts: Vec<FrfPoint> = (0..12)
+            .map(|i| {
+                let f = F_N + step_hz * f64::from(i);
+                FrfPoint {
+                    freq_hz: f,
+                    h_rad_per_v: receptance(wn, ZETA, GAIN, 2.0 * std::f64::consts::PI * f),
+                }
+            })
+            .collect();
+        pts.sort_by(|a, b| a.freq_hz.total_cmp(&b.freq_hz));
+        for id in [circle_fit(&pts).unwrap(), least_squares_frf(&pts).unwrap()] {
+            assert!(
+                ((id.natural_freq_hz.value - F_N) / F_N).abs() < 1e-6,
+                "step {step_hz} Hz, {}: f_n {}",
+                id.method,
+                id.natural_freq_hz.value
+            );
+            assert!(
+                ((id.damping_ratio.value - ZETA) / ZETA).abs() < 1e-5,
+                "step {step_hz} Hz, {}: zeta {}",
+                id.method,
+                id.damping_ratio.value
+            );
+        }
+        // The circle fit used the 6 points it needs, no more.
+        assert_eq!(
+            circle_fit(&pts).unwrap().points_used,
+            6,
+            "step {step_hz} Hz"
+        );
+    }
+}
+
+/// The least-squares fit is a Sanathanan–Koerner iteration: at convergence
+/// its parameters `θ = (ω_n², 2ζω_n, g ω_n²)` solve the equation-error least
+/// squares weighted by `1/|ω_n² − ω² + i 2ζω_n ω|` evaluated at `θ` itself.
+/// Checked on a noisy sweep (noiseless data fit exactly whatever the weights)
+/// by solving that weighted problem here, independently of the crate.
+#[test]
+fn the_least_squares_fit_is_a_sanathanan_koerner_fixed_point() {
+    for seed in [7u64, 8, 9] {
+        let pts = sweep(seed, 0.05);
+        let id = least_squares_frf(&pts).unwrap();
+        let wn = 2.0 * std::f64::consts::PI * id.natural_freq_hz.value;
+        let theta = [
+            wn * wn,
+            2.0 * id.damping_ratio.value * wn,
+            id.gain_rad_per_v.unwrap().value * wn * wn,
+        ];
+        // Normal equations of the weighted problem (3 × 3).
+        let mut ata = nalgebra::Matrix3::<f64>::zeros();
+        let mut atb = nalgebra::Vector3::<f64>::zeros();
+        for p in &pts {
+            let w = 2.0 * std::f64::consts::PI * p.freq_hz;
+            let weight = 1.0 / Complex::new(theta[0] - w * w, theta[1] * w).norm();
+            let h = p.h_rad_per_v;
+            for (row, rhs) in [
+                (nalgebra::Vector3::new(h.re, -h.im * w, -1.0), h.re * w * w),
+                (nalgebra::Vector3::new(h.im, h.re * w, 0.0), h.im * w * w),
+            ] {
+                let (row, rhs) = (row * weight, rhs * weight);
+                ata += row * row.transpose();
+                atb += row * rhs;
+            }
+        }
+        let again = ata.lu().solve(&atb).unwrap();
+        for k in 0..3 {
+            assert!(
+                ((again[k] - theta[k]) / theta[k]).abs() < 1e-8,
+                "seed {seed}: θ[{k}] = {} but its own weights give {}",
+                theta[k],
+                again[k]
+            );
+        }
+        // And the noise moved the fit (else the check would be vacuous).
+        assert!(((id.damping_ratio.value - ZETA) / ZETA).abs() > 1e-6);
+    }
+}

@@ -101,8 +101,19 @@ fn sample_times() -> Vec<f64> {
 
 /// Samples of `V = K θ̇ + b` under `model`, plus `noise` per sample.
 fn gyro(sine: &Sine, model: SamplingModel, noise: &[f64], noise_std_v: f64) -> GyroRecord {
+    GyroRecord::new(
+        sample_times(),
+        gyro_values(sine, model, noise),
+        model,
+        noise_std_v,
+    )
+    .unwrap()
+}
+
+/// The values of [`gyro`]'s samples at [`sample_times`].
+fn gyro_values(sine: &Sine, model: SamplingModel, noise: &[f64]) -> Vec<f64> {
     let t = sample_times();
-    let v: Vec<f64> = (0..t.len())
+    (0..t.len())
         .map(|i| {
             let clean = match model {
                 SamplingModel::IntegratingAdc if i > 0 => {
@@ -112,8 +123,7 @@ fn gyro(sine: &Sine, model: SamplingModel, noise: &[f64], noise_std_v: f64) -> G
             };
             clean + noise.get(i).copied().unwrap_or(0.0)
         })
-        .collect();
-    GyroRecord::new(t, v, model, noise_std_v).unwrap()
+        .collect()
 }
 
 fn chi2(dof: f64, p: f64) -> f64 {
@@ -276,17 +286,24 @@ const SIGMA_V: f64 = 0.5e-3;
 
 /// One noisy realisation: crossing-time and gyro-sample noise from `seed`.
 fn noisy(seed: u64, model: SamplingModel) -> (Vec<Crossing>, GyroRecord) {
+    noisy_at(seed, model, 0.0)
+}
+
+/// [`noisy`] with every time stamp (both clocks) `t0_s` later.
+fn noisy_at(seed: u64, model: SamplingModel, t0_s: f64) -> (Vec<Crossing>, GyroRecord) {
     let sine = Sine::default();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut c = crossings(&sine, [0.0; 2], 0.0, SIGMA_T_S);
     for x in &mut c {
         let n: f64 = rng.sample(StandardNormal);
-        x.time_s += SIGMA_T_S * n;
+        x.time_s += SIGMA_T_S * n + t0_s;
     }
     let noise: Vec<f64> = (0..sample_times().len())
         .map(|_| SIGMA_V * rng.sample::<f64, _>(StandardNormal))
         .collect();
-    (c, gyro(&sine, model, &noise, SIGMA_V))
+    let t = sample_times().iter().map(|t| t + t0_s).collect();
+    let g = GyroRecord::new(t, gyro_values(&sine, model, &noise), model, SIGMA_V).unwrap();
+    (c, g)
 }
 
 #[test]
@@ -606,6 +623,94 @@ fn the_gyro_integral_is_the_closed_form() {
             assert!(
                 (got - exact).abs() < 1e-9 * exact.abs(),
                 "{model:?} [{a}, {b}]: {got:e} vs {exact:e}"
+            );
+        }
+    }
+}
+
+/// The calibration does not depend on where the clocks' origin lies: the same
+/// noiseless record stamped 100 s later (both clocks, no clock error) gives K
+/// and b exactly, with the clock error fitted (its Jacobian column then holds
+/// `t·V` terms of order 100 V·s) or not.
+#[test]
+fn a_record_stamped_late_calibrates_as_one_stamped_at_zero() {
+    const T0_S: f64 = 100.0;
+    let sine = Sine::default();
+    let mut c = crossings(&sine, [0.0; 2], 0.0, 1e-9);
+    for x in &mut c {
+        x.time_s += T0_S;
+    }
+    let t = sample_times();
+    let v = t.iter().map(|&ti| K * sine.rate(ti) + B).collect();
+    let late: Vec<f64> = t.iter().map(|ti| ti + T0_S).collect();
+    let g = GyroRecord::new(late, v, SamplingModel::PointCubic, 0.0).unwrap();
+    for clock in [Clock::Given(0.0), Clock::Fitted] {
+        let fit = calibrate_intervals(
+            &c,
+            &g,
+            &IntervalConfig {
+                clock,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let ek = fit.gain_v_per_rad_s / K - 1.0;
+        assert!(ek.abs() < 1e-7, "{clock:?}: K error {ek:e}");
+        assert!(
+            (fit.bias_v - B).abs() < 1e-7,
+            "{clock:?}: b {} vs {B}",
+            fit.bias_v
+        );
+        assert!(
+            fit.clock_error_ppm.abs() < 1e-3,
+            "{clock:?}: fitted ε {} ppm",
+            fit.clock_error_ppm
+        );
+    }
+}
+
+/// With the clock error fitted, its stated σ is its Monte Carlo spread, on a
+/// record stamped at 0 and on the same record stamped 100 s later (where the
+/// clock's Jacobian column holds `t·V` terms of order 100 V·s), and the
+/// stated σ of K is still its spread.
+#[test]
+fn stated_clock_std_matches_the_monte_carlo_spread() {
+    let seeds = 300u64;
+    let (lo, hi) = (
+        chi2(seeds as f64 - 1.0, 0.005) / (seeds as f64 - 1.0),
+        chi2(seeds as f64 - 1.0, 0.995) / (seeds as f64 - 1.0),
+    );
+    let spread = |x: &[f64]| {
+        let m = x.len() as f64;
+        let mean = x.iter().sum::<f64>() / m;
+        (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (m - 1.0)).sqrt()
+    };
+    for t0_s in [0.0, 100.0] {
+        let (mut eps, mut eps_std, mut ks, mut k_std) = (vec![], vec![], vec![], vec![]);
+        for seed in 0..seeds {
+            let (c, g) = noisy_at(seed, SamplingModel::IntegratingAdc, t0_s);
+            let fit = calibrate_intervals(
+                &c,
+                &g,
+                &IntervalConfig {
+                    clock: Clock::Fitted,
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+            eps.push(fit.clock_error_ppm);
+            eps_std.push(fit.clock_std_ppm.unwrap());
+            ks.push(fit.gain_v_per_rad_s);
+            k_std.push(fit.gain_std_v_per_rad_s);
+        }
+        let m = seeds as f64;
+        for (name, x, stated) in [("ε", &eps, &eps_std), ("K", &ks, &k_std)] {
+            let ratio = spread(x) / (stated.iter().sum::<f64>() / m);
+            assert!(
+                ratio * ratio > lo && ratio * ratio < hi,
+                "t0 {t0_s} s: MC std / stated σ of {name} = {ratio:.3}, allowed [{:.3}, {:.3}]",
+                lo.sqrt(),
+                hi.sqrt()
             );
         }
     }

@@ -301,3 +301,15 @@ fn coincident_event_and_sample_nodes_are_smoothed() {
     assert_smoothed_below_filtered(&nodes, &smoothed, "coincident nodes");
     let _ = R_ANALOG;
 }
+
+/// The diagnostic the covariance checks above rely on, against closed forms:
+/// `[[2, 1], [1, 2]]` has eigenvalues 1 and 3; a diagonal matrix its entries.
+#[test]
+fn min_eigenvalue_is_the_closed_form() {
+    let a = nalgebra::Matrix2::new(2.0, 1.0, 1.0, 2.0);
+    assert!((min_eigenvalue(&a) - 1.0).abs() < 1e-14);
+    let d = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(5.0, -3.0, 4.0));
+    assert!((min_eigenvalue(&d) + 3.0).abs() < 1e-14);
+    let tiny = nalgebra::Matrix2::new(1e-9, 0.0, 0.0, 7.0);
+    assert!((min_eigenvalue(&tiny) - 1e-9).abs() < 1e-20);
+}
