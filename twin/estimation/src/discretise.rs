@@ -101,6 +101,46 @@ impl ContinuousModel<3, 1> {
     }
 }
 
+impl ContinuousModel<4, 1> {
+    /// Any 2-state axis `[θ, θ̇]` with one input, with two input-referred
+    /// offsets appended, both entering where the input does (`A₁₃ = A₁₄ =
+    /// B`): the input bias `b` (a random walk of PSD `bias_walk_psd_v2_per_s`,
+    /// as in [`ContinuousModel::<3, 1>::with_input_bias`]) and eq. 2's
+    /// hysteresis offset `z = s δu` (docs/design.md, "A hysteresis-amplitude
+    /// state"; a random walk of PSD `hysteresis_walk_psd_v2_per_s`, 0 for a
+    /// constant amplitude). State `[θ, θ̇, b, z]` in rad, rad/s, V, V. `z`
+    /// changes sign where the input changes direction; that jump is not part
+    /// of this model ([`crate::hysteresis::HysteresisKalman`] applies it).
+    ///
+    /// # Errors
+    /// A negative or non-finite walk PSD.
+    pub fn with_input_bias_and_hysteresis(
+        two: &ContinuousModel<2, 1>,
+        bias_walk_psd_v2_per_s: f64,
+        hysteresis_walk_psd_v2_per_s: f64,
+    ) -> Result<Self> {
+        for (v, name) in [
+            (bias_walk_psd_v2_per_s, "bias_walk_psd_v2_per_s"),
+            (hysteresis_walk_psd_v2_per_s, "hysteresis_walk_psd_v2_per_s"),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(invalid(name, "must be finite and >= 0"));
+            }
+        }
+        let mut a = SMatrix::<f64, 4, 4>::zeros();
+        a.fixed_view_mut::<2, 2>(0, 0).copy_from(&two.a);
+        a.fixed_view_mut::<2, 1>(0, 2).copy_from(&two.b);
+        a.fixed_view_mut::<2, 1>(0, 3).copy_from(&two.b);
+        let mut b = SMatrix::<f64, 4, 1>::zeros();
+        b.fixed_view_mut::<2, 1>(0, 0).copy_from(&two.b);
+        let mut q_psd = SMatrix::<f64, 4, 4>::zeros();
+        q_psd.fixed_view_mut::<2, 2>(0, 0).copy_from(&two.q_psd);
+        q_psd[(2, 2)] = bias_walk_psd_v2_per_s;
+        q_psd[(3, 3)] = hysteresis_walk_psd_v2_per_s;
+        Ok(Self { a, b, q_psd })
+    }
+}
+
 fn invalid(name: &'static str, reason: &str) -> EstimationError {
     EstimationError::InvalidParameter {
         name,

@@ -37,6 +37,7 @@ pub mod control;
 pub mod discretise;
 pub mod error;
 pub mod hypothesis;
+pub mod hysteresis;
 pub mod identify;
 pub mod interval;
 pub mod kalman;

@@ -25,13 +25,33 @@ pub fn rts_smooth<const NX: usize, const NU: usize>(
     nodes: &[Node<NX>],
     cache: &TickCache<NX, NU>,
 ) -> Result<Vec<Gaussian<NX>>> {
+    rts_smooth_mapped(nodes, cache, |_| None)
+}
+
+/// [`rts_smooth`] for a filter that maps its state by a known matrix `M`
+/// between two nodes (the hysteresis offset's sign change,
+/// [`crate::hysteresis`]): `map(k)` is the `M` applied to node `k − 1`'s
+/// posterior before the interval into node `k` (`None`: none), so the
+/// transition into node `k` is `A M`. With no map it is [`rts_smooth`], bit
+/// for bit.
+///
+/// # Errors
+/// As [`rts_smooth`].
+pub fn rts_smooth_mapped<const NX: usize, const NU: usize>(
+    nodes: &[Node<NX>],
+    cache: &TickCache<NX, NU>,
+    map: impl Fn(usize) -> Option<SMatrix<f64, NX, NX>>,
+) -> Result<Vec<Gaussian<NX>>> {
     let Some(last) = nodes.last() else {
         return Ok(Vec::new());
     };
     let mut out = vec![last.posterior; nodes.len()];
     for k in (0..nodes.len() - 1).rev() {
         let next = &nodes[k + 1];
-        let a = cache.get(next.interval_ticks)?.a;
+        let mut a = cache.get(next.interval_ticks)?.a;
+        if let Some(m) = map(k + 1) {
+            a *= m;
+        }
         out[k] = rts_step(&nodes[k].posterior, &a, &next.prior, &out[k + 1])?;
     }
     Ok(out)
