@@ -128,3 +128,39 @@ fn events_older_than_the_horizon_or_in_the_future_are_errors() {
     );
     assert!(LateEventFilter::new(filter(ThresholdUpdate::Perfect), 0).is_err());
 }
+
+/// A late event inserted among the events its period already has: before,
+/// between and after them in time, it takes its place in time order, and the
+/// nodes are those of delivering all of them on time.
+#[test]
+fn a_late_event_takes_its_place_among_on_time_ones() {
+    let ev = |tick: u64, level: f64| twin_estimation::ThresholdEvent {
+        tick,
+        sensor: 0,
+        level,
+        direction: 1,
+    };
+    // Period 2 spans ticks (40, 60]; the on-time events at 45 and 55.
+    let on_time_events = [ev(45, 1e-4), ev(55, 2e-4)];
+    for late_tick in [42, 50, 58] {
+        let late_event = ev(late_tick, 1.5e-4);
+        let mut all: Vec<_> = on_time_events.iter().copied().chain([late_event]).collect();
+        all.sort_by_key(|e| e.tick);
+        let mut a = LateEventFilter::new(filter(ThresholdUpdate::TimingAware), 4).unwrap();
+        let mut b = LateEventFilter::new(filter(ThresholdUpdate::TimingAware), 4).unwrap();
+        for k in 0..4 {
+            let u = SVector::<f64, 1>::new(6.3);
+            let (ea, eb): (&[_], &[_]) = if k == 2 {
+                (&all, &on_time_events)
+            } else {
+                (&[], &[])
+            };
+            a.step(&u, ea, 1e-4).unwrap();
+            b.step(&u, eb, 1e-4).unwrap();
+        }
+        b.late_event(late_event).unwrap();
+        assert_eq!(a.nodes(), b.nodes(), "late event at tick {late_tick}");
+        let ticks: Vec<u64> = b.nodes().iter().map(|n| n.tick).collect();
+        assert!(ticks.windows(2).all(|w| w[0] <= w[1]), "{ticks:?}");
+    }
+}

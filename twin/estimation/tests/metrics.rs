@@ -98,6 +98,17 @@ fn least_squares_hac_equals_a_hand_written_newey_west() {
     let rms = (e.iter().map(|r| r * r).sum::<f64>() / nn).sqrt();
     assert!(rel(fit.residual_rms, rms) < 1e-10);
     assert_eq!(fit.points, n);
+    // No column, or a column whose length is not y's, is a typed error.
+    for cols in [&[][..], &[&one[..], &x[..n - 1]][..], &[&x[..n - 1]][..]] {
+        assert!(
+            matches!(
+                least_squares_hac(cols, &y, lag),
+                Err(twin_estimation::EstimationError::InvalidParameter { .. })
+            ),
+            "{} columns",
+            cols.len()
+        );
+    }
     // The lag-0 (White) slope error, for the direction of the correction.
     let iid = least_squares_hac(&[&one, &x], &y, 0).unwrap();
     assert!(
