@@ -12,7 +12,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use twin_estimation::augmented::{AugmentedConfig, AugmentedKalman, NA};
 use twin_estimation::kalman::Gaussian;
-use twin_estimation::threshold::{ThresholdKalman, ThresholdUpdate};
+use twin_estimation::threshold::{ThresholdEvent, ThresholdKalman, ThresholdUpdate};
 
 const N: u32 = 20;
 const Q: f64 = 1e-4;
@@ -238,4 +238,35 @@ fn with_the_gain_known_it_is_the_two_state_filter() {
         }
         assert!(events > 100, "{update:?}: {events} events");
     }
+}
+
+/// The event gate of the gain-augmented filter: a spurious pulse (a level
+/// "crossed" far from the estimate) is skipped with the gate, taken without
+/// it; a consistent event passes the gate; a bad gate is an error.
+#[test]
+fn the_augmented_filter_gates_a_spurious_pulse() {
+    let (record, aug, _) = setup(ThresholdUpdate::TimingAware, 17, 40, (0.05, 1e-3));
+    let mut gated = aug.clone();
+    gated.set_event_gate(16.0).unwrap();
+    assert!(gated.set_event_gate(f64::NAN).is_err());
+    assert!(gated.set_event_gate(0.0).is_err());
+    let (mut a, mut b) = (aug, gated);
+    let (mut na, mut nb) = (Vec::new(), Vec::new());
+    for p in &record[..20] {
+        a.step(p.u, &p.events, p.y, &mut na).unwrap();
+        b.step(p.u, &p.events, p.y, &mut nb).unwrap();
+    }
+    // The consistent events of the record passed the gate.
+    assert_eq!(na.len(), nb.len());
+    let (_, tick) = a.posterior();
+    let spurious = ThresholdEvent {
+        tick: tick + 5,
+        sensor: 1,
+        level: 0.5,
+        direction: 1,
+    };
+    let p = &record[20];
+    a.step(p.u, &[spurious], p.y, &mut na).unwrap();
+    b.step(p.u, &[spurious], p.y, &mut nb).unwrap();
+    assert_eq!(na.len(), nb.len() + 1, "the gate skips the spurious pulse");
 }

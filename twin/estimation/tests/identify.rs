@@ -88,10 +88,12 @@ fn noisy_sweep_is_within_stated_uncertainty_and_coverage_is_honest() {
     // 1 % of the peak receptance as complex white noise on each point.
     let trials = 60;
     let mut within2 = [[0u32; 3]; 2];
+    let mut residual = [0.0; 2];
     for seed in 0..trials {
         let pts = sweep(100 + seed, 0.01);
         let fits = [circle_fit(&pts).unwrap(), least_squares_frf(&pts).unwrap()];
         for (m, id) in fits.iter().enumerate() {
+            residual[m] += id.residual_rms / trials as f64;
             let z = z_scores(id);
             // Single record: every parameter within 4.5 σ (a 1-in-10⁵ event
             // per parameter for a Gaussian estimate; 360 checks in all).
@@ -115,6 +117,17 @@ fn noisy_sweep_is_within_stated_uncertainty_and_coverage_is_honest() {
             "seed {seed}: circle {} Hz vs LS {} Hz, combined σ {s}",
             c.natural_freq_hz.value,
             l.natural_freq_hz.value
+        );
+    }
+    // The residual RMS is the noise's: √2 σ for complex noise of σ per
+    // component (less a few fitted parameters' worth over 401 points; the
+    // circle fit's band is the ~20 points near resonance).
+    let noise_rms = std::f64::consts::SQRT_2 * 0.01 * GAIN / (2.0 * ZETA);
+    for (m, tol) in [(0, 0.15), (1, 0.05)] {
+        assert!(
+            (residual[m] / noise_rms - 1.0).abs() < tol,
+            "method {m}: mean residual RMS {} vs noise RMS {noise_rms}",
+            residual[m]
         );
     }
     // Coverage of ±2σ is 95 % for an honest Gaussian uncertainty; with 60

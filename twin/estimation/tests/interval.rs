@@ -616,6 +616,13 @@ fn a_lag_and_a_clock_error_are_fitted_together() {
 fn the_gyro_integral_is_the_closed_form() {
     let sine = Sine::default();
     for model in [SamplingModel::PointCubic, SamplingModel::IntegratingAdc] {
+        // The record keeps the stated noise and its documented variance.
+        let noisy = gyro(&sine, model, &[], SIGMA_V);
+        assert_eq!(noisy.noise_std_v(), SIGMA_V);
+        let h = noisy.mean_interval_s();
+        assert!((h * FS_HZ - 1.0).abs() < 1e-12, "mean interval {h}");
+        let var = noisy.noise_variance_v2_s2(0.01);
+        assert!((var / (SIGMA_V * SIGMA_V * h * 0.01) - 1.0).abs() < 1e-12);
         let g = gyro(&sine, model, &[], 0.0);
         for (a, b) in [(1.3e-3, 4.71e-3), (2.05e-3, 2.2e-3), (0.7e-3, 9.1e-3)] {
             let exact = K * (sine.angle(b) - sine.angle(a)) + B * (b - a);

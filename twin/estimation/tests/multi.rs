@@ -682,3 +682,36 @@ fn bad_input_is_an_error_not_a_panic() {
         Err(EstimationError::InvalidParameter { .. })
     ));
 }
+
+/// Roll-back: restoring the posterior stored at a period's start and
+/// re-running the periods since gives their nodes again, bit for bit.
+#[test]
+fn restoring_a_stored_posterior_re_runs_the_same_periods() {
+    let mut rng = ChaCha8Rng::seed_from_u64(72);
+    let data = simulate_coupled(&mut rng, 30, coupled_initial().x);
+    let (_, full) = coupled_filter(&data);
+    let (mut kf, _) = coupled_filter(&CoupledRun {
+        us: data.us[..10].to_vec(),
+        events: data.events[..10].to_vec(),
+        samples: data.samples[..10].to_vec(),
+    });
+    let (start, tick) = kf.posterior();
+    let (start, tick) = (*start, tick);
+    // Run on past the point, then roll back to it and run again.
+    let periods = || data.us.iter().zip(&data.events).zip(&data.samples).skip(10);
+    let mut first = MultiRun::default();
+    for ((u, ev), y) in periods() {
+        kf.step(u, ev, y, &mut first).unwrap();
+    }
+    kf.restore(start, tick);
+    assert_eq!(kf.posterior(), (&start, tick));
+    let mut again = MultiRun::default();
+    for ((u, ev), y) in periods() {
+        kf.step(u, ev, y, &mut again).unwrap();
+    }
+    assert!(!again.nodes().is_empty());
+    assert_eq!(first.nodes(), again.nodes());
+    // And they are the nodes of the uninterrupted run.
+    let tail = &full.nodes()[full.nodes().len() - again.nodes().len()..];
+    assert_eq!(tail, again.nodes());
+}

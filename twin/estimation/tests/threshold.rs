@@ -319,3 +319,40 @@ fn events_outside_the_period_or_out_of_order_are_rejected() {
     }
     let _ = TS;
 }
+
+/// Intervals longer than the tick cache (a gap in a lab recording, where
+/// `step_interval` grows the cache, or beyond its cap of max(64 N, 4096)
+/// ticks discretises on the spot): the prior at the sample is the exact
+/// discretisation over the whole gap, as `discretise` gives it here.
+#[test]
+fn a_gap_longer_than_the_cache_is_predicted_exactly() {
+    let cfg = common::config(1e-4, 20, row(1.0, 0.0), ThresholdUpdate::None);
+    let g0 = Gaussian {
+        x: V2::new(1e-3, 0.5),
+        p: M2::new(1e-6, 0.0, 0.0, 1.0),
+    };
+    let u = SVector::<f64, 1>::new(6.3);
+    for gap in [3000u64, 10_000] {
+        let mut kf = ThresholdKalman::new(cfg.clone(), g0, 0).unwrap();
+        let mut nodes = Vec::new();
+        kf.step_interval(&u, &[], 2e-3, gap, &mut nodes).unwrap();
+        let d =
+            twin_estimation::discretise::discretise(&cfg.model, gap as f64 * cfg.tick_s).unwrap();
+        let want = twin_estimation::kalman::predict(&g0, &d, &u);
+        let got = &nodes[0].prior;
+        for i in 0..2 {
+            assert!(
+                (got.x[i] - want.x[i]).abs() <= 1e-9 * want.x[i].abs(),
+                "gap {gap}: x[{i}] {} vs {}",
+                got.x[i],
+                want.x[i]
+            );
+        }
+        assert!(
+            scaled_norm(&(got.p - want.p)) <= 1e-9 * scaled_norm(&want.p),
+            "gap {gap}: P {} vs {}",
+            got.p,
+            want.p
+        );
+    }
+}
