@@ -68,15 +68,21 @@ fn log_ratios(without: &[Option<f64>], with: &[Option<f64>]) -> Vec<f64> {
 /// seeds are needed: measured on the 60 seeds of tests/baselines/table1.json,
 /// geometric-mean ratios 2.3–4.5 (held-out) and 4.2–9.7 (best), t 4.5–11
 /// (t ≈ 5.8–14 expected at 100 seeds; the critical t at df 99 is ≈ 4.0).
+/// Table I at 100 seeds, run once for the tests that read it.
+fn table1_100() -> &'static Summary {
+    static S: std::sync::OnceLock<Summary> = std::sync::OnceLock::new();
+    S.get_or_init(|| reduced_table1(100))
+}
+
 #[test]
 fn thresholds_lower_velocity_error_in_every_case() {
     use twin_estimation::hypothesis::paired_t;
-    let s = reduced_table1(100);
+    let s = table1_100();
     let alpha = 1e-3 / 16.0;
     for case in ["1", "2", "3", "5"] {
-        let without = row(&s, case, "none", Estimator::Smoother);
+        let without = row(s, case, "none", Estimator::Smoother);
         for update in ["perfect", "timing_aware"] {
-            let with = row(&s, case, update, Estimator::Smoother);
+            let with = row(s, case, update, Estimator::Smoother);
             for metric in ["heldout_best_ppm", "best_ppm"] {
                 let d = log_ratios(&per_seed(without, metric), &per_seed(with, metric));
                 assert!(
@@ -102,6 +108,59 @@ fn thresholds_lower_velocity_error_in_every_case() {
         let best: Vec<f64> = per_seed(r, "best_ppm").into_iter().flatten().collect();
         let mean = best.iter().sum::<f64>() / best.len() as f64;
         assert!((mean / r.best_ppm - 1.0).abs() < 1e-12, "{}", r.case);
+    }
+}
+
+/// The hysteresis filter (`filter.estimate_hysteresis`, states `[θ, θ̇, b,
+/// z]`) against the paper's 2-state filter on the same 100 seeds, timing-aware
+/// update, per seed (paired one-sided t of the log ratio, p < 1e-3 / 12,
+/// Bonferroni over the 4 cases × 3 comparisons):
+/// - its smoother lowers the best error in every case;
+/// - its filter rows with thresholds are better than its own without (the
+///   analog sensor alone), in best and held-out.
+///
+/// Not tested: the held-out smoother gain over the 2-state smoother (on these
+/// seeds case 1's is a geometric-mean ratio of 1.51 at t = 2.46, with a
+/// per-seed log spread ≈ 1.7: about 270 seeds for t = 4; scenes/paper/README.md
+/// gives it at 200 seeds).
+#[test]
+fn the_hysteresis_state_lowers_the_error_in_every_case() {
+    use twin_estimation::hypothesis::paired_t;
+    let s = table1_100();
+    let alpha = 1e-3 / 12.0;
+    let test = |a: &Row, b: &Row, metric: &str, what: &str| {
+        let d = log_ratios(&per_seed(a, metric), &per_seed(b, metric));
+        assert!(d.len() >= 95, "{what}: {} seeds", d.len());
+        let t = paired_t(&d, 0.0).unwrap();
+        eprintln!("{what} {metric}: ratio {:.2}, t {:.2}", t.shift.exp(), t.t);
+        assert!(
+            t.p < alpha,
+            "{what} {metric}: geometric-mean ratio {:.2}, t = {:.2}, p = {:.2e} (n = {})",
+            t.shift.exp(),
+            t.t,
+            t.p,
+            t.n
+        );
+    };
+    for case in ["1", "2", "3", "5"] {
+        let two = row(s, case, "timing_aware", Estimator::Smoother);
+        let hyst = row(s, case, "timing_aware", Estimator::HystSmoother);
+        test(
+            two,
+            hyst,
+            "best_ppm",
+            &format!("case {case} smoother → hyst_smoother"),
+        );
+        let none = row(s, case, "none", Estimator::HystFilter);
+        let with = row(s, case, "timing_aware", Estimator::HystFilter);
+        for metric in ["best_ppm", "heldout_best_ppm"] {
+            test(
+                none,
+                with,
+                metric,
+                &format!("case {case} hyst_filter none → timing_aware"),
+            );
+        }
     }
 }
 

@@ -542,8 +542,9 @@ fn outputs_do_not_depend_on_threads() {
     let summary = &first[Path::new("summary.json")];
     let json: serde_json::Value = serde_json::from_slice(summary).unwrap();
     // 4 cases × (none, perfect, timing_aware) × (filter, smoother), for the
-    // 2-state and the input-bias filter (`filter.estimate_input_bias`).
-    assert_eq!(json["rows"].as_array().unwrap().len(), 48);
+    // 2-state, the input-bias (`filter.estimate_input_bias`) and the
+    // hysteresis filter (`filter.estimate_hysteresis`).
+    assert_eq!(json["rows"].as_array().unwrap().len(), 72);
     for case in ["1", "2", "3", "5"] {
         for name in ["trace.csv", "trace_none.csv", "model.json"] {
             let p = Path::new(case).join(name);

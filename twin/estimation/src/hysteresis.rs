@@ -134,6 +134,11 @@ impl HysteresisKalman {
         self.kf.set_event_gate(nis_max)
     }
 
+    /// The current posterior and its tick.
+    pub fn posterior(&self) -> (&Gaussian<NH>, u64) {
+        self.kf.posterior()
+    }
+
     /// The inner threshold filter.
     pub fn inner(&self) -> &ThresholdKalman<NH, 1> {
         &self.kf

@@ -91,6 +91,47 @@ pub fn initial_input_bias(s: &Scene, d: &Derived) -> Gaussian<3> {
     }
 }
 
+/// The hysteresis filter's configuration of a scene
+/// (`filter.estimate_hysteresis`): the believed axis with the input bias `b`
+/// and eq. 2's offset `z` as third and fourth states.
+///
+/// # Errors
+/// A walk PSD the model rejects (validation already excludes it).
+pub fn hysteresis_config(
+    s: &Scene,
+    d: &Derived,
+    update: UpdateModel,
+) -> Result<AxisFilterConfig<4, 1>, EstimationError> {
+    let model = ContinuousModel::with_input_bias_and_hysteresis(
+        &d.filter_model,
+        s.filter.input_bias_walk_psd_v2_per_s,
+        s.filter.hysteresis_walk_psd_v2_per_s,
+    )?;
+    Ok(AxisFilterConfig {
+        model,
+        tick_s: d.tick_s,
+        ticks_per_sample: s.timing.ticks_per_sample,
+        c_analog: Row::<4>::new(1.0, 0.0, 0.0, 0.0),
+        r_analog: d.filter_analog_noise_std_rad.powi(2),
+        c_threshold: Row::<4>::new(1.0, 0.0, 0.0, 0.0),
+        update: update.threshold_update(),
+    })
+}
+
+/// The hysteresis filter's initial state: [`initial_input_bias`] with
+/// `z = 0`, `σ_z = filter.initial_hysteresis_std_fraction` × peak input,
+/// uncorrelated.
+pub fn initial_hysteresis(s: &Scene, d: &Derived) -> Gaussian<4> {
+    let three = initial_input_bias(s, d);
+    let mut p = nalgebra::SMatrix::<f64, 4, 4>::zeros();
+    p.fixed_view_mut::<3, 3>(0, 0).copy_from(&three.p);
+    p[(3, 3)] = (s.filter.initial_hysteresis_std_fraction * d.peak_input_v).powi(2);
+    Gaussian {
+        x: nalgebra::Vector4::new(three.x[0], three.x[1], three.x[2], 0.0),
+        p,
+    }
+}
+
 /// The gain-augmented filter's configuration of a scene.
 pub fn augmented_config(s: &Scene, d: &Derived, update: UpdateModel) -> AugmentedConfig {
     let update = faulty_update(s, update);

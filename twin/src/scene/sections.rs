@@ -383,6 +383,20 @@ pub struct FilterParams {
     /// Input-bias filter: initial standard deviation of `b` as a fraction of
     /// the peak input. Default 0.1.
     pub initial_input_bias_std_fraction: f64,
+    /// Beyond the paper: also run every case with the hysteresis filter
+    /// (state `[θ, θ̇, b, z]`: the input bias `b` of `estimate_input_bias`,
+    /// with its keys, and eq. 2's offset `z = s δu`, its sign known from the
+    /// input's direction, its amplitude estimated; docs/design.md, "A
+    /// hysteresis-amplitude state"), reported as the estimators
+    /// `hyst_filter` / `hyst_smoother` next to the 2-state rows on the same
+    /// seeds. Default false.
+    pub estimate_hysteresis: bool,
+    /// Hysteresis filter: random-walk PSD of `z` [V²/s]. Default 0 (eq. 2's
+    /// amplitude is a constant).
+    pub hysteresis_walk_psd_v2_per_s: f64,
+    /// Hysteresis filter: initial standard deviation of `δu` (mean 0) as a
+    /// fraction of the peak input. Default 0.05 (five times Table I's 1 %).
+    pub initial_hysteresis_std_fraction: f64,
 }
 
 impl Default for FilterParams {
@@ -406,6 +420,9 @@ impl Default for FilterParams {
             estimate_input_bias: false,
             input_bias_walk_psd_v2_per_s: 100.0,
             initial_input_bias_std_fraction: 0.1,
+            estimate_hysteresis: false,
+            hysteresis_walk_psd_v2_per_s: 0.0,
+            initial_hysteresis_std_fraction: 0.05,
         }
     }
 }

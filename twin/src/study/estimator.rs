@@ -21,17 +21,23 @@ pub enum Estimator {
     BiasFilter,
     /// The RTS smoother over the input-bias filter.
     BiasSmoother,
+    /// The hysteresis filter (`filter.estimate_hysteresis`).
+    HystFilter,
+    /// The RTS smoother over the hysteresis filter.
+    HystSmoother,
 }
 
 impl Estimator {
     /// Every estimator, in the order rows are written.
-    pub const ALL: [Self; 6] = [
+    pub const ALL: [Self; 8] = [
         Self::Filter,
         Self::Smoother,
         Self::AugmentedFilter,
         Self::AugmentedSmoother,
         Self::BiasFilter,
         Self::BiasSmoother,
+        Self::HystFilter,
+        Self::HystSmoother,
     ];
 
     /// The forward filter and its smoother (of the 2-state filter).
@@ -43,6 +49,9 @@ impl Estimator {
     /// The forward filter and its smoother of the input-bias filter.
     pub const BIAS: [Self; 2] = [Self::BiasFilter, Self::BiasSmoother];
 
+    /// The forward filter and its smoother of the hysteresis filter.
+    pub const HYST: [Self; 2] = [Self::HystFilter, Self::HystSmoother];
+
     /// The name in `summary.json`, tables and profiles.
     pub const fn name(self) -> &'static str {
         match self {
@@ -52,6 +61,8 @@ impl Estimator {
             Self::AugmentedSmoother => "augmented_smoother",
             Self::BiasFilter => "bias_filter",
             Self::BiasSmoother => "bias_smoother",
+            Self::HystFilter => "hyst_filter",
+            Self::HystSmoother => "hyst_smoother",
         }
     }
 
@@ -60,7 +71,7 @@ impl Estimator {
     pub const fn is_filter(self) -> bool {
         matches!(
             self,
-            Self::Filter | Self::AugmentedFilter | Self::BiasFilter
+            Self::Filter | Self::AugmentedFilter | Self::BiasFilter | Self::HystFilter
         )
     }
 

@@ -168,6 +168,10 @@ fn jobs(s: &Scene, vars: &[UpdateModel], seeds: u32) -> Vec<Job> {
     if s.filter.estimate_input_bias {
         push(FilterKind::InputBias, &|_| true);
     }
+    // The hysteresis filter: every update model, as the input-bias one.
+    if s.filter.estimate_hysteresis {
+        push(FilterKind::Hysteresis, &|_| true);
+    }
     jobs
 }
 
@@ -304,7 +308,16 @@ fn reduce_outputs(
     } else {
         0
     };
-    // Job order (see `jobs`): 2-state, then gain-augmented, then input-bias.
+    let bias_runs_total = if s.filter.estimate_input_bias {
+        s.cases.len() * vars.len() * per_seed
+    } else {
+        0
+    };
+    // Job order (see `jobs`): 2-state, then gain-augmented, then input-bias,
+    // then hysteresis.
+    let mut hyst_outputs = outputs
+        .split_off((two_state_runs + aug_runs_total + bias_runs_total).min(outputs.len()))
+        .into_iter();
     let mut bias_outputs = outputs
         .split_off((two_state_runs + aug_runs_total).min(outputs.len()))
         .into_iter();
@@ -327,12 +340,19 @@ fn reduce_outputs(
             } else {
                 Vec::new()
             };
-            // The 2-state filter's rows, then the gain-augmented filter's and
-            // the input-bias filter's (same seeds) when they ran.
+            let hyst_runs: Vec<RunOutput> = if s.filter.estimate_hysteresis {
+                hyst_outputs.by_ref().take(per_seed).collect()
+            } else {
+                Vec::new()
+            };
+            // The 2-state filter's rows, then the gain-augmented filter's, the
+            // input-bias filter's and the hysteresis filter's (same seeds)
+            // when they ran.
             for (set, estimators) in [
                 (&runs, Estimator::PLAIN),
                 (&aug_runs, Estimator::AUGMENTED),
                 (&bias_runs, Estimator::BIAS),
+                (&hyst_runs, Estimator::HYST),
             ] {
                 if set.is_empty() {
                     continue;

@@ -70,6 +70,14 @@ pub(super) fn check_filter(s: &Scene) -> Result<(), Invalid> {
         f.initial_input_bias_std_fraction,
         "filter.initial_input_bias_std_fraction",
     )?;
+    non_negative(
+        f.hysteresis_walk_psd_v2_per_s,
+        "filter.hysteresis_walk_psd_v2_per_s",
+    )?;
+    positive(
+        f.initial_hysteresis_std_fraction,
+        "filter.initial_hysteresis_std_fraction",
+    )?;
     let levels = s.thresholds.levels_rad.len();
     check(
         !f.estimate_analog_gain || levels >= 2,

@@ -4,6 +4,7 @@
 
 use nalgebra::SVector;
 use twin_estimation::augmented::{AugmentedKalman, NA};
+use twin_estimation::hysteresis::{HysteresisKalman, NH, flip_matrix};
 use twin_estimation::kalman::Gaussian;
 use twin_estimation::late::LateEventFilter;
 use twin_estimation::{EstimationError, Node, ThresholdEvent};
@@ -67,6 +68,36 @@ impl<const NX: usize> RunFilter for LateEventFilter<NX, 1> {
         let nodes = self.into_nodes();
         let smoothed = crate::sim::fault::smooth(&nodes, &cache, gain_scale)?;
         Ok(project(&nodes, &smoothed))
+    }
+}
+
+/// The hysteresis filter (`NX = 4`): the run sees its `[θ, θ̇]` part; its
+/// smoother runs through the sign changes of `z`.
+impl RunFilter for LateEventFilter<NH, 1, HysteresisKalman> {
+    #[inline]
+    fn estimate(&self) -> (f64, f64, u64) {
+        let (g, t) = self.filter().posterior();
+        (g.x[0], g.x[1], t)
+    }
+    #[inline]
+    fn step(&mut self, u: f64, events: &[ThresholdEvent], y: f64) -> Result<(), EstimationError> {
+        LateEventFilter::step(self, &SVector::<f64, 1>::new(u), events, y)
+    }
+    fn late_event(&mut self, e: ThresholdEvent) -> Result<(), EstimationError> {
+        LateEventFilter::late_event(self, e)
+    }
+    fn last_prior_angle(&self) -> Option<f64> {
+        self.nodes().last().map(|n| n.prior.x[0])
+    }
+    fn finish(self, _true_gain: f64, gain_scale: f64) -> Result<Smoothed, EstimationError> {
+        let j = flip_matrix();
+        let kf = self.filter();
+        let nodes = self.nodes();
+        let smoothed = crate::sim::fault::smooth_mapped(nodes, kf.cache(), gain_scale, |k| {
+            kf.flipped_between(nodes[k - 1].tick, nodes[k].tick)
+                .then_some(j)
+        })?;
+        Ok(project(nodes, &smoothed))
     }
 }
 

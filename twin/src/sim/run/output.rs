@@ -192,6 +192,9 @@ pub enum FilterKind {
     /// The 3-state `[θ, θ̇, b]` filter with an input bias
     /// (`filter.estimate_input_bias`).
     InputBias,
+    /// The 4-state `[θ, θ̇, b, z]` filter with the input bias and eq. 2's
+    /// hysteresis offset (`filter.estimate_hysteresis`).
+    Hysteresis,
 }
 
 /// The augmented filter's final posterior of the analog sensor's gain and

@@ -6,6 +6,7 @@ use std::sync::Arc;
 
 use twin_estimation::augmented::{AugmentedKalman, NA};
 use twin_estimation::control::Ilc;
+use twin_estimation::hysteresis::{HysteresisKalman, NH};
 use twin_estimation::late::LateEventFilter;
 use twin_estimation::metrics::PhaseClock;
 use twin_estimation::{EstimationError, ThresholdEvent, ThresholdKalman};
@@ -19,8 +20,8 @@ use crate::model::axis::{DivergenceLimit, PdLaw, periodic_disturbance};
 use crate::model::capacitive::CapacitiveThresholds;
 use crate::model::derived::Derived;
 use crate::model::filter::{
-    augmented_config, filter_config, initial_augmented, initial_estimate, initial_input_bias,
-    input_bias_config,
+    augmented_config, filter_config, hysteresis_config, initial_augmented, initial_estimate,
+    initial_hysteresis, initial_input_bias, input_bias_config,
 };
 use crate::scene::{Case, ControlKind, Scene, ThresholdSensor, UpdateModel};
 use crate::sim::run::filter::RunFilter;
@@ -145,6 +146,7 @@ fn with_filter<P: AxisPlant>(
         FilterKind::TwoState => OneAxisRun::new(ask, rng, plant, two_state)?.run(),
         FilterKind::AugmentedGain => OneAxisRun::new(ask, rng, plant, augmented)?.run(),
         FilterKind::InputBias => OneAxisRun::new(ask, rng, plant, input_bias)?.run(),
+        FilterKind::Hysteresis => OneAxisRun::new(ask, rng, plant, hysteresis)?.run(),
     }
 }
 
@@ -336,6 +338,19 @@ fn input_bias(ask: Ask<'_>) -> Result<LateEventFilter<3, 1>, RunError> {
     let est = |e| ask.estimation(e);
     let cfg = input_bias_config(s, d, update).map_err(est)?;
     let mut kf = ThresholdKalman::new(cfg, initial_input_bias(s, d), 0).map_err(est)?;
+    if let Some(gate) = event_gate(s) {
+        kf.set_event_gate(gate).map_err(est)?;
+    }
+    LateEventFilter::new(kf, horizon).map_err(est)
+}
+
+/// The hysteresis filter at its initial estimate.
+fn hysteresis(ask: Ask<'_>) -> Result<LateEventFilter<NH, 1, HysteresisKalman>, RunError> {
+    let (s, d, update) = (ask.s, ask.d, ask.spec.update);
+    let horizon = s.thresholds.capacitive.late_horizon_periods as usize;
+    let est = |e| ask.estimation(e);
+    let cfg = hysteresis_config(s, d, update).map_err(est)?;
+    let mut kf = HysteresisKalman::new(cfg, initial_hysteresis(s, d), 0).map_err(est)?;
     if let Some(gate) = event_gate(s) {
         kf.set_event_gate(gate).map_err(est)?;
     }

@@ -49,6 +49,9 @@ fn filters_covered(m: &PointModel) -> Result<(), BatchError> {
     if m.scene.filter.estimate_input_bias {
         return no("filter.estimate_input_bias", "input-bias filter");
     }
+    if m.scene.filter.estimate_hysteresis {
+        return no("filter.estimate_hysteresis", "hysteresis filter");
+    }
     if m.scene.filter.estimate_analog_gain {
         return no("filter.estimate_analog_gain", "gain-augmented filter");
     }
@@ -174,7 +177,7 @@ pub fn run_point(
 /// It holds the rows of the 2-state filter and smoother of every case the
 /// engine covers; the second value lists what it leaves out, as
 /// `(what, why)`: a case outside [`crate::sim::batch::coverage`] (e.g.
-/// ILC), and the input-bias and gain-augmented rows, which the engine does
+/// ILC), and the input-bias, hysteresis and gain-augmented rows, which the engine does
 /// not run. A scene of which nothing is covered is an error.
 ///
 /// With `heldout_at` (a baseline's seeds), each row's held-out seeds are
@@ -205,7 +208,10 @@ pub fn scene_seeds(
     let sel = s.metrics.selection();
     let mut skipped = Vec::new();
     if let Err(e) = filters_covered(m) {
-        skipped.push(("input-bias / gain-augmented rows".to_owned(), e.to_string()));
+        skipped.push((
+            "input-bias / hysteresis / gain-augmented rows".to_owned(),
+            e.to_string(),
+        ));
     }
     let mut rows = Vec::new();
     let mut first_uncovered = None;
