@@ -103,8 +103,8 @@ struct Lane<'p, N> {
     hyst_prev: Option<f64>,
     hyst_sign: f64,
     phasors: Vec<[f64; 2]>,
-    /// Scratch for [`Lane::search`]'s per-tick phasors.
-    scratch: Vec<[f64; 2]>,
+    /// Scratch for [`Lane::search`]'s per-tick angles.
+    scratch_angles: Vec<f64>,
     g: Est,
     nodes: Vec<BNode>,
     events: Vec<Event>,
@@ -129,7 +129,7 @@ pub fn run_seed<N: Noise>(plan: &Plan, seed: &SeedPlan, noise: N) -> Result<Slot
         hyst_prev: None,
         hyst_sign: 0.0,
         phasors: seed.tones.iter().map(|t| t.start).collect(),
-        scratch: Vec::with_capacity(seed.tones.len()),
+        scratch_angles: Vec::with_capacity(plan.ticks_per_sample as usize + 1),
         g: Est {
             x: plan.x0,
             p: [plan.p0[0][0], plan.p0[1][0], plan.p0[1][1]],
@@ -268,49 +268,65 @@ impl<N: Noise> Lane<'_, N> {
         p.levels_rad.iter().any(|&l| lo <= l && l <= hi)
     }
 
-    /// The per-tick search of one period from `self.x` to `end`.
+    /// The per-tick search of one period from `self.x` to `end`: the angle at
+    /// every tick `j < N` in closed form (`Φ₁ʲ x + S_j u + Σ_t a_t Im(z_t
+    /// H_j)` plus the bridge noise, [`Plan::tick_phi`],
+    /// [`SeedPlan::tick_response`]), independent across ticks, then the
+    /// detector's test between consecutive ticks; the rate only at a crossing.
+    /// The same path as stepping tick by tick, to rounding.
     fn search(&mut self, end: &[f64; 2], u: f64, noise: &[f64; 2]) {
         let p = self.plan;
-        let n = p.ticks_per_sample;
-        let mut det = self.x;
-        // The tones' per-tick phasors, in a buffer kept across periods (no
-        // allocation per searched period).
-        let mut w = std::mem::take(&mut self.scratch);
-        w.clear();
-        w.extend_from_slice(&self.phasors);
-        let mut prev = self.x[0];
-        for j in 1..=n {
-            let mut d = 0.0;
-            for (t, z) in self.seed.tones.iter().zip(w.iter_mut()) {
-                d += t.amplitude_v * z[1];
-                *z = rotate(*z, t.per_tick);
+        let n = p.ticks_per_sample as usize;
+        let tones = &self.seed.tones;
+        let stride = n + 1;
+        let x = self.x;
+        let state = |j: usize, row: usize| -> f64 {
+            let f = &p.tick_phi[j][row];
+            let b = &p.bridge[j][row];
+            let mut v = f[0] * x[0] + f[1] * x[1] + p.tick_gamma[j][row] * u;
+            for (t, (tone, z)) in tones.iter().zip(&self.phasors).enumerate() {
+                let h = &self.seed.tick_response[t * stride + j];
+                let (re, im) = (h[2 * row], h[2 * row + 1]);
+                v += tone.amplitude_v * (z[1] * re + z[0] * im);
             }
-            let f = mat_vec(&p.phi_tick, &det);
-            det = [
-                f[0] + p.gamma_tick[0] * (u + d),
-                f[1] + p.gamma_tick[1] * (u + d),
-            ];
-            let x = if j == n {
-                *end
-            } else {
-                let b = mat_vec(&p.bridge[j as usize], noise);
-                [det[0] + b[0], det[1] + b[1]]
-            };
+            v + b[0] * noise[0] + b[1] * noise[1]
+        };
+        // Tick by tick these are independent: column operations over j.
+        let mut angles = std::mem::take(&mut self.scratch_angles);
+        let [f0, f1, g, b0, b1] = &p.tick_angle_rows;
+        angles.clear();
+        angles.extend(f0.iter().zip(f1).zip(g).zip(b0.iter().zip(b1)).map(
+            |(((f0, f1), g), (b0, b1))| {
+                f0 * x[0] + f1 * x[1] + g * u + b0 * noise[0] + b1 * noise[1]
+            },
+        ));
+        for (t, (tone, z)) in tones.iter().zip(&self.phasors).enumerate() {
+            let (re, im) = self.seed.tick_angle_response[2 * t * stride..(2 * t + 2) * stride]
+                .split_at(stride);
+            let (cs, sn) = (tone.amplitude_v * z[1], tone.amplitude_v * z[0]);
+            for ((a, re), im) in angles.iter_mut().zip(re).zip(im) {
+                *a += cs * re + sn * im;
+            }
+        }
+        angles[0] = x[0];
+        angles[n] = end[0];
+        for j in 1..=n {
+            let (prev, cur) = (angles[j - 1], angles[j]);
             for (sensor, &level) in p.levels_rad.iter().enumerate() {
-                let rising = prev <= level && level < x[0];
-                let falling = prev > level && level >= x[0];
+                let rising = prev <= level && level < cur;
+                let falling = prev > level && level >= cur;
                 if rising || falling {
+                    let true_rate = if j == n { end[1] } else { state(j, 1) };
                     self.events.push(Event {
-                        tick: self.tick + u64::from(j),
+                        tick: self.tick + j as u64,
                         sensor: sensor as u32,
                         rising,
-                        true_rate: x[1],
+                        true_rate,
                     });
                 }
             }
-            prev = x[0];
         }
-        self.scratch = w;
+        self.scratch_angles = angles;
     }
 
     /// The filter over the period: its events in time order, then the

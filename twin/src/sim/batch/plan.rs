@@ -71,6 +71,16 @@ pub struct Plan {
     /// `B_j = Q_j Φ_{N−j}ᵀ Q_N⁻¹`, `j = 0 … N`: the mean noise at tick `j`
     /// of a period given its end value (the crossing search's path).
     pub bridge: Vec<Mat2>,
+    /// `Φ₁ʲ`, `j = 0 … N`: the free response at tick `j` of a period (the
+    /// crossing search's closed form, [`SeedPlan::tick_response`]).
+    pub tick_phi: Vec<Mat2>,
+    /// `Σ_{i=1}^{j} Φ₁^{j−i} Γ₁`, `j = 0 … N`: the response at tick `j` to the
+    /// input held from the period's start.
+    pub tick_gamma: Vec<[f64; 2]>,
+    /// The angle rows of `tick_phi`, `tick_gamma` and `bridge` as columns
+    /// over `j = 0 … N` (`Φ₀₀, Φ₀₁, S₀, B₀₀, B₀₁`): the search's closed form
+    /// over all ticks as five vector operations.
+    pub tick_angle_rows: [Vec<f64>; 5],
     /// `ω²`, `2ζω`, `g ω²` of the true axis (the crossing search's bound on
     /// the angular acceleration).
     pub accel: [f64; 3],
@@ -154,6 +164,15 @@ pub struct SeedPlan {
     pub tones: Vec<BatchTone>,
     /// Sum of the tone amplitudes [V] (bound of `|d|`).
     pub tone_bound_v: f64,
+    /// Per tone, `H_j = Σ_{i=1}^{j} Φ₁^{j−i} Γ₁ e^{iωT_t (i−1)}`, `j = 0 … N`
+    /// (`[re θ, im θ, re θ̇, im θ̇]`, tone `t` at `t (N + 1) + j`): the state
+    /// at tick `j` of a period is `Φ₁ʲ x + (Σ Φ₁^{j−i} Γ₁) u + Σ_t a_t
+    /// Im(z_t H_j)` plus the bridge noise, for the phasor `z_t` at the
+    /// period's start (`H_N` is the tone's `response`).
+    pub tick_response: Vec<[f64; 4]>,
+    /// The angle parts of `tick_response` as columns over `j = 0 … N`: tone
+    /// `t`'s `re θ` at `2t (N + 1) + j`, its `im θ` at `(2t + 1)(N + 1) + j`.
+    pub tick_angle_response: Vec<f64>,
 }
 
 /// `a b`.
@@ -269,9 +288,15 @@ impl Plan {
         let psd = d.true_input_psd_v2_s;
         let q_n = axis.process_noise_cov(f64::from(n) * tick_s, psd);
         let plant_noise = psd > 0.0;
-        let bridge = (0..=n)
+        let bridge: Vec<Mat2> = (0..=n)
             .map(|j| bridge_gain(&axis, tick_s, psd, j, n, &q_n))
             .collect();
+        let (mut tick_phi, mut tick_gamma) = (vec![[[1.0, 0.0], [0.0, 1.0]]], vec![[0.0; 2]]);
+        for j in 1..=n as usize {
+            let g = mat_vec(&phi_tick, &tick_gamma[j - 1]);
+            tick_phi.push(mat_mul(&phi_tick, &tick_phi[j - 1]));
+            tick_gamma.push([g[0] + gamma_tick[0], g[1] + gamma_tick[1]]);
+        }
         let w = axis.natural_freq_rad_s();
         let cfg = filter_config(s, d, update);
         let est = |e| BatchError::Setup { source: e };
@@ -308,6 +333,13 @@ impl Plan {
             },
             _ => BatchControl::None,
         };
+        let tick_angle_rows: [Vec<f64>; 5] = [
+            tick_phi.iter().map(|f| f[0][0]).collect(),
+            tick_phi.iter().map(|f| f[0][1]).collect(),
+            tick_gamma.iter().map(|g| g[0]).collect(),
+            bridge.iter().map(|b: &Mat2| b[0][0]).collect(),
+            bridge.iter().map(|b: &Mat2| b[0][1]).collect(),
+        ];
         Ok(Self {
             ticks_per_sample: n,
             samples_per_cycle: d.samples_per_cycle as u32,
@@ -321,6 +353,9 @@ impl Plan {
             gamma_period,
             noise_chol: cholesky(&q_n),
             bridge,
+            tick_phi,
+            tick_gamma,
+            tick_angle_rows,
             accel: [
                 w * w,
                 2.0 * axis.damping_ratio * w,
@@ -405,13 +440,16 @@ impl SeedPlan {
         let periodic = periodic_disturbance(s, &mut rng.disturbance, d.disturbance_scale_v)
             .map_err(|source| BatchError::Disturbance { source })?;
         let n = plan.ticks_per_sample;
+        let mut tick_response = Vec::with_capacity(periodic.tones.len() * (n as usize + 1));
         let tones: Vec<BatchTone> = periodic
             .tones
             .iter()
             .map(|t| {
                 let step = std::f64::consts::TAU * t.freq_hz * plan.tick_s;
                 let mut g = [0.0; 4];
-                // Σ_j Φ₁^{N−1−j} Γ₁ e^{iωT j}, by Horner from j = 0.
+                tick_response.push(g);
+                // Σ_j Φ₁^{N−1−j} Γ₁ e^{iωT j}, by Horner from j = 0; after
+                // step j it is H_{j+1}.
                 for j in 0..n {
                     let (sj, cj) = (step * f64::from(j)).sin_cos();
                     let re = mat_vec(&plan.phi_tick, &[g[0], g[2]]);
@@ -422,6 +460,7 @@ impl SeedPlan {
                         re[1] + plan.gamma_tick[1] * cj,
                         im[1] + plan.gamma_tick[1] * sj,
                     ];
+                    tick_response.push(g);
                 }
                 let (sp, cp) = t.phase_rad.sin_cos();
                 let (st, ct) = step.sin_cos();
@@ -436,11 +475,19 @@ impl SeedPlan {
             })
             .collect();
         let tone_bound_v = tones.iter().map(|t| t.amplitude_v).sum();
+        let stride = n as usize + 1;
+        let mut tick_angle_response = Vec::with_capacity(2 * tick_response.len());
+        for h in tick_response.chunks(stride) {
+            tick_angle_response.extend(h.iter().map(|v| v[0]));
+            tick_angle_response.extend(h.iter().map(|v| v[1]));
+        }
         Ok(Self {
             base_seed,
             seed_index,
             tones,
             tone_bound_v,
+            tick_response,
+            tick_angle_response,
         })
     }
 }
