@@ -6,8 +6,8 @@ use nalgebra::SVector;
 use twin_estimation::augmented::{AugmentedKalman, NA};
 use twin_estimation::hysteresis::{HysteresisKalman, NH, flip_matrix};
 use twin_estimation::kalman::Gaussian;
-use twin_estimation::late::LateEventFilter;
-use twin_estimation::{EstimationError, Node, ThresholdEvent};
+use twin_estimation::late::{LateEventFilter, PeriodFilter};
+use twin_estimation::{EstimationError, Node, ThresholdEvent, ThresholdKalman};
 
 use crate::sim::run::output::AnalogGainEstimate;
 
@@ -45,9 +45,10 @@ pub(super) trait RunFilter {
     fn finish(self, true_gain: f64, gain_scale: f64) -> Result<Smoothed, EstimationError>;
 }
 
-/// The paper's 2-state filter (`NX = 2`) and the input-bias filter
-/// (`NX = 3`): the run sees their `[θ, θ̇]` part.
-impl<const NX: usize> RunFilter for LateEventFilter<NX, 1> {
+/// Every filter of the run loop is a [`LateEventFilter`] around a
+/// [`PeriodFilter`]; what differs between them is how a run is smoothed
+/// ([`Finish`]).
+impl<const NX: usize, F: PeriodFilter<NX, 1> + Finish<NX>> RunFilter for LateEventFilter<NX, 1, F> {
     #[inline]
     fn estimate(&self) -> (f64, f64, u64) {
         let (g, t) = self.filter().posterior();
@@ -63,9 +64,32 @@ impl<const NX: usize> RunFilter for LateEventFilter<NX, 1> {
     fn last_prior_angle(&self) -> Option<f64> {
         self.nodes().last().map(|n| n.prior.x[0])
     }
-    fn finish(self, _true_gain: f64, gain_scale: f64) -> Result<Smoothed, EstimationError> {
-        let cache = self.filter().cache().clone();
-        let nodes = self.into_nodes();
+    fn finish(self, true_gain: f64, gain_scale: f64) -> Result<Smoothed, EstimationError> {
+        F::finish(self, true_gain, gain_scale)
+    }
+}
+
+/// How a run of one kind of filter is smoothed and reported.
+pub(super) trait Finish<const NX: usize>: Sized {
+    /// Smooth the run of `lef` (RTS over all nodes, eqs. 17–18), its gains
+    /// scaled by `gain_scale` (see [`RunFilter::finish`]).
+    fn finish(
+        lef: LateEventFilter<NX, 1, Self>,
+        true_gain: f64,
+        gain_scale: f64,
+    ) -> Result<Smoothed, EstimationError>;
+}
+
+/// The paper's 2-state filter (`NX = 2`) and the input-bias filter
+/// (`NX = 3`): the run sees their `[θ, θ̇]` part.
+impl<const NX: usize> Finish<NX> for ThresholdKalman<NX, 1> {
+    fn finish(
+        lef: LateEventFilter<NX, 1, Self>,
+        _true_gain: f64,
+        gain_scale: f64,
+    ) -> Result<Smoothed, EstimationError> {
+        let cache = lef.filter().cache().clone();
+        let nodes = lef.into_nodes();
         let smoothed = crate::sim::fault::smooth(&nodes, &cache, gain_scale)?;
         Ok(project(&nodes, &smoothed))
     }
@@ -73,26 +97,15 @@ impl<const NX: usize> RunFilter for LateEventFilter<NX, 1> {
 
 /// The hysteresis filter (`NX = 4`): the run sees its `[θ, θ̇]` part; its
 /// smoother runs through the sign changes of `z`.
-impl RunFilter for LateEventFilter<NH, 1, HysteresisKalman> {
-    #[inline]
-    fn estimate(&self) -> (f64, f64, u64) {
-        let (g, t) = self.filter().posterior();
-        (g.x[0], g.x[1], t)
-    }
-    #[inline]
-    fn step(&mut self, u: f64, events: &[ThresholdEvent], y: f64) -> Result<(), EstimationError> {
-        LateEventFilter::step(self, &SVector::<f64, 1>::new(u), events, y)
-    }
-    fn late_event(&mut self, e: ThresholdEvent) -> Result<(), EstimationError> {
-        LateEventFilter::late_event(self, e)
-    }
-    fn last_prior_angle(&self) -> Option<f64> {
-        self.nodes().last().map(|n| n.prior.x[0])
-    }
-    fn finish(self, _true_gain: f64, gain_scale: f64) -> Result<Smoothed, EstimationError> {
+impl Finish<NH> for HysteresisKalman {
+    fn finish(
+        lef: LateEventFilter<NH, 1, Self>,
+        _true_gain: f64,
+        gain_scale: f64,
+    ) -> Result<Smoothed, EstimationError> {
         let j = flip_matrix();
-        let kf = self.filter();
-        let nodes = self.nodes();
+        let kf = lef.filter();
+        let nodes = lef.nodes();
         let smoothed = crate::sim::fault::smooth_mapped(nodes, kf.cache(), gain_scale, |k| {
             kf.flipped_between(nodes[k - 1].tick, nodes[k].tick)
                 .then_some(j)
@@ -101,28 +114,18 @@ impl RunFilter for LateEventFilter<NH, 1, HysteresisKalman> {
     }
 }
 
-impl RunFilter for LateEventFilter<NA, 1, AugmentedKalman> {
-    #[inline]
-    fn estimate(&self) -> (f64, f64, u64) {
-        let (g, t) = self.filter().posterior();
-        (g.x[0], g.x[1], t)
-    }
-    #[inline]
-    fn step(&mut self, u: f64, events: &[ThresholdEvent], y: f64) -> Result<(), EstimationError> {
-        LateEventFilter::step(self, &SVector::<f64, 1>::new(u), events, y)
-    }
-    fn late_event(&mut self, e: ThresholdEvent) -> Result<(), EstimationError> {
-        LateEventFilter::late_event(self, e)
-    }
-    fn last_prior_angle(&self) -> Option<f64> {
-        self.nodes().last().map(|n| n.prior.x[0])
-    }
-    /// Also the final estimate of the analog gain and offset (= the
-    /// smoothed value: the end of the run has seen all the data).
-    fn finish(self, true_gain: f64, gain_scale: f64) -> Result<Smoothed, EstimationError> {
-        let cache = self.filter().cache().clone();
-        let end = *self.filter().posterior().0;
-        let nodes = self.into_nodes();
+/// The gain-augmented filter: also the final estimate of the analog gain
+/// and offset (= the smoothed value: the end of the run has seen all the
+/// data).
+impl Finish<NA> for AugmentedKalman {
+    fn finish(
+        lef: LateEventFilter<NA, 1, Self>,
+        true_gain: f64,
+        gain_scale: f64,
+    ) -> Result<Smoothed, EstimationError> {
+        let cache = lef.filter().cache().clone();
+        let end = *lef.filter().posterior().0;
+        let nodes = lef.into_nodes();
         let smoothed = crate::sim::fault::smooth(&nodes, &cache, gain_scale)?;
         let gain = AnalogGainEstimate {
             true_gain,
