@@ -147,6 +147,14 @@ fn welch_by_hand() {
     let s = welch_t(&y, &x, 0.0).expect("valid");
     assert!((s.t + t).abs() < 1e-12 && (s.p - (1.0 - r.p)).abs() < 1e-12);
     assert!(welch_t(&x, &[1.0], 0.0).is_err());
+    // Two constant samples: no spread, so the difference is certain; the
+    // degrees of freedom fall back to the pooled nx + ny − 2, never 0/0.
+    // (The one-sided alternative is y above x, as above.)
+    let c = welch_t(&[1.0; 3], &[2.0; 4], 0.0).expect("valid");
+    assert_eq!(c.df, 5.0);
+    assert_eq!(c.p, 0.0, "{c:?}");
+    let c = welch_t(&[2.0; 3], &[1.0; 4], 0.0).expect("valid");
+    assert_eq!(c.p, 1.0, "{c:?}");
 }
 
 #[test]

@@ -410,6 +410,53 @@ fn the_recursive_filter_agrees_with_the_batch_fit() {
     }
 }
 
+/// With a datasheet prior that is off (K 8 % high, b 0.05 V low: about one
+/// prior σ each), the recursive filter still lands on the batch fit: the data
+/// outweigh the prior's 10 %. And a bias walk widens the stated bias σ by
+/// no more than what the walk adds over the record.
+#[test]
+fn the_recursive_filter_outweighs_an_off_prior_and_a_walk_widens_it_as_stated() {
+    for seed in [4u64, 5] {
+        let (c, g) = noisy(seed, SamplingModel::IntegratingAdc);
+        let batch = calibrate_intervals(&c, &g, &IntervalConfig::default()).unwrap();
+        let off = RecursiveConfig {
+            prior_gain_v_per_rad_s: 1.08 * K,
+            prior_bias_v: B - 0.05,
+            ..Default::default()
+        };
+        let kf = calibrate_recursive(&c, &g, &off).unwrap();
+        let s = batch.gain_std_v_per_rad_s;
+        let dk = kf.last.gain_v_per_rad_s - batch.gain_v_per_rad_s;
+        assert!(dk.abs() < 0.1 * s, "seed {seed}: ΔK = {:.3} σ", dk / s);
+        let db = kf.last.bias_v - batch.bias_v;
+        assert!(
+            db.abs() < 0.1 * batch.bias_std_v,
+            "seed {seed}: Δb = {:.3} σ",
+            db / batch.bias_std_v
+        );
+        // A walk of 1e-5 V/√s adds at most 1e-5 · √0.2 ≈ 4.5 µV in
+        // quadrature over the 0.2 s record: the constant-bias fit estimates
+        // a weighted mean of the walking bias, from which its end value
+        // departs by at most that, and the filter does no worse.
+        let walk = 1e-5;
+        let kw = calibrate_recursive(
+            &c,
+            &g,
+            &RecursiveConfig {
+                bias_walk_v_per_sqrt_s: walk,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let (still, walking) = (batch.bias_std_v, kw.last.bias_std_v);
+        let bound = (still * still + walk * walk * RECORD_S).sqrt();
+        assert!(
+            walking >= 0.99 * still && walking <= 1.01 * bound,
+            "seed {seed}: σ_b {walking} with the walk, {still} without, at most {bound}"
+        );
+    }
+}
+
 fn assert_err<T: std::fmt::Debug>(
     r: twin_estimation::Result<T>,
     want: fn(&EstimationError) -> bool,
