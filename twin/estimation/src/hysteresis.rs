@@ -160,11 +160,21 @@ impl HysteresisKalman {
     /// # Errors
     /// As [`crate::smoother::rts_smooth`].
     pub fn smooth(&self, nodes: &[Node<NH>]) -> Result<Vec<Gaussian<NH>>> {
+        crate::smoother::rts_smooth_mapped(nodes, self.kf.cache(), self.sign_changes(nodes))
+    }
+
+    /// The state map of [`crate::smoother::rts_smooth_mapped`] for `nodes`
+    /// (this filter's, in order): `J` into node `k` when `z` changed sign on
+    /// the interval from node `k − 1`.
+    pub fn sign_changes<'a>(
+        &'a self,
+        nodes: &'a [Node<NH>],
+    ) -> impl Fn(usize) -> Option<SMatrix<f64, NH, NH>> + 'a {
         let j = flip_matrix();
-        crate::smoother::rts_smooth_mapped(nodes, self.kf.cache(), |k| {
+        move |k| {
             self.flipped_between(nodes[k - 1].tick, nodes[k].tick)
                 .then_some(j)
-        })
+        }
     }
 
     /// Whether `z` changed sign at a period start in `[from, to)`: on the

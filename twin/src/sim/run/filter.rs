@@ -4,7 +4,7 @@
 
 use nalgebra::SVector;
 use twin_estimation::augmented::{AugmentedKalman, NA};
-use twin_estimation::hysteresis::{HysteresisKalman, NH, flip_matrix};
+use twin_estimation::hysteresis::{HysteresisKalman, NH};
 use twin_estimation::kalman::Gaussian;
 use twin_estimation::late::{LateEventFilter, PeriodFilter};
 use twin_estimation::{EstimationError, Node, ThresholdEvent, ThresholdKalman};
@@ -103,13 +103,14 @@ impl Finish<NH> for HysteresisKalman {
         _true_gain: f64,
         gain_scale: f64,
     ) -> Result<Smoothed, EstimationError> {
-        let j = flip_matrix();
         let kf = lef.filter();
         let nodes = lef.nodes();
-        let smoothed = crate::sim::fault::smooth_mapped(nodes, kf.cache(), gain_scale, |k| {
-            kf.flipped_between(nodes[k - 1].tick, nodes[k].tick)
-                .then_some(j)
-        })?;
+        let smoothed = crate::sim::fault::smooth_mapped(
+            nodes,
+            kf.cache(),
+            gain_scale,
+            kf.sign_changes(nodes),
+        )?;
         Ok(project(nodes, &smoothed))
     }
 }
