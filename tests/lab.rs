@@ -345,6 +345,32 @@ fn bad_model_is_an_error_with_key_and_line() {
     std::fs::write(&p, format!("{MODEL}\nunknown_key = 1\n")).unwrap();
     let err = f.run().unwrap_err().to_string();
     assert!(err.contains("unknown_key"), "{err}");
+    // The offset states: a negative walk names its key and line; the
+    // hysteresis state without the input bias is refused.
+    let lines = MODEL.lines().count();
+    let bias = "[input_bias]\nwalk_psd_v2_per_s = -1.0\ninitial_std_v = 0.1\n";
+    std::fs::write(&p, format!("{MODEL}\n{bias}")).unwrap();
+    let err = f.run().unwrap_err().to_string();
+    let want = format!(
+        "model.toml:{}: key `input_bias.walk_psd_v2_per_s`: must be finite and >= 0 (got -1)",
+        lines + 3
+    );
+    assert!(err.contains(&want), "{err}\nwanted {want}");
+    let hyst = "[hysteresis]\nwalk_psd_v2_per_s = 0.0\ninitial_std_v = 0.1\n";
+    std::fs::write(&p, format!("{MODEL}\n{hyst}")).unwrap();
+    let err = f.run().unwrap_err().to_string();
+    assert!(
+        err.contains(&format!(
+            "model.toml:{}: key `hysteresis`: needs [input_bias]",
+            lines + 2
+        )),
+        "{err}"
+    );
+    assert!(!f.dir.path().join("out").join("summary.json").exists());
+    // Both, valid: the hysteresis filter runs on the fixture.
+    let bias = bias.replace("-1.0", "0.0");
+    std::fs::write(&p, format!("{MODEL}\n{bias}\n{hyst}")).unwrap();
+    f.run().unwrap();
 }
 
 /// Irregular sample times: the same data in seconds and in ticks give the
@@ -731,4 +757,149 @@ fn sink_writes_exact_bytes() {
             );
         }
     }
+}
+
+/// One round trip of [`offset_filters_reproduce_the_scene_bit_for_bit`]:
+/// the scene's run of filter `kind` (case `ci`, `update`, seed 0) with its
+/// trace, its streams and lab model written under `dir`, `twin estimate` on
+/// them; asserts every trace row equal and the summary's filter states.
+/// Returns the node count.
+fn offset_round_trip(
+    scene: &twin::scene::Scene,
+    d: &twin::model::derived::Derived,
+    kind: twin::sim::run::FilterKind,
+    (ci, gain): (usize, Option<f64>),
+    update: twin::scene::UpdateModel,
+    dir: &Path,
+) -> usize {
+    use twin::io::trace::{TraceLine, push_trace_row};
+    use twin::sim::run::{FilterKind, RunSpec, run_with};
+    let (filter, estimator) = match kind {
+        FilterKind::InputBias => ("input_bias", "bias_smoother"),
+        FilterKind::Hysteresis => ("hysteresis", "hyst_smoother"),
+        _ => unreachable!("an offset filter"),
+    };
+    let case = &scene.cases[ci];
+    let spec = RunSpec {
+        update,
+        seed_index: 0,
+        ilc_gain_v_per_rad: gain,
+        keep_trace: true,
+        capacitive: None,
+    };
+    let run = run_with(scene, d, case, &spec, kind).unwrap();
+    let rows = run.trace.unwrap();
+    std::fs::create_dir_all(dir).unwrap();
+    let x0 = twin::model::filter::initial_estimate(d).x[0];
+    let (analog, events) = twin::lab::export::streams(&rows, x0);
+    let model = twin::lab::export::lab_model(scene, d, update, kind);
+    std::fs::write(dir.join("analog.csv"), analog).unwrap();
+    std::fs::write(dir.join("events.csv"), events).unwrap();
+    std::fs::write(
+        dir.join("model.toml"),
+        twin::lab::formats::model_toml(&model),
+    )
+    .unwrap();
+    let out = dir.join("est");
+    estimate(
+        &dir.join("analog.csv"),
+        &dir.join("events.csv"),
+        &dir.join("model.toml"),
+        &out,
+    )
+    .unwrap();
+    let ours = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    let mut theirs = twin::io::trace::TRACE_HEADER.as_bytes().to_vec();
+    for r in &rows {
+        let line = TraceLine {
+            node: &r.node,
+            truth: None,
+            smoothed: &r.smoothed,
+            input_v: r.input_v,
+        };
+        push_trace_row(&mut theirs, &line, d.tick_s);
+    }
+    let theirs = String::from_utf8(theirs).unwrap();
+    let what = format!("{filter}, case {}, {}", case.id, update.name());
+    assert_eq!(ours.lines().count(), theirs.lines().count(), "{what}");
+    for (i, (a, b)) in ours.lines().zip(theirs.lines()).enumerate() {
+        assert_eq!(a, b, "{what}: row {} differs", i + 1);
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let states = &summary["recording"]["states"];
+    assert_eq!(states["filter"], filter, "{what}");
+    assert_eq!(summary["rows"][1]["estimator"], estimator, "{what}");
+    assert!(states["input_bias_v"]["std"].as_f64().unwrap() > 0.0);
+    if kind == FilterKind::Hysteresis {
+        let truth = scene.plant.hysteresis_fraction * d.disturbance_scale_v;
+        let h = &states["hysteresis_amplitude_v"];
+        let (m, sd) = (h["mean"].as_f64().unwrap(), h["std"].as_f64().unwrap());
+        eprintln!(
+            "{what}: δu {m} ± {sd} V (plant {truth} V), {} nodes",
+            rows.len()
+        );
+        assert!(
+            (m - truth).abs() < 4.0 * sd,
+            "{what}: δu {m} ± {sd} V vs {truth}"
+        );
+    }
+    rows.len()
+}
+
+/// `twin estimate` with `[input_bias]` (and `[hysteresis]`) in the model
+/// reproduces the scene's own input-bias and hysteresis runs bit for bit:
+/// on the streams of that filter's run (Table I, 30 cycles, case 1 and the
+/// ILC case 5, every update; and one run of 6,000 cycles, three chunks of
+/// the streamed smoother), every trace row, smoothed values included,
+/// equals the run's (the streamed smoother through `A J` against the run's
+/// in-memory one); and `summary.json` names the filter and its rows as
+/// `twin run` does, with the hysteresis amplitude within 4 σ of the plant's.
+#[test]
+fn offset_filters_reproduce_the_scene_bit_for_bit() {
+    use twin::scene::UpdateModel;
+    use twin::sim::run::FilterKind;
+    let load = |cycles: u32| {
+        let scene = twin::scene::load_with_overrides(
+            Path::new("scenes/paper/table1.toml"),
+            &[
+                format!("metrics.cycles={cycles}"),
+                "metrics.averaged_cycles=10".to_owned(),
+            ],
+        )
+        .unwrap();
+        let d = twin::model::derived::Derived::new(&scene).unwrap();
+        (scene, d)
+    };
+    let (scene, d) = load(30);
+    let tmp = tempfile::tempdir().unwrap();
+    let mut compared = 0;
+    for kind in [FilterKind::InputBias, FilterKind::Hysteresis] {
+        for case in [(0, None), (3, Some(40.0))] {
+            for update in [
+                UpdateModel::None,
+                UpdateModel::Perfect,
+                UpdateModel::TimingAware,
+            ] {
+                let dir = tmp
+                    .path()
+                    .join(format!("{kind:?}-{}-{}", case.0, update.name()));
+                offset_round_trip(&scene, &d, kind, case, update, &dir);
+                compared += 1;
+            }
+        }
+    }
+    assert_eq!(compared, 12);
+    let (long, d) = load(6000);
+    let kind = FilterKind::Hysteresis;
+    let nodes = offset_round_trip(
+        &long,
+        &d,
+        kind,
+        (0, None),
+        UpdateModel::TimingAware,
+        &tmp.path().join("long"),
+    );
+    let chunk = twin::lab::estimate::CHUNK;
+    assert!(nodes > 2 * chunk, "{nodes} nodes: more than two chunks");
 }

@@ -177,6 +177,49 @@ impl HysteresisKalman {
         }
     }
 
+    /// [`ThresholdKalman::step_interval`] with eq. 2's sign rule: the
+    /// interval from the posterior's tick to `end_tick` (any length, the
+    /// input `u` held over it) starts with `J` when the input changed
+    /// direction. For recordings whose sample intervals jitter (`twin
+    /// estimate`); over `N` ticks it is [`PeriodFilter::step`], bit for bit.
+    ///
+    /// # Errors
+    /// As [`ThresholdKalman::step_interval`].
+    pub fn step_interval(
+        &mut self,
+        u: &SVector<f64, 1>,
+        events: &[ThresholdEvent],
+        y: f64,
+        end_tick: u64,
+        nodes: &mut Vec<Node<NH>>,
+    ) -> Result<()> {
+        self.begin_period(u[0]);
+        self.kf.step_interval(u, events, y, end_tick, nodes)
+    }
+
+    /// The start of a period with input `u`: the sign history for
+    /// roll-backs, then `J` on the posterior if the sign of `z` changes.
+    fn begin_period(&mut self, u: f64) {
+        let (g, tick) = self.kf.posterior();
+        if self.history.len() == SIGN_HISTORY {
+            self.history.pop_front();
+        }
+        self.history.push_back((tick, self.sign));
+        let before = self.sign.model_sign();
+        self.sign.next(u);
+        if self.sign.model_sign() != before {
+            let flipped = flip(g);
+            self.kf.restore(flipped, tick);
+            self.flips.push(tick);
+        }
+    }
+
+    /// The sign of `z` now (`+1` before the input's first change): the
+    /// amplitude is `δu = s z`.
+    pub fn model_sign(&self) -> f64 {
+        self.sign.model_sign()
+    }
+
     /// Whether `z` changed sign at a period start in `[from, to)`: on the
     /// interval from a node at `from` to the next node at `to`.
     pub fn flipped_between(&self, from: u64, to: u64) -> bool {
@@ -213,18 +256,7 @@ impl PeriodFilter<NH, 1> for HysteresisKalman {
         y: f64,
         nodes: &mut Vec<Node<NH>>,
     ) -> Result<()> {
-        let (g, tick) = self.kf.posterior();
-        if self.history.len() == SIGN_HISTORY {
-            self.history.pop_front();
-        }
-        self.history.push_back((tick, self.sign));
-        let before = self.sign.model_sign();
-        self.sign.next(u[0]);
-        if self.sign.model_sign() != before {
-            let flipped = flip(g);
-            self.kf.restore(flipped, tick);
-            self.flips.push(tick);
-        }
+        self.begin_period(u[0]);
         self.kf.step(u, events, y, nodes)
     }
 }

@@ -275,3 +275,38 @@ fn late_events_give_the_on_time_nodes() {
     let (a, b) = (on_time.posterior(), late.filter().posterior());
     assert_eq!(a, b);
 }
+
+/// `step_interval` over `N` ticks is `step` bit for bit, its sign changes
+/// included (the lab path, `twin estimate`, runs `step_interval`).
+#[test]
+fn step_interval_is_step_over_a_period() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let (periods, _) = simulate(&mut rng, Q, 90, [8e-3, 0.0], 0.1, 0.083);
+    let (stepped, nodes) = run(Q, &periods, ThresholdUpdate::TimingAware);
+    let mut kf =
+        HysteresisKalman::new(config(Q, ThresholdUpdate::TimingAware), prior(), 0).unwrap();
+    let mut by_interval = Vec::new();
+    for (p, period) in periods.iter().enumerate() {
+        let end = (p as u64 + 1) * u64::from(N);
+        kf.step_interval(
+            &SVector::<f64, 1>::new(drive_v(p)),
+            &period.events,
+            period.y,
+            end,
+            &mut by_interval,
+        )
+        .unwrap();
+    }
+    assert!(
+        stepped.flips().len() >= 8,
+        "the drive must change direction: {:?}",
+        stepped.flips()
+    );
+    assert_eq!(kf.flips(), stepped.flips());
+    assert_eq!(by_interval, nodes);
+    assert_eq!(kf.posterior(), stepped.posterior());
+    assert_eq!(kf.model_sign(), stepped.model_sign());
+    // The amplitude is `s z`: positive for the simulated δu > 0.
+    let (g, _) = kf.posterior();
+    assert!(kf.model_sign() * g.x[3] > 0.0);
+}

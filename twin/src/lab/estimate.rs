@@ -1,6 +1,12 @@
 //! `twin estimate`: the threshold Kalman filter and the RTS smoother on a
 //! recording, streamed.
 //!
+//! The filter is the model's ([`LabStates`]): the paper's 2-state
+//! `ThresholdKalman<2, 1>`, the input-bias `ThresholdKalman<3, 1>` or the
+//! hysteresis filter [`HysteresisKalman`] (`[θ, θ̇, b, z]`, whose state is
+//! mapped by `J` where the input changes direction); the passes are generic
+//! over it ([`LabFilter`]), so the 2-state path is the one it always was.
+//!
 //! Three passes, memory bounded by a chunk of [`CHUNK`] nodes whatever the
 //! recording's length:
 //! 1. *forward*: the analog and event files are read row by row and merged in
@@ -25,12 +31,13 @@
 //!    several threads while one writer thread writes the previous chunk.
 //!
 //! Memory: the CSV read buffers (1 MiB each, grown only for a longer line),
-//! one chunk of node and smoothed records (`CHUNK` × 152 bytes ≈ 10 MiB) and
+//! one chunk of node and smoothed records (`CHUNK` × 152 bytes ≈ 10 MiB for
+//! the 2-state filter, × 376 bytes ≈ 24 MiB for the 4-state one) and
 //! two sets of formatted chunks (≈ 2 × 33 MiB) and the two 8 MiB staging
 //! blocks of the output files ([`super::sink`]): about 105 MB of RSS whatever
 //! the recording's length (measured: 105 MB at 10 M rows). Disk: the node
-//! logs ([`super::nodelog`]) take 152 bytes per node in a temporary folder
-//! inside `out/`.
+//! logs ([`super::nodelog`]) take 152 bytes per node (2 states; 376 with 4)
+//! in a temporary folder inside `out/`.
 //!
 //! Nothing half-written: outputs are streamed to temporary names and renamed
 //! only when every pass has succeeded (`summary.json`, small, through
@@ -43,19 +50,24 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, Sender};
 use std::time::Instant;
 
-use nalgebra::SVector;
+use twin_estimation::hysteresis::HysteresisKalman;
 use twin_estimation::kalman::Gaussian;
 use twin_estimation::smoother::rts_step;
 use twin_estimation::{EstimationError, Node, NodeKind, ThresholdEvent, ThresholdKalman};
 
-use super::formats::load_model;
-use super::formats::{AnalogReader, AnalogRow, EventReader, EventRow, LabError, LoadedModel};
-use super::nodelog::{REC_BYTES, Rec, SM_BYTES, decode, encode, get_gauss, put_gauss, with_prior};
+use super::formats::{
+    AnalogReader, AnalogRow, EventReader, EventRow, LabError, LabStates, LoadedModel, load_model,
+};
+use super::nodelog::{
+    LabFilter, Rec, decode, encode, get_gauss, put_gauss, rec_bytes, sm_bytes, with_prior,
+};
 use super::prefetch::Prefetch;
 use super::sink::Sink;
-use super::summary::{IntervalTicks, LabSummary, MaxRate, MeanNis, NOTES, Recording};
+use super::summary::{FilterStates, IntervalTicks, LabSummary, MaxRate, MeanNis, NOTES, Recording};
 use crate::io::parquet::{RatesColumns, TableFormat, TableWriter, TraceColumns};
 use crate::io::trace::{TRACE_HEADER, TraceLine, TraceSpans, push_f64, push_trace_row, push_u64};
+use crate::sim::run::{head, head_node};
+use crate::study::estimator::Estimator;
 
 /// Nodes per chunk of the backward and output passes.
 pub const CHUNK: usize = 1 << 16;
@@ -118,6 +130,20 @@ fn est_at(file: &Path, line: u64) -> impl FnOnce(EstimationError) -> LabError + 
     move |source| LabError::Estimation {
         file: file.to_owned(),
         line,
+        source: Box::new(source),
+    }
+}
+
+/// `LabError::ModelRejected` on `table` of the model `file`, for `map_err`
+/// (a filter the library refuses to build; `load_model` has already checked
+/// the values it reads).
+fn rejected(file: &Path, table: &str) -> impl FnOnce(EstimationError) -> LabError {
+    let (file, key) = (file.to_owned(), table.to_owned());
+    move |source| LabError::ModelRejected {
+        file,
+        key,
+        line: None,
+        rule: "",
         source: Box::new(source),
     }
 }
@@ -221,17 +247,57 @@ pub fn estimate_with(
     let t0 = Instant::now();
     let model = load_model(model_path)?;
     let ws = Workspace::create(out, options.format.extension())?;
-    let forward = forward_pass(inputs, &model, &ws.nodes)?;
-    let forward_s = t0.elapsed().as_secs_f64();
-
-    let t1 = Instant::now();
-    backward_pass(&forward, &model.initial, &ws, analog_path)?;
-    let backward_s = t1.elapsed().as_secs_f64();
-
-    let t2 = Instant::now();
-    let written = output_pass(&forward, &model, &ws, options, analog_path)?;
-    let stats = &forward.stats;
-    let summary = LabSummary::new(recording(inputs, &model, stats, written.max_rate, options));
+    let run = Run {
+        inputs,
+        model: &model,
+        ws: &ws,
+        options,
+        t0,
+    };
+    let done = match model.states {
+        LabStates::Axis => run.passes(
+            |tick| ThresholdKalman::new(model.config.clone(), model.initial, tick),
+            model.initial,
+            |_| FilterStates::axis(),
+            [Estimator::Filter, Estimator::Smoother],
+        )?,
+        LabStates::InputBias(bias) => {
+            let (cfg, initial) = model
+                .input_bias(&bias)
+                .map_err(rejected(model_path, "input_bias"))?;
+            run.passes(
+                |tick| ThresholdKalman::new(cfg.clone(), initial, tick),
+                initial,
+                |f: &ThresholdKalman<3, 1>| FilterStates::input_bias(f.posterior().0),
+                [Estimator::BiasFilter, Estimator::BiasSmoother],
+            )?
+        }
+        LabStates::Hysteresis { bias, hysteresis } => {
+            let (cfg, initial) = model
+                .hysteresis(&bias, &hysteresis)
+                .map_err(rejected(model_path, "hysteresis"))?;
+            run.passes(
+                |tick| HysteresisKalman::new(cfg.clone(), initial, tick),
+                initial,
+                |f: &HysteresisKalman| FilterStates::hysteresis(f.posterior().0, f.model_sign()),
+                [Estimator::HystFilter, Estimator::HystSmoother],
+            )?
+        }
+    };
+    let Done {
+        stats,
+        written,
+        forward_s,
+        backward_s,
+        t2,
+        states,
+        estimators,
+    } = done;
+    let stats = &stats;
+    let summary = LabSummary::new(
+        recording(inputs, &model, stats, written.max_rate, options, states),
+        estimators,
+    );
     let summary_path = out.join("summary.json");
     let text = summary.to_json().map_err(|source| LabError::Json {
         file: summary_path.clone(),
@@ -249,6 +315,69 @@ pub fn estimate_with(
         sync_s: written.sync_s,
         out: out.to_owned(),
     })
+}
+
+/// One run of `twin estimate`: what every pass needs.
+#[derive(Clone, Copy)]
+struct Run<'a> {
+    inputs: Inputs<'a>,
+    model: &'a LoadedModel,
+    ws: &'a Workspace,
+    options: &'a EstimateOptions,
+    /// The command's start (the forward pass's time counts from it).
+    t0: Instant,
+}
+
+/// What the three passes leave for the summary.
+struct Done {
+    stats: ForwardStats,
+    written: Written,
+    forward_s: f64,
+    backward_s: f64,
+    /// The output pass's start.
+    t2: Instant,
+    states: FilterStates,
+    estimators: [Estimator; 2],
+}
+
+impl Run<'_> {
+    /// The forward, backward and output passes with the filter `make`
+    /// starts at the first analog row's tick (its posterior there is
+    /// `initial`); `states` reads its final offsets, `estimators` name its
+    /// filter and smoother rows.
+    fn passes<const NX: usize, F: LabFilter<NX>>(
+        self,
+        make: impl FnOnce(u64) -> Result<F, EstimationError>,
+        initial: Gaussian<NX>,
+        states: impl FnOnce(&F) -> FilterStates,
+        estimators: [Estimator; 2],
+    ) -> Result<Done, LabError> {
+        let forward = forward_pass(self.inputs, self.model, &self.ws.nodes, make)?;
+        let forward_s = self.t0.elapsed().as_secs_f64();
+
+        let t1 = Instant::now();
+        backward_pass(&forward, &initial, self.ws, self.inputs.analog)?;
+        let backward_s = t1.elapsed().as_secs_f64();
+
+        let t2 = Instant::now();
+        let written = output_pass(
+            &forward,
+            &initial,
+            self.model,
+            self.ws,
+            self.options,
+            self.inputs.analog,
+        )?;
+        Ok(Done {
+            stats: forward.stats,
+            written,
+            forward_s,
+            backward_s,
+            t2,
+            states: states(&forward.filter),
+            estimators,
+        })
+    }
 }
 
 /// Counts and statistics of the forward pass.
@@ -273,7 +402,7 @@ struct NisSums {
 }
 
 impl NisSums {
-    fn add(&mut self, n: &Node<2>) {
+    fn add<const NX: usize>(&mut self, n: &Node<NX>) {
         match n.kind {
             NodeKind::Sample => self.sample += n.innovation.nis(),
             NodeKind::Event { .. } => {
@@ -289,21 +418,25 @@ impl NisSums {
 /// What the forward pass leaves: the filter (its cache holds the
 /// discretisation of every interval met, for the priors recomputed later)
 /// and the statistics; the nodes are in the log.
-struct Forward {
-    filter: ThresholdKalman<2, 1>,
+struct Forward<F> {
+    filter: F,
     stats: ForwardStats,
 }
 
 /// The inputs opened, the first analog row read and the filter started at it.
-struct Opened {
+struct Opened<F> {
     analog: Prefetch,
     events: EventReader,
     first: AnalogRow,
     pending: Option<EventRow>,
-    filter: ThresholdKalman<2, 1>,
+    filter: F,
 }
 
-fn open_inputs(inputs: Inputs<'_>, model: &LoadedModel) -> Result<Opened, LabError> {
+fn open_inputs<F>(
+    inputs: Inputs<'_>,
+    model: &LoadedModel,
+    make: impl FnOnce(u64) -> Result<F, EstimationError>,
+) -> Result<Opened<F>, LabError> {
     let analog = AnalogReader::open(inputs.analog, model.time)?;
     let mut events = EventReader::open(
         inputs.events,
@@ -315,8 +448,7 @@ fn open_inputs(inputs: Inputs<'_>, model: &LoadedModel) -> Result<Opened, LabErr
         file: inputs.analog.to_owned(),
         message: "no analog rows: need at least two (the first sets the start)".to_owned(),
     })?;
-    let filter = ThresholdKalman::new(model.config.clone(), model.initial, first.tick)
-        .map_err(est_at(inputs.analog, first.line))?;
+    let filter = make(first.tick).map_err(est_at(inputs.analog, first.line))?;
     let pending = events.next_row()?;
     if let Some(e) = pending
         && e.tick <= first.tick
@@ -340,18 +472,19 @@ fn open_inputs(inputs: Inputs<'_>, model: &LoadedModel) -> Result<Opened, LabErr
 
 /// Pass 1: read and merge the inputs, run the filter over each sample's
 /// true interval, and append every node to the log at `log_path`.
-fn forward_pass(
+fn forward_pass<const NX: usize, F: LabFilter<NX>>(
     inputs: Inputs<'_>,
     model: &LoadedModel,
     log_path: &Path,
-) -> Result<Forward, LabError> {
+    make: impl FnOnce(u64) -> Result<F, EstimationError>,
+) -> Result<Forward<F>, LabError> {
     let Opened {
         mut analog,
         mut events,
         first,
         mut pending,
         mut filter,
-    } = open_inputs(inputs, model)?;
+    } = open_inputs(inputs, model, make)?;
     let mut log = std::io::BufWriter::with_capacity(
         1 << 20,
         std::fs::File::create(log_path).map_err(io_at(log_path))?,
@@ -365,9 +498,9 @@ fn forward_pass(
         intervals: IntervalTicks::new(u64::from(model.config.ticks_per_sample)),
         nis: NisSums::default(),
     };
-    let mut bytes = Vec::with_capacity(REC_BYTES * 8);
+    let mut bytes = Vec::with_capacity(rec_bytes(NX) * 8);
     let mut batch: Vec<ThresholdEvent> = Vec::new();
-    let mut nodes: Vec<Node<2>> = Vec::new();
+    let mut nodes: Vec<Node<NX>> = Vec::new();
     let mut u_prev = first.u_v;
     while let Some(row) = analog.next_row()? {
         stats.analog_rows += 1;
@@ -385,9 +518,8 @@ fn forward_pass(
             stats.event_rows += u64::from(pending.is_some());
         }
         nodes.clear();
-        let u = SVector::<f64, 1>::new(u_prev);
         filter
-            .step_interval(&u, &batch, row.y_rad, row.tick, &mut nodes)
+            .step_interval(u_prev, &batch, row.y_rad, row.tick, &mut nodes)
             .map_err(est_at(inputs.analog, row.line))?;
         stats.intervals.add(row.tick - stats.last_tick);
         bytes.clear();
@@ -427,39 +559,40 @@ fn forward_pass(
 /// Pass 2: the RTS smoother over the node log, chunk by chunk from the end,
 /// one [`rts_step`] per node; the smoothed estimates go to `ws.smooth` at
 /// their node's position. `initial` only fills the chunk buffer.
-fn backward_pass(
-    forward: &Forward,
-    initial: &Gaussian<2>,
+fn backward_pass<const NX: usize, F: LabFilter<NX>>(
+    forward: &Forward<F>,
+    initial: &Gaussian<NX>,
     ws: &Workspace,
     analog: &Path,
 ) -> Result<(), LabError> {
+    let (rec_len, sm_len) = (rec_bytes(NX), sm_bytes(NX));
     let mut node_file = std::fs::File::open(&ws.nodes).map_err(io_at(&ws.nodes))?;
     let mut sm_file = std::fs::File::create(&ws.smooth).map_err(io_at(&ws.smooth))?;
     sm_file
-        .set_len(forward.stats.nodes * SM_BYTES as u64)
+        .set_len(forward.stats.nodes * sm_len as u64)
         .map_err(io_at(&ws.smooth))?;
     // The node after the current one, with its prior filled in, and its
     // smoothed estimate.
-    let mut next: Option<(Rec, Gaussian<2>)> = None;
+    let mut next: Option<(Rec<NX>, Gaussian<NX>)> = None;
     let mut end = forward.stats.nodes;
-    let mut buf = vec![0u8; CHUNK * REC_BYTES];
-    let mut sm_bytes: Vec<u8> = Vec::with_capacity(CHUNK * SM_BYTES);
-    let mut sm = vec![*initial; CHUNK];
+    let mut buf = vec![0u8; CHUNK * rec_len];
+    let mut sm_out: Vec<u8> = Vec::with_capacity(CHUNK * sm_len);
+    // On the heap: `CHUNK` estimates are megabytes.
+    let mut sm: Vec<Gaussian<NX>> = std::iter::repeat_n(*initial, CHUNK).collect();
     while end > 0 {
         let start = end.saturating_sub(CHUNK as u64);
         let len = (end - start) as usize;
         node_file
-            .seek(SeekFrom::Start(start * REC_BYTES as u64))
-            .and_then(|_| node_file.read_exact(&mut buf[..len * REC_BYTES]))
+            .seek(SeekFrom::Start(start * rec_len as u64))
+            .and_then(|_| node_file.read_exact(&mut buf[..len * rec_len]))
             .map_err(io_at(&ws.nodes))?;
         for i in (0..len).rev() {
-            let rec = decode(&buf[i * REC_BYTES..(i + 1) * REC_BYTES]);
+            let rec: Rec<NX> = decode(&buf[i * rec_len..(i + 1) * rec_len]);
             let g = match &mut next {
                 None => rec.node.posterior,
                 Some((nx, later)) => {
                     let a = with_prior(nx, &rec.node.posterior, rec.node.tick, &forward.filter)
-                        .map_err(est_at(analog, nx.line))?
-                        .a;
+                        .map_err(est_at(analog, nx.line))?;
                     rts_step(&rec.node.posterior, &a, &nx.node.prior, later)
                         .map_err(est_at(analog, rec.line))?
                 }
@@ -467,13 +600,13 @@ fn backward_pass(
             sm[i] = g;
             next = Some((rec, g));
         }
-        sm_bytes.clear();
+        sm_out.clear();
         for g in &sm[..len] {
-            put_gauss(&mut sm_bytes, g);
+            put_gauss(&mut sm_out, g);
         }
         sm_file
-            .seek(SeekFrom::Start(start * SM_BYTES as u64))
-            .and_then(|_| sm_file.write_all(&sm_bytes))
+            .seek(SeekFrom::Start(start * sm_len as u64))
+            .and_then(|_| sm_file.write_all(&sm_out))
             .map_err(io_at(&ws.smooth))?;
         end = start;
     }
@@ -616,10 +749,14 @@ struct ChunkReader {
     smooth: std::io::BufReader<std::fs::File>,
     node_bytes: Vec<u8>,
     smooth_bytes: Vec<u8>,
+    /// Bytes of a node record and of a smoothed record.
+    rec_len: usize,
+    sm_len: usize,
 }
 
 impl ChunkReader {
-    fn open(ws: &Workspace) -> Result<Self, LabError> {
+    /// The logs of an `nx`-state filter.
+    fn open(ws: &Workspace, nx: usize) -> Result<Self, LabError> {
         let open = |p: &Path| -> Result<_, LabError> {
             let f = std::fs::File::open(p).map_err(io_at(p))?;
             Ok(std::io::BufReader::with_capacity(1 << 20, f))
@@ -627,16 +764,18 @@ impl ChunkReader {
         Ok(Self {
             nodes: open(&ws.nodes)?,
             smooth: open(&ws.smooth)?,
-            node_bytes: vec![0u8; CHUNK * REC_BYTES],
-            smooth_bytes: vec![0u8; CHUNK * SM_BYTES],
+            node_bytes: vec![0u8; CHUNK * rec_bytes(nx)],
+            smooth_bytes: vec![0u8; CHUNK * sm_bytes(nx)],
+            rec_len: rec_bytes(nx),
+            sm_len: sm_bytes(nx),
         })
     }
 
     /// The next `len` node records and their smoothed records.
     fn read(&mut self, len: usize, ws: &Workspace) -> Result<(&[u8], &[u8]), LabError> {
         let (nb, sb) = (
-            &mut self.node_bytes[..len * REC_BYTES],
-            &mut self.smooth_bytes[..len * SM_BYTES],
+            &mut self.node_bytes[..len * self.rec_len],
+            &mut self.smooth_bytes[..len * self.sm_len],
         );
         self.nodes.read_exact(nb).map_err(io_at(&ws.nodes))?;
         self.smooth.read_exact(sb).map_err(io_at(&ws.smooth))?;
@@ -654,15 +793,16 @@ struct Written {
 /// Pass 3: read both logs forward and format them, chunk by chunk on
 /// several threads, while one writer thread writes the previous chunk (two
 /// sets of chunk buffers circulate, so memory stays bounded); then sync.
-fn output_pass(
-    forward: &Forward,
+fn output_pass<const NX: usize, F: LabFilter<NX>>(
+    forward: &Forward<F>,
+    initial: &Gaussian<NX>,
     model: &LoadedModel,
     ws: &Workspace,
     options: &EstimateOptions,
     analog: &Path,
 ) -> Result<Written, LabError> {
     let sinks = Sinks::create(ws, options)?;
-    let mut chunks = ChunkReader::open(ws)?;
+    let mut chunks = ChunkReader::open(ws, NX)?;
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(8));
     let fmt = RowFormat {
         filter: &forward.filter,
@@ -683,7 +823,7 @@ fn output_pass(
             let mut done = 0u64;
             // The node before the chunk: the filter's start for the first.
             let mut previous = Previous {
-                posterior: model.initial,
+                posterior: *initial,
                 tick: forward.stats.first_tick,
             };
             while done < total {
@@ -706,7 +846,7 @@ fn output_pass(
                     ChunkError::Estimation(line, e) => est_at(analog, line)(e),
                 })?;
                 max_rate = max_rate.max(m);
-                previous = Previous::of(&nodes[(len - 1) * REC_BYTES..]);
+                previous = Previous::of(&nodes[(len - 1) * rec_bytes(NX)..]);
                 if full_tx.send(bufs).is_err() {
                     return Ok(max_rate);
                 }
@@ -734,10 +874,9 @@ fn output_pass(
 }
 
 /// What formatting needs besides the records.
-#[derive(Clone, Copy)]
-struct RowFormat<'a> {
+struct RowFormat<'a, F> {
     /// For the priors, recomputed from the previous posterior.
-    filter: &'a ThresholdKalman<2, 1>,
+    filter: &'a F,
     /// `T_t` [s].
     tick_s: f64,
     /// Write `trace.csv` rows (else `rates.csv` rows only).
@@ -746,18 +885,26 @@ struct RowFormat<'a> {
     parquet: bool,
 }
 
+// Copy for any `F` (a derive would ask `F: Copy`).
+impl<F> Clone for RowFormat<'_, F> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<F> Copy for RowFormat<'_, F> {}
+
 /// The node before a run of records: the prior of the run's first node is
 /// predicted from it.
 #[derive(Clone, Copy)]
-struct Previous {
-    posterior: Gaussian<2>,
+struct Previous<const NX: usize> {
+    posterior: Gaussian<NX>,
     tick: u64,
 }
 
-impl Previous {
+impl<const NX: usize> Previous<NX> {
     /// The node of the record at the start of `b`.
     fn of(b: &[u8]) -> Self {
-        let r = decode(b);
+        let r: Rec<NX> = decode(b);
         Self {
             posterior: r.node.posterior,
             tick: r.node.tick,
@@ -768,10 +915,10 @@ impl Previous {
 /// A run of consecutive records: node records, the smoothed records of the
 /// same nodes, and the node before the first.
 #[derive(Clone, Copy)]
-struct Records<'a> {
+struct Records<'a, const NX: usize> {
     nodes: &'a [u8],
     smoothed: &'a [u8],
-    previous: Previous,
+    previous: Previous<NX>,
 }
 
 /// Why a chunk could not be formatted.
@@ -784,12 +931,13 @@ enum ChunkError {
 /// Format one chunk on `bufs.len()` threads, the `t`-th slice into
 /// `bufs[t]` (written in order, so the bytes do not depend on the thread
 /// count); returns the largest |rate| of the filter and the smoother.
-fn format_chunk(
-    chunk: Records<'_>,
-    fmt: RowFormat<'_>,
+fn format_chunk<const NX: usize, F: LabFilter<NX>>(
+    chunk: Records<'_, NX>,
+    fmt: RowFormat<'_, F>,
     bufs: &mut [ChunkText],
 ) -> Result<MaxRate, ChunkError> {
-    let len = chunk.nodes.len() / REC_BYTES;
+    let (rec_len, sm_len) = (rec_bytes(NX), sm_bytes(NX));
+    let len = chunk.nodes.len() / rec_len;
     let per = len.div_ceil(bufs.len());
     let results: Option<Vec<_>> = std::thread::scope(|inner| {
         let handles: Vec<_> = bufs
@@ -798,12 +946,12 @@ fn format_chunk(
             .map(|(t, text)| {
                 let (a, b) = ((t * per).min(len), ((t + 1) * per).min(len));
                 let part = Records {
-                    nodes: &chunk.nodes[a * REC_BYTES..b * REC_BYTES],
-                    smoothed: &chunk.smoothed[a * SM_BYTES..b * SM_BYTES],
+                    nodes: &chunk.nodes[a * rec_len..b * rec_len],
+                    smoothed: &chunk.smoothed[a * sm_len..b * sm_len],
                     previous: if a == 0 {
                         chunk.previous
                     } else {
-                        Previous::of(&chunk.nodes[(a - 1) * REC_BYTES..])
+                        Previous::of(&chunk.nodes[(a - 1) * rec_len..])
                     },
                 };
                 inner.spawn(move || format_rows(part, fmt, text))
@@ -821,12 +969,13 @@ fn format_chunk(
 /// Format the trace and rate rows of a run of records into `text` (cleared
 /// first; the trace rows by [`push_trace_row`], `twin run`'s formatter);
 /// returns the largest |rate| of the filter and the smoother.
-fn format_rows(
-    run: Records<'_>,
-    fmt: RowFormat<'_>,
+fn format_rows<const NX: usize, F: LabFilter<NX>>(
+    run: Records<'_, NX>,
+    fmt: RowFormat<'_, F>,
     text: &mut ChunkText,
 ) -> Result<MaxRate, (u64, EstimationError)> {
-    let n = run.nodes.len() / REC_BYTES;
+    let (rec_len, sm_len) = (rec_bytes(NX), sm_bytes(NX));
+    let n = run.nodes.len() / rec_len;
     text.trace.clear();
     text.rates.clear();
     if fmt.parquet {
@@ -843,15 +992,18 @@ fn format_rows(
     let mut max_rate = MaxRate::default();
     let mut previous = run.previous;
     for i in 0..n {
-        let mut r = decode(&run.nodes[i * REC_BYTES..(i + 1) * REC_BYTES]);
+        let mut r: Rec<NX> = decode(&run.nodes[i * rec_len..(i + 1) * rec_len]);
         with_prior(&mut r, &previous.posterior, previous.tick, fmt.filter)
             .map_err(|e| (r.line, e))?;
         previous = Previous {
             posterior: r.node.posterior,
             tick: r.node.tick,
         };
-        let s = get_gauss(&run.smoothed[i * SM_BYTES..(i + 1) * SM_BYTES], 0);
-        let node = &r.node;
+        let s: Gaussian<NX> = get_gauss(&run.smoothed[i * sm_len..(i + 1) * sm_len], 0);
+        // The trace and the rates are of `[θ, θ̇]` (the offsets' final
+        // estimates are in summary.json).
+        let (node, s) = (head_node(&r.node), head(&s));
+        let node = &node;
         let line = TraceLine {
             node,
             truth: None,
@@ -943,6 +1095,7 @@ fn recording(
     stats: &ForwardStats,
     max_rate: MaxRate,
     options: &EstimateOptions,
+    states: FilterStates,
 ) -> Recording {
     let samples = stats.analog_rows - 1;
     let tick_s = model.config.tick_s;
@@ -968,6 +1121,7 @@ fn recording(
         max_abs_rate_rad_s: max_rate,
         trace_csv: options.trace && options.format == TableFormat::Csv,
         outputs: outputs(options),
+        states,
         notes: NOTES,
     }
 }

@@ -11,22 +11,48 @@
 //! filter's beliefs as `model.json` does (the analog gain error of case 2 stays
 //! unknown to the filter). Floats are printed in shortest round-trip form, so
 //! `twin estimate` on the export reproduces the scene's estimates bit for bit.
+//!
+//! A scene with `filter.estimate_input_bias` (`filter.estimate_hysteresis`)
+//! also gets `model_input_bias.toml` (`model_hysteresis.toml`): the same
+//! beliefs with the offset states as the scene sets them. The streams are
+//! the 2-state filter's run: without control they are also the richer
+//! filter's, with control the loop is closed through the filter, so the
+//! scene's run of that filter saw other inputs. On the streams of that
+//! filter's own run `twin estimate` reproduces the scene's estimates bit
+//! for bit (tests/lab.rs).
 
 use std::fmt::Write as _;
 use std::path::Path;
 
 use twin_estimation::NodeKind;
 
-use super::formats::{LabInitial, LabModel, LabThresholds, model_toml};
+use super::formats::{LabInitial, LabModel, LabOffset, LabThresholds, model_toml};
 use crate::io::output::write_atomic;
 use crate::model::derived::Derived;
 use crate::model::filter::initial_estimate;
 use crate::scene::{Scene, UpdateModel};
-use crate::sim::run::TraceRow;
+use crate::sim::run::{FilterKind, TraceRow};
 use crate::study::runner::SceneResult;
 
-/// The lab model of a scene for one update model.
-pub fn lab_model(s: &Scene, d: &Derived, update: UpdateModel) -> LabModel {
+/// The lab model of a scene for one update model and filter: the 2-state
+/// filter's beliefs, with `[input_bias]` (and `[hysteresis]`) as the scene's
+/// `filter.*` keys set them for the input-bias (hysteresis) filter. The
+/// gain-augmented filter has no lab model: it gets the 2-state one.
+pub fn lab_model(s: &Scene, d: &Derived, update: UpdateModel, kind: FilterKind) -> LabModel {
+    let f = &s.filter;
+    let bias = LabOffset {
+        walk_psd_v2_per_s: f.input_bias_walk_psd_v2_per_s,
+        initial_std_v: f.initial_input_bias_std_fraction * d.peak_input_v,
+    };
+    let hysteresis = LabOffset {
+        walk_psd_v2_per_s: f.hysteresis_walk_psd_v2_per_s,
+        initial_std_v: f.initial_hysteresis_std_fraction * d.peak_input_v,
+    };
+    let (input_bias, hysteresis) = match kind {
+        FilterKind::TwoState | FilterKind::AugmentedGain => (None, None),
+        FilterKind::InputBias => (Some(bias), None),
+        FilterKind::Hysteresis => (Some(bias), Some(hysteresis)),
+    };
     let x0 = initial_estimate(d);
     let (natural_freq_hz, damping_ratio, gain_rad_per_v) = d.believed_axis(s);
     LabModel {
@@ -46,6 +72,8 @@ pub fn lab_model(s: &Scene, d: &Derived, update: UpdateModel) -> LabModel {
             state: [x0.x[0], x0.x[1]],
             covariance: [[x0.p[(0, 0)], x0.p[(0, 1)]], [x0.p[(1, 0)], x0.p[(1, 1)]]],
         },
+        input_bias,
+        hysteresis,
     }
 }
 
@@ -86,8 +114,25 @@ pub fn export_recording(
         write_atomic(&sub.join("events.csv"), events.as_bytes())?;
         write_atomic(
             &sub.join("model.toml"),
-            model_toml(&lab_model(s, d, *update)).as_bytes(),
+            model_toml(&lab_model(s, d, *update, FilterKind::TwoState)).as_bytes(),
         )?;
+        for (on, kind, name) in [
+            (
+                s.filter.estimate_input_bias,
+                FilterKind::InputBias,
+                "model_input_bias.toml",
+            ),
+            (
+                s.filter.estimate_hysteresis,
+                FilterKind::Hysteresis,
+                "model_hysteresis.toml",
+            ),
+        ] {
+            if on {
+                let m = lab_model(s, d, *update, kind);
+                write_atomic(&sub.join(name), model_toml(&m).as_bytes())?;
+            }
+        }
     }
     Ok(())
 }

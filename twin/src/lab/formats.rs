@@ -31,7 +31,9 @@
 //! ## `model.toml`
 //! See [`LabModel`]: the per-axis second-order parameters, `T_s`, `N`, noise
 //! levels, threshold levels, the update model and the initial estimate — the
-//! filter's beliefs from a scene's `model.json`.
+//! filter's beliefs from a scene's `model.json` — and, optionally, the input
+//! bias and eq. 2's hysteresis offset as extra states (`[input_bias]`,
+//! `[hysteresis]`, [`LabOffset`]).
 
 use std::path::{Path, PathBuf};
 
@@ -925,6 +927,79 @@ fn default_tolerance() -> f64 {
     0.01
 }
 
+/// An input-referred offset carried as a filter state (`[input_bias]`,
+/// `[hysteresis]` of `model.toml`): it enters where the input does, starts
+/// at 0 with standard deviation `initial_std_v`, and walks with PSD
+/// `walk_psd_v2_per_s` (0: a constant).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LabOffset {
+    /// Random-walk PSD [V²/s], finite and ≥ 0.
+    pub walk_psd_v2_per_s: f64,
+    /// Standard deviation of the initial estimate (mean 0) [V], finite and ≥ 0.
+    pub initial_std_v: f64,
+}
+
+/// The states the filter of a model carries beyond `[θ, θ̇]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LabStates {
+    /// The paper's 2-state filter `[θ, θ̇]`.
+    Axis,
+    /// `[θ, θ̇, b]`: the input bias (`[input_bias]`).
+    InputBias(LabOffset),
+    /// `[θ, θ̇, b, z]`: the input bias and eq. 2's hysteresis offset
+    /// `z = s δu` (`[input_bias]` and `[hysteresis]`).
+    Hysteresis {
+        /// The input bias `b`.
+        bias: LabOffset,
+        /// The hysteresis amplitude `δu` (`z = s δu`).
+        hysteresis: LabOffset,
+    },
+}
+
+impl LabStates {
+    /// The filter's name in `summary.json`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Axis => "axis",
+            Self::InputBias(_) => "input_bias",
+            Self::Hysteresis { .. } => "hysteresis",
+        }
+    }
+}
+
+/// `[θ, θ̇]`'s configuration with the offset states of `model` appended
+/// (`C = [1, 0, …]`), and the initial estimate: the axis part, then state
+/// `2 + i` at 0 with the variance of `offsets[i]`, uncorrelated.
+fn with_offsets<const NX: usize>(
+    axis: &AxisFilterConfig<2, 1>,
+    model: ContinuousModel<NX, 1>,
+    initial: &Gaussian<2>,
+    offsets: &[&LabOffset],
+) -> (AxisFilterConfig<NX, 1>, Gaussian<NX>) {
+    let mut c = Row::<NX>::zeros();
+    c[0] = 1.0;
+    let mut g = Gaussian {
+        x: nalgebra::SVector::<f64, NX>::zeros(),
+        p: SMatrix::<f64, NX, NX>::zeros(),
+    };
+    g.x.fixed_rows_mut::<2>(0).copy_from(&initial.x);
+    g.p.fixed_view_mut::<2, 2>(0, 0).copy_from(&initial.p);
+    for (i, o) in (2..NX).zip(offsets) {
+        g.p[(i, i)] = o.initial_std_v.powi(2);
+    }
+    let cfg = AxisFilterConfig {
+        model,
+        tick_s: axis.tick_s,
+        ticks_per_sample: axis.ticks_per_sample,
+        c_analog: c,
+        r_analog: axis.r_analog,
+        c_threshold: c,
+        update: axis.update,
+    };
+    (cfg, g)
+}
+
 /// `model.toml`: what the filter believes about one axis.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -952,6 +1027,15 @@ pub struct LabModel {
     pub thresholds: LabThresholds,
     /// Initial estimate at the first analog row.
     pub initial: LabInitial,
+    /// The input bias `b` as a third state (the input-bias filter of a
+    /// scene's `filter.estimate_input_bias`). Absent: not estimated.
+    #[serde(default)]
+    pub input_bias: Option<LabOffset>,
+    /// Eq. 2's hysteresis offset `z = s δu` as a fourth state beside `b`
+    /// (`filter.estimate_hysteresis`; `s` follows the input's direction, as
+    /// the plant's rule: needs `[input_bias]`). Absent: not estimated.
+    #[serde(default)]
+    pub hysteresis: Option<LabOffset>,
 }
 
 /// A validated model, ready for the filter.
@@ -965,6 +1049,44 @@ pub struct LoadedModel {
     pub initial: Gaussian<2>,
     /// The time base.
     pub time: TimeBase,
+    /// The states beyond `[θ, θ̇]`.
+    pub states: LabStates,
+}
+
+impl LoadedModel {
+    /// The input-bias filter's configuration and initial estimate.
+    ///
+    /// # Errors
+    /// A walk PSD the model rejects (validation already excludes it).
+    pub fn input_bias(
+        &self,
+        bias: &LabOffset,
+    ) -> Result<(AxisFilterConfig<3, 1>, Gaussian<3>), EstimationError> {
+        let model = ContinuousModel::with_input_bias(&self.config.model, bias.walk_psd_v2_per_s)?;
+        Ok(with_offsets(&self.config, model, &self.initial, &[bias]))
+    }
+
+    /// The hysteresis filter's configuration and initial estimate.
+    ///
+    /// # Errors
+    /// A walk PSD the model rejects (validation already excludes it).
+    pub fn hysteresis(
+        &self,
+        bias: &LabOffset,
+        hysteresis: &LabOffset,
+    ) -> Result<(AxisFilterConfig<4, 1>, Gaussian<4>), EstimationError> {
+        let model = ContinuousModel::with_input_bias_and_hysteresis(
+            &self.config.model,
+            bias.walk_psd_v2_per_s,
+            hysteresis.walk_psd_v2_per_s,
+        )?;
+        Ok(with_offsets(
+            &self.config,
+            model,
+            &self.initial,
+            &[bias, hysteresis],
+        ))
+    }
 }
 
 /// Read and validate `model.toml`.
@@ -1095,11 +1217,51 @@ pub fn load_model(path: &Path) -> Result<LoadedModel, LabError> {
         tick_s,
         tolerance_ticks: model.time_tolerance_ticks,
     };
+    let states = offset_states(&model, &bad)?;
     Ok(LoadedModel {
         model,
         config,
         initial,
         time,
+        states,
+    })
+}
+
+/// The states of `model` beyond `[θ, θ̇]` (`[input_bias]`, `[hysteresis]`),
+/// validated; `bad` makes the error of a key.
+fn offset_states(
+    model: &LabModel,
+    bad: &impl Fn(&str, String) -> LabError,
+) -> Result<LabStates, LabError> {
+    for (o, table) in [
+        (&model.input_bias, "input_bias"),
+        (&model.hysteresis, "hysteresis"),
+    ] {
+        let Some(o) = o else { continue };
+        for (v, key) in [
+            (o.walk_psd_v2_per_s, "walk_psd_v2_per_s"),
+            (o.initial_std_v, "initial_std_v"),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(
+                    &format!("{table}.{key}"),
+                    format!("must be finite and >= 0 (got {v})"),
+                ));
+            }
+        }
+    }
+    Ok(match (model.input_bias, model.hysteresis) {
+        (None, None) => LabStates::Axis,
+        (Some(bias), None) => LabStates::InputBias(bias),
+        (Some(bias), Some(hysteresis)) => LabStates::Hysteresis { bias, hysteresis },
+        (None, Some(_)) => {
+            return Err(bad(
+                "hysteresis",
+                "needs [input_bias] as well: the hysteresis filter's state is \
+                 [θ, θ̇, b, z] (add [input_bias] with walk_psd_v2_per_s and initial_std_v)"
+                    .to_owned(),
+            ));
+        }
     })
 }
 
@@ -1147,5 +1309,19 @@ pub fn model_toml(m: &LabModel) -> String {
         c[0][1],
         c[1][0],
         c[1][1],
-    )
+    ) + &offset_tables(m)
+}
+
+/// The `[input_bias]` and `[hysteresis]` tables of `m` (empty without).
+fn offset_tables(m: &LabModel) -> String {
+    let mut out = String::new();
+    for (o, table) in [(&m.input_bias, "input_bias"), (&m.hysteresis, "hysteresis")] {
+        if let Some(o) = o {
+            out += &format!(
+                "\n[{table}]\nwalk_psd_v2_per_s = {:?}\ninitial_std_v = {:?}\n",
+                o.walk_psd_v2_per_s, o.initial_std_v
+            );
+        }
+    }
+    out
 }

@@ -14,6 +14,8 @@
 
 use serde::{Serialize, Serializer};
 use twin_estimation::ThresholdUpdate;
+use twin_estimation::hysteresis::Z_INDEX;
+use twin_estimation::kalman::Gaussian;
 
 use crate::study::estimator::Estimator;
 
@@ -86,6 +88,8 @@ pub struct Recording {
     /// The tables written besides `summary.json` (`trace.csv`, `rates.csv`
     /// or `trace.parquet`, `rates.parquet`; no trace with `--no-trace`).
     pub outputs: Vec<String>,
+    /// The filter's states beyond `[θ, θ̇]` and their final estimates.
+    pub states: FilterStates,
     /// How to read the files.
     pub notes: &'static str,
 }
@@ -111,6 +115,73 @@ pub struct MeanNis {
     /// Over the threshold events with a noisy update (`null` if none: the
     /// perfect update has `S = 0`).
     pub threshold: Option<f64>,
+}
+
+/// The filter model of a recording (`model.toml`'s `[input_bias]`,
+/// `[hysteresis]`) and the final estimates of its offsets: the filter's
+/// posterior at the last node, which is also the smoother's estimate there
+/// (with a walk PSD of 0, the estimate of a constant from the whole record).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct FilterStates {
+    /// `"axis"` (`[θ, θ̇]`), `"input_bias"` (`[θ, θ̇, b]`) or
+    /// `"hysteresis"` (`[θ, θ̇, b, z]`).
+    pub filter: &'static str,
+    /// The input bias `b` [V] (absent for `"axis"`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub input_bias_v: Option<MeanStd>,
+    /// Eq. 2's hysteresis amplitude `δu = s z` [V], `s` the sign of the
+    /// input's last direction (`"hysteresis"` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hysteresis_amplitude_v: Option<MeanStd>,
+}
+
+/// An estimate and its standard deviation.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct MeanStd {
+    /// The estimate.
+    pub mean: f64,
+    /// Its standard deviation.
+    pub std: f64,
+}
+
+impl MeanStd {
+    /// Entry `i` of a Gaussian, its sign times `sign`.
+    fn of<const NX: usize>(g: &Gaussian<NX>, i: usize, sign: f64) -> Self {
+        Self {
+            mean: sign * g.x[i],
+            std: g.p[(i, i)].max(0.0).sqrt(),
+        }
+    }
+}
+
+impl FilterStates {
+    /// The 2-state filter: no offsets.
+    pub fn axis() -> Self {
+        Self {
+            filter: "axis",
+            input_bias_v: None,
+            hysteresis_amplitude_v: None,
+        }
+    }
+
+    /// The input-bias filter at its posterior `g` (`[θ, θ̇, b]`).
+    pub fn input_bias(g: &Gaussian<3>) -> Self {
+        Self {
+            filter: "input_bias",
+            input_bias_v: Some(MeanStd::of(g, 2, 1.0)),
+            hysteresis_amplitude_v: None,
+        }
+    }
+
+    /// The hysteresis filter at its posterior `g` (`[θ, θ̇, b, z]`), `sign`
+    /// the sign `s` of `z = s δu` there.
+    pub fn hysteresis(g: &Gaussian<4>, sign: f64) -> Self {
+        Self {
+            filter: "hysteresis",
+            input_bias_v: Some(MeanStd::of(g, 2, 1.0)),
+            hysteresis_amplitude_v: Some(MeanStd::of(g, Z_INDEX, sign)),
+        }
+    }
 }
 
 /// Largest |rate| at an analog sample [rad/s].
@@ -159,8 +230,10 @@ pub const NOTES: &str = "No truth in a recording: the rows carry no error metric
 
 impl LabSummary {
     /// The summary of a recording: a filter and a smoother row for the
-    /// model's update.
-    pub fn new(recording: Recording) -> Self {
+    /// model's update, named `estimators` (the names `twin run` gives the
+    /// same filter: `filter`/`smoother`, `bias_filter`/`bias_smoother`,
+    /// `hyst_filter`/`hyst_smoother`).
+    pub fn new(recording: Recording, estimators: [Estimator; 2]) -> Self {
         let row = |estimator| LabRow {
             case: "recording",
             label: recording.analog.clone(),
@@ -171,7 +244,7 @@ impl LabSummary {
         Self {
             scene: recording.analog.clone(),
             seeds: 1,
-            rows: vec![row(Estimator::Filter), row(Estimator::Smoother)],
+            rows: estimators.into_iter().map(row).collect(),
             recording,
         }
     }

@@ -53,6 +53,8 @@ pub fn synth_model() -> LabModel {
             state: [0.0, 0.0],
             covariance: [[1e-8, 0.0], [0.0, 1e-2]],
         },
+        input_bias: None,
+        hysteresis: None,
     }
 }
 

@@ -11,11 +11,24 @@ use twin_estimation::{EstimationError, Node, ThresholdEvent, ThresholdKalman};
 
 use crate::sim::run::output::AnalogGainEstimate;
 
-/// The angle–rate part of an augmented or input-bias estimate.
-fn head<const NX: usize>(g: &Gaussian<NX>) -> Gaussian<2> {
+/// The angle–rate part of an augmented, input-bias or hysteresis estimate.
+pub(crate) fn head<const NX: usize>(g: &Gaussian<NX>) -> Gaussian<2> {
     Gaussian {
         x: g.x.fixed_rows::<2>(0).into_owned(),
         p: g.p.fixed_view::<2, 2>(0, 0).into_owned(),
+    }
+}
+
+/// A node projected on `[θ, θ̇]` (its prior and posterior by [`head`]).
+pub(crate) fn head_node<const NX: usize>(n: &Node<NX>) -> Node<2> {
+    Node {
+        tick: n.tick,
+        kind: n.kind,
+        interval_ticks: n.interval_ticks,
+        y: n.y,
+        prior: head(&n.prior),
+        posterior: head(&n.posterior),
+        innovation: n.innovation,
     }
 }
 
@@ -145,18 +158,7 @@ impl Finish<NA> for AugmentedKalman {
 /// The nodes and smoothed estimates of a run projected on `[θ, θ̇]`.
 fn project<const NX: usize>(nodes: &[Node<NX>], smoothed: &[Gaussian<NX>]) -> Smoothed {
     Smoothed {
-        nodes: nodes
-            .iter()
-            .map(|n| Node {
-                tick: n.tick,
-                kind: n.kind,
-                interval_ticks: n.interval_ticks,
-                y: n.y,
-                prior: head(&n.prior),
-                posterior: head(&n.posterior),
-                innovation: n.innovation,
-            })
-            .collect(),
+        nodes: nodes.iter().map(head_node).collect(),
         smoothed: smoothed.iter().map(head).collect(),
         analog_gain: None,
     }

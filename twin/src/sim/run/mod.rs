@@ -12,6 +12,7 @@ mod plant;
 mod setup;
 mod step;
 
+pub(crate) use filter::{head, head_node};
 pub use output::{
     AnalogGainEstimate, FilterKind, MAX_READOUT_SAMPLES, PhaseExtra, RunError, RunOutput, RunSpec,
     SensorLog, TraceRow,
