@@ -33,7 +33,13 @@
 //!    ≈ +1,700 ppm of interval-calibration bias with the cubic). First with `n_c = n_max`, then re-centred
 //!    on the rounded vertex (twice), which removes the bias of an
 //!    off-centre window on a non-polynomial peak. Falls back to `n_max` if
-//!    the fit has no maximum inside the window. The fit waits until the raw
+//!    the fit has no maximum inside the window. The vertex's standard
+//!    deviation is stated with it (`PeakEvent::peak_time_std_ticks`): the
+//!    fit's linearised covariance, `σ_τ = P σ̂ √(ψᵀ G⁻¹ ψ) / |c''(z*)|`
+//!    (`G` the normal matrix, `ψ = φ'(z*)` the basis' derivative at the
+//!    vertex, `σ̂²` the residual variance of the fit: the readout noise as
+//!    the samples show it), since a vertex error `δz = −ψᵀδc / c''(z*)`.
+//!    The fit waits until the raw
 //!    samples up to `n_max + P + 3` are in, so that the window is never cut
 //!    short on the falling side (a cut window biases the vertex late): an
 //!    event is emitted at the later of the hysteresis fall and that tick.
@@ -174,6 +180,10 @@ pub struct PeakEvent {
     pub peak_tick: u64,
     /// Estimated peak time \[ticks\] (sub-tick, from the quadratic fit).
     pub peak_time_ticks: f64,
+    /// Its standard deviation from the fit \[ticks\] (module docs, step 3);
+    /// `P/√3` (a vertex anywhere in the window) when the fit fell back to
+    /// the sampled maximum.
+    pub peak_time_std_ticks: f64,
     /// Raw tick at which the event is emitted (`> peak_tick`): the later of
     /// the tick at which `y` fell by `h` and the tick at which the fit
     /// window `n_max + P + 3` is complete.
@@ -422,10 +432,12 @@ impl PeakDetector {
 
     /// Fits and emits the pending pass at raw tick `tick`.
     fn emit(&self, pending: Pending, tick: u64) -> PeakOutcome {
-        let (peak_time_ticks, peak_capacitance_f) = self.fit_vertex(pending.max_tick, pending.max);
+        let (peak_time_ticks, peak_capacitance_f, peak_time_std_ticks) =
+            self.fit_vertex(pending.max_tick, pending.max);
         PeakOutcome::Event(PeakEvent {
             peak_tick: peak_time_ticks.round().max(0.0) as u64,
             peak_time_ticks,
+            peak_time_std_ticks,
             detected_tick: tick,
             sensor: self.sensor,
             level_rad: self.level_rad,
@@ -441,16 +453,17 @@ impl PeakDetector {
     }
 
     /// Vertex of the least-squares quadratic through the raw samples within
-    /// `±P` of the centre, re-centred twice; `(time [ticks], value [F])`.
-    fn fit_vertex(&self, max_tick: u64, max: f64) -> (f64, f64) {
+    /// `±P` of the centre, re-centred twice; `(time [ticks], value [F],
+    /// time std [ticks])`.
+    fn fit_vertex(&self, max_tick: u64, max: f64) -> (f64, f64, f64) {
         let p = self.config.fit_half_width_ticks as i64;
         let mut centre = max_tick as i64;
-        let mut best = (max_tick as f64, max);
+        let mut best = (max_tick as f64, max, p as f64 / 3f64.sqrt());
         for _ in 0..3 {
-            let Some((offset, value)) = self.quadratic_vertex(centre, p) else {
+            let Some((offset, value, std)) = self.quadratic_vertex(centre, p) else {
                 break;
             };
-            best = (centre as f64 + offset, value);
+            best = (centre as f64 + offset, value, std);
             let next = best.0.round() as i64;
             if next == centre {
                 break;
@@ -494,18 +507,51 @@ impl PeakDetector {
         Some((g, t, scale?, count))
     }
 
+    /// The vertex's standard deviation [ticks] (module docs, step 3) of a
+    /// fit of `coef` (normal matrix `g`, `dof` residual degrees of freedom)
+    /// to the raw samples around `centre` scaled by `sc`: `psi` the basis'
+    /// derivative at the vertex `z`, `curve` the fit's second derivative there.
+    fn vertex_std<const D: usize>(
+        &self,
+        (centre, p, sc): (i64, i64, f64),
+        basis: impl Fn(f64) -> nalgebra::SVector<f64, D>,
+        (g, coef, dof): (
+            &nalgebra::SMatrix<f64, D, D>,
+            &nalgebra::SVector<f64, D>,
+            usize,
+        ),
+        psi: &nalgebra::SVector<f64, D>,
+        curve: f64,
+    ) -> f64 {
+        let pf = p as f64;
+        let rss: f64 = self
+            .raw
+            .iter()
+            .filter(|x| (x.tick as i64 - centre).abs() <= p)
+            .map(|x| {
+                let z = (x.tick as i64 - centre) as f64 / pf;
+                (x.c / sc - basis(z).dot(coef)).powi(2)
+            })
+            .sum();
+        let var = rss / dof.max(1) as f64;
+        let q = g
+            .cholesky()
+            .map_or(f64::INFINITY, |ch| psi.dot(&ch.solve(psi)));
+        pf * (var * q).sqrt() / curve.abs()
+    }
+
     /// Least-squares polynomial (degree 2 or 3; 5 in [`Self::quintic_vertex`]) around `centre` over `±p`
-    /// ticks of raw samples; `(vertex offset [ticks], vertex value [F])`
-    /// if it has a maximum inside the window, else `None`.
-    fn quadratic_vertex(&self, centre: i64, p: i64) -> Option<(f64, f64)> {
+    /// ticks of raw samples; `(vertex offset [ticks], vertex value [F],
+    /// vertex std [ticks])` if it has a maximum inside the window, else `None`.
+    fn quadratic_vertex(&self, centre: i64, p: i64) -> Option<(f64, f64, f64)> {
         if self.config.fit_degree == 5 {
             return self.quintic_vertex(centre, p);
         }
         let cubic = self.config.fit_degree == 3;
         let pf = p as f64;
-        let (mut g, t, sc, count) = self.normal_equations(centre, p, |z| {
-            nalgebra::Vector4::new(1.0, z, z * z, if cubic { z * z * z } else { 0.0 })
-        })?;
+        let basis =
+            |z: f64| nalgebra::Vector4::new(1.0, z, z * z, if cubic { z * z * z } else { 0.0 });
+        let (mut g, t, sc, count) = self.normal_equations(centre, p, basis)?;
         if count < 3 + usize::from(cubic) {
             return None;
         }
@@ -524,19 +570,29 @@ impl PeakDetector {
         if z.is_nan() || z.abs() > 1.0 || 2.0 * a + 6.0 * d * z >= 0.0 {
             return None;
         }
-        Some((z * pf, sc * (k + z * (b + z * (a + z * d)))))
+        let psi = nalgebra::Vector4::new(0.0, 1.0, 2.0 * z, if cubic { 3.0 * z * z } else { 0.0 });
+        let dof = count - 3 - usize::from(cubic);
+        let std = self.vertex_std(
+            (centre, p, sc),
+            basis,
+            (&g, &coef, dof),
+            &psi,
+            2.0 * a + 6.0 * d * z,
+        );
+        Some((z * pf, sc * (k + z * (b + z * (a + z * d))), std))
     }
 
     /// As [`Self::quadratic_vertex`], for the quintic (module docs, step 3):
     /// the derivative's root nearest 0 by Newton's method from the
     /// parabola's vertex `−c₁/(2c₂)`; `None` unless it is a maximum inside
     /// the window.
-    fn quintic_vertex(&self, centre: i64, p: i64) -> Option<(f64, f64)> {
+    fn quintic_vertex(&self, centre: i64, p: i64) -> Option<(f64, f64, f64)> {
         let pf = p as f64;
-        let (g, t, sc, count) = self.normal_equations(centre, p, |z| {
+        let basis = |z: f64| {
             let z2 = z * z;
             nalgebra::SVector::<f64, 6>::from([1.0, z, z2, z2 * z, z2 * z2, z2 * z2 * z])
-        })?;
+        };
+        let (g, t, sc, count) = self.normal_equations(centre, p, basis)?;
         if count < 6 {
             return None;
         }
@@ -559,7 +615,17 @@ impl PeakDetector {
         if !z.is_finite() || z.abs() > 1.0 || curve(z) >= 0.0 {
             return None;
         }
-        Some((z * pf, sc * value(z)))
+        let z2 = z * z;
+        let psi = nalgebra::SVector::<f64, 6>::from([
+            0.0,
+            1.0,
+            2.0 * z,
+            3.0 * z2,
+            4.0 * z2 * z,
+            5.0 * z2 * z2,
+        ]);
+        let std = self.vertex_std((centre, p, sc), basis, (&g, &c, count - 6), &psi, curve(z));
+        Some((z * pf, sc * value(z), std))
     }
 
     /// Drops history before `tick` (keeping `P` raw samples before it for

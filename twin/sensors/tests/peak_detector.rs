@@ -226,6 +226,39 @@ fn quintic_fit_removes_the_cubic_level_bias() {
     }
 }
 
+/// The stated vertex std (`peak_time_std_ticks`, the fit's linearised
+/// covariance with the residual noise) matches the Monte-Carlo spread of the
+/// vertex times: at SNR 3000 and 1000, both arrays, the (default) quintic
+/// fit, the RMS stated std is within 0.8–1.25× the RMS timing error over 400
+/// events (the RMS's own relative standard error is ≈ 3.5 %; the example
+/// `peak_timing` prints both columns from SNR 10 000 to 10). It states the
+/// noise only: the cubic's deterministic level shift (0.166 ticks at 0.2°,
+/// above) is not in it (at SNR 3000 the cubic states 0.108 against an RMS
+/// of 0.191 ticks).
+#[test]
+fn the_stated_vertex_std_matches_the_timing_spread() {
+    let sc = SweepScenario::default();
+    let config = PeakDetectorConfig::default();
+    assert_eq!(config.fit_degree, 5, "the default is the quintic");
+    for array in ElectrodeArray::paper_pair() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let rows = timing_error_vs_snr(&array, &config, &sc, &[3000.0, 1000.0], 10, &mut rng)
+            .expect("valid");
+        for r in rows {
+            assert!(r.matched >= 390, "{r:?}");
+            let ratio = r.rms_stated_std_ticks / r.rms_error_ticks;
+            assert!(
+                (0.8..=1.25).contains(&ratio),
+                "θp {}°, SNR {}: stated {} vs RMS {} ticks",
+                array.peak_angle_rad.to_degrees(),
+                r.snr,
+                r.rms_stated_std_ticks,
+                r.rms_error_ticks
+            );
+        }
+    }
+}
+
 #[test]
 fn config_validation_and_reset() {
     let ok = PeakDetectorConfig::default();

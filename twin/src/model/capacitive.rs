@@ -191,6 +191,10 @@ pub struct CapacitiveThresholds {
     levels_rad: Vec<f64>,
     /// Pulses dropped, doubled and spurious pulses fired.
     pub faults_injected: [u64; 3],
+    /// `(tick, sensor, peak-time std [ticks])` of every detected event, in
+    /// emission order: the vertex fit's stated timing noise
+    /// (`PeakEvent::peak_time_std_ticks`), for the interval calibration.
+    pub time_std_ticks: Vec<(u64, u32, f64)>,
 }
 
 impl CapacitiveThresholds {
@@ -245,6 +249,7 @@ impl CapacitiveThresholds {
             faults,
             levels_rad: s.thresholds.levels_rad.clone(),
             faults_injected: [0; 3],
+            time_std_ticks: Vec::new(),
         })
     }
 
@@ -338,6 +343,8 @@ impl CapacitiveThresholds {
                             level: e.level_rad,
                             direction: e.direction.code(),
                         };
+                        self.time_std_ticks
+                            .push((event.tick, event.sensor, e.peak_time_std_ticks));
                         let copies = match self.faults.fate(fault_rng) {
                             Fate::Keep => 1,
                             Fate::Drop => {

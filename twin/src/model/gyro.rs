@@ -93,15 +93,27 @@ pub type DetectedCrossing = (u64, usize, i8);
 
 /// Builds [`Crossing`]s of `levels` from detected ones: a crossing reported
 /// at tick `n` (the first tick past the level, eq. 6) happened in
-/// `(n−1, n]`, so its time is `(n − ½) T_t` with `σ_t = T_t/√12`. Crossings
-/// that break the alternation of their level (a level crossed twice one way
-/// in a row: a missed or spurious capacitive event) or that are not later
-/// than the last kept one are dropped.
+/// `(n−1, n]`, so its time is `(n − ½) T_t` with `σ_t = T_t/√12` from the
+/// tick alone. A capacitive event also carries its detector's timing noise:
+/// `fit_std_ticks` holds `(tick, sensor, σ_fit)` of the detected events
+/// (the vertex fit's stated std, [`crate::model::capacitive`]), and such an
+/// event gets `σ_t = T_t √(1/12 + σ_fit²)` (the fit error and the rounding
+/// to a tick are independent). Crossings that break the alternation of
+/// their level (a level crossed twice one way in a row: a missed or
+/// spurious capacitive event) or that are not later than the last kept one
+/// are dropped.
 pub fn detected_crossings(
     detected: &[DetectedCrossing],
     levels: &[f64],
     tick_s: f64,
+    fit_std_ticks: &[(u64, u32, f64)],
 ) -> Vec<Crossing> {
+    let mut fit: Vec<(u64, u32, f64)> = fit_std_ticks.to_vec();
+    fit.sort_by_key(|e| (e.0, e.1));
+    let fit_var = |tick: u64, sensor: usize| {
+        fit.binary_search_by(|e| (e.0, e.1 as usize).cmp(&(tick, sensor)))
+            .map_or(0.0, |k| fit[k].2 * fit[k].2)
+    };
     let mut v: Vec<Crossing> = detected
         .iter()
         .filter_map(|&(tick, i, dir)| {
@@ -113,7 +125,11 @@ pub fn detected_crossings(
                 } else {
                     Direction::Falling
                 },
-                time_std_s: tick_s / 12f64.sqrt(),
+                time_std_s: if fit.is_empty() {
+                    tick_s / 12f64.sqrt()
+                } else {
+                    tick_s * (1.0 / 12.0 + fit_var(tick, i)).sqrt()
+                },
             })
         })
         .collect();

@@ -46,7 +46,7 @@ fn main() -> Result<(), twin_sensors::SensorError> {
         let rows = timing_error_vs_snr(&array, &config, &scenario, &snrs, trials, &mut rng)?;
         println!("\narray θp = {:.2}°", array.peak_angle_rad.to_degrees());
         println!(
-            "{:>8} {:>9} {:>8} {:>6} {:>6} {:>6} {:>5} {:>4} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "{:>8} {:>9} {:>8} {:>6} {:>6} {:>6} {:>5} {:>4} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
             "SNR",
             "σ [aF]",
             "h [aF]",
@@ -57,13 +57,14 @@ fn main() -> Result<(), twin_sensors::SensorError> {
             "dir",
             "mean[tk]",
             "rms[tk]",
+            "stated",
             "rmsInt",
             "max[tk]",
             "late[tk]"
         );
         for r in rows {
             println!(
-                "{:>8.0} {:>9.1} {:>8.0} {:>6} {:>6} {:>6} {:>5} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>9.2} {:>9.1}",
+                "{:>8.0} {:>9.1} {:>8.0} {:>6} {:>6} {:>6} {:>5} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>9.3} {:>9.2} {:>9.1}",
                 r.snr,
                 r.noise_std_f * 1e18,
                 r.hysteresis_f * 1e18,
@@ -74,6 +75,7 @@ fn main() -> Result<(), twin_sensors::SensorError> {
                 r.wrong_direction,
                 r.mean_error_ticks,
                 r.rms_error_ticks,
+                r.rms_stated_std_ticks,
                 r.rms_tick_error_ticks,
                 r.max_abs_error_ticks,
                 r.mean_latency_ticks

@@ -88,6 +88,9 @@ pub(crate) struct TimingRow {
     pub(crate) rms_error_ticks: f64,
     /// RMS of `peak_tick − t_true/T_t` (the integer tick) \[ticks\].
     pub(crate) rms_tick_error_ticks: f64,
+    /// RMS of the events' own stated std, `peak_time_std_ticks` \[ticks\]:
+    /// equal to `rms_error_ticks` when the stated std is right.
+    pub(crate) rms_stated_std_ticks: f64,
     /// Largest `|error|` \[ticks\].
     pub(crate) max_abs_error_ticks: f64,
     /// Mean `detected_tick − t_true/T_t` \[ticks\]: how late events arrive.
@@ -212,10 +215,12 @@ pub(crate) fn timing_error_vs_snr(
             mean_error_ticks: 0.0,
             rms_error_ticks: 0.0,
             rms_tick_error_ticks: 0.0,
+            rms_stated_std_ticks: 0.0,
             max_abs_error_ticks: 0.0,
             mean_latency_ticks: 0.0,
         };
         let (mut sum, mut sum2, mut sum2_int, mut sum_lat) = (0.0, 0.0, 0.0, 0.0);
+        let mut sum_var = 0.0;
         for _ in 0..trials {
             let mut det = PeakDetector::new(0, array.peak_angle_rad, cfg)?;
             let mut out = Vec::new();
@@ -260,6 +265,7 @@ pub(crate) fn timing_error_vs_snr(
                 sum2 += err * err;
                 sum2_int += (e.peak_tick as f64 - t_true).powi(2);
                 sum_lat += e.detected_tick as f64 - t_true;
+                sum_var += e.peak_time_std_ticks.powi(2);
                 row.max_abs_error_ticks = row.max_abs_error_ticks.max(err.abs());
             }
         }
@@ -269,6 +275,7 @@ pub(crate) fn timing_error_vs_snr(
             row.rms_error_ticks = (sum2 / m).sqrt();
             row.rms_tick_error_ticks = (sum2_int / m).sqrt();
             row.mean_latency_ticks = sum_lat / m;
+            row.rms_stated_std_ticks = (sum_var / m).sqrt();
         }
         rows.push(row);
     }

@@ -59,7 +59,8 @@ impl<P: AxisPlant, F: RunFilter> OneAxisRun<'_, P, F> {
             .then_some(&gyro_at as &dyn Fn(f64) -> f64);
         let interval = match &record {
             Some(r) if s.calibration.intervals && !s.thresholds.levels_rad.is_empty() => {
-                interval_records(s, r, &nodes, &self.truth, d.tick_s)
+                let fit_std = self.cap.as_ref().map_or(&[][..], |c| &c.time_std_ticks[..]);
+                interval_records(s, r, &nodes, &self.truth, d.tick_s, fit_std)
             }
             _ => Vec::new(),
         };
@@ -143,6 +144,7 @@ fn interval_records(
     nodes: &[Node<2>],
     truth: &[[f64; 2]],
     tick_s: f64,
+    fit_std_ticks: &[(u64, u32, f64)],
 ) -> Vec<crate::model::gyro::IntervalRecord> {
     use crate::model::gyro::{clocked_crossings, detected_crossings, true_crossings};
     let levels = &s.thresholds.levels_rad;
@@ -159,7 +161,7 @@ fn interval_records(
     let t = true_crossings(truth, levels, tick_s);
     let ppm = s.calibration.threshold_clock_ppm;
     let d = if ppm == 0.0 {
-        detected_crossings(&detected, levels, tick_s)
+        detected_crossings(&detected, levels, tick_s, fit_std_ticks)
     } else {
         clocked_crossings(&t, tick_s / (1.0 + 1e-6 * ppm))
     };
