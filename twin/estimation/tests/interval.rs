@@ -457,6 +457,46 @@ fn the_recursive_filter_outweighs_an_off_prior_and_a_walk_widens_it_as_stated() 
     }
 }
 
+/// Where the data carry almost nothing (the gyro stated a million times
+/// noisier than it is), the recursive filter gives back its prior: `(K, b)`
+/// and their σ as configured, through `(κ, β) = (1/K, b/K)` to first order and
+/// back. With a bias walk `w` the stated σ_b grows to `√(σ_b0² + w² T)` over
+/// the `T` between the first and the last crossing (the walk in `β` is
+/// `w² κ² dt` per interval).
+#[test]
+fn the_recursive_prior_alone_gives_back_its_gain_and_bias() {
+    let sine = Sine::default();
+    let g = gyro(&sine, SamplingModel::IntegratingAdc, &[], SIGMA_V * 1e6);
+    let c = crossings(&sine, [0.0; 2], 0.0, SIGMA_T_S);
+    let span_s = c[c.len() - 1].time_s - c[0].time_s;
+    for walk in [0.0, 0.2] {
+        let cfg = RecursiveConfig {
+            bias_walk_v_per_sqrt_s: walk,
+            ..Default::default()
+        };
+        let kf = calibrate_recursive(&c, &g, &cfg).unwrap();
+        let l = &kf.last;
+        let rel = |a: f64, b: f64| (a / b - 1.0).abs();
+        let sigma_b = (cfg.prior_bias_std_v.powi(2) + walk * walk * span_s).sqrt();
+        assert!(
+            rel(l.gain_std_v_per_rad_s, cfg.prior_gain_std_v_per_rad_s) < 1e-3
+                && rel(l.bias_std_v, sigma_b) < 1e-3,
+            "walk {walk}: σ_K {} (prior {}), σ_b {} (expected {sigma_b})",
+            l.gain_std_v_per_rad_s,
+            cfg.prior_gain_std_v_per_rad_s,
+            l.bias_std_v
+        );
+        assert!(
+            (l.gain_v_per_rad_s - cfg.prior_gain_v_per_rad_s).abs()
+                < 1e-2 * cfg.prior_gain_std_v_per_rad_s
+                && (l.bias_v - cfg.prior_bias_v).abs() < 1e-2 * cfg.prior_bias_std_v,
+            "walk {walk}: K {} b {}: the prior's",
+            l.gain_v_per_rad_s,
+            l.bias_v
+        );
+    }
+}
+
 fn assert_err<T: std::fmt::Debug>(
     r: twin_estimation::Result<T>,
     want: fn(&EstimationError) -> bool,
