@@ -18,7 +18,9 @@ pub(crate) struct EstimateArgs {
     /// `time_s,...`), or Parquet with these columns (`.parquet`).
     #[arg(long)]
     events: PathBuf,
-    /// The axis model (TOML).
+    /// The axis model (TOML, docs/lab.md): the 2-state filter, with
+    /// `[input_bias]` the input-bias filter, with `[hysteresis]` as well the
+    /// hysteresis filter.
     #[arg(long)]
     model: PathBuf,
     /// Output folder [default: out/estimate].

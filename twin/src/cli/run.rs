@@ -40,7 +40,9 @@ pub(crate) struct RunArgs {
     rerun: rerun::clap::RerunArgs,
     /// Also write, for the first seed of every case and update model, the
     /// sensor streams as a lab recording: DIR/<case>/<update>/{analog.csv,
-    /// events.csv, model.toml} (the input formats of `twin estimate`).
+    /// events.csv, model.toml} (the input formats of `twin estimate`), and
+    /// model_input_bias.toml / model_hysteresis.toml where the scene runs
+    /// those filters.
     #[arg(long, value_name = "DIR")]
     export_recording: Option<PathBuf>,
     /// The traces' file format: `trace*.csv` or `trace*.parquet` (same
